@@ -1,0 +1,20 @@
+"""CLI subcommand groups. Each module exposes ``register(app)``; add new ones to ``_MODULES``."""
+
+from __future__ import annotations
+
+import importlib
+
+import typer
+
+_MODULES = ("bvh", "show", "motion", "demo")
+
+
+def register_all(app: typer.Typer) -> None:
+    for name in _MODULES:
+        try:
+            module = importlib.import_module(f"egopose.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"egopose.commands.{name}":
+                continue  # a group still being written is simply not mounted yet
+            raise
+        module.register(app)
