@@ -1,0 +1,42 @@
+# Quick start: `make demo` (set up + run the end-to-end demo), `make test` (set up + run the tests).
+# Both create .venv when it is absent and install egopose with its dev extras. A CPU torch is
+# installed first when the venv has none, so `torch>=2.4` never pulls a CUDA build (on the project
+# machines `pip install torch==2.13.0` takes a local CPU wheel; override with TORCH_SPEC=...).
+
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+TORCH_SPEC ?= torch==2.13.0
+STAMP := $(VENV)/.egopose-installed
+DEMO_OUT ?= out/demo
+
+.PHONY: demo test lint format bench clean setup
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@$(BIN)/python -m pip install --quiet --upgrade pip
+	@$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
+	@$(BIN)/python -m pip install --quiet -e ".[dev]"
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/egopose demo --out $(DEMO_OUT)
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+
+format: $(STAMP)
+	$(BIN)/ruff check --fix src tests benchmarks
+	$(BIN)/ruff format src tests benchmarks
+
+test: lint
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bvh_load.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .ruff_cache
