@@ -1,0 +1,30 @@
+"""Camera models: the fisheye camera (equidistant / Kannala–Brandt) and, later, the head rig.
+
+Conventions (OpenCV camera frame, pixel centres at integers): docs/conventions.md.
+"""
+
+from egopose.camera.fisheye import (
+    FisheyeCamera,
+    equidistant_project,
+    equidistant_unproject,
+    kb_distort,
+    kb_distort_theta,
+    kb_undistort,
+    kb_undistort_theta,
+    normalized_to_pixels,
+    pixels_to_normalized,
+    ray_theta,
+)
+
+__all__ = [
+    "FisheyeCamera",
+    "equidistant_project",
+    "equidistant_unproject",
+    "kb_distort",
+    "kb_distort_theta",
+    "kb_undistort",
+    "kb_undistort_theta",
+    "normalized_to_pixels",
+    "pixels_to_normalized",
+    "ray_theta",
+]
