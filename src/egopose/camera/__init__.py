@@ -28,3 +28,19 @@ __all__ = [
     "pixels_to_normalized",
     "ray_theta",
 ]
+
+from egopose.camera.rig import (  # noqa: E402
+    REFERENCE_HEIGHT_M,
+    CameraTrajectory,
+    HeadRigConfig,
+    head_camera,
+    sample_mount_jitter,
+)
+
+__all__ += [
+    "REFERENCE_HEIGHT_M",
+    "CameraTrajectory",
+    "HeadRigConfig",
+    "head_camera",
+    "sample_mount_jitter",
+]

@@ -48,6 +48,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from jaxtyping import Float
 
 from egopose.geometry import make_transform, rot_x, rot_y, rot_z
 from egopose.skeleton.types import BodyPoses
@@ -157,13 +158,13 @@ class CameraTrajectory:
         config: the rig that produced it.
     """
 
-    Ts_world_cam: np.ndarray
-    f_body: np.ndarray
-    u_body: np.ndarray
-    cam_height_m: np.ndarray
+    Ts_world_cam: Float[np.ndarray, "n 4 4"]
+    f_body: Float[np.ndarray, "n 3"]
+    u_body: Float[np.ndarray, "n 3"]
+    cam_height_m: Float[np.ndarray, " n"]
     standing_cam_height_m: float
     fps: float
-    T_head_cam: np.ndarray
+    T_head_cam: Float[np.ndarray, "4 4"]
     config: HeadRigConfig
 
     def __post_init__(self) -> None:

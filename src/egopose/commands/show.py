@@ -1,0 +1,120 @@
+"""``egopose show ...``: features as pictures for a person to look at.
+
+``egopose show mhi SOURCE --out PNG`` loads a motion (a BVH file, or ``procedural:SEED``), attaches
+the virtual head camera (:func:`egopose.camera.rig.head_camera`), computes the motion history image
+over the whole sequence (so the first column of the window has its true motion) and draws one
+window of it above skeleton snapshots of the same window (:func:`egopose.viz.mhi_figure`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from egopose.skeleton.types import BodyPoses
+
+__all__ = ["register", "show_app"]
+
+show_app = typer.Typer(
+    help="Draw features (the motion history image, ...) as pictures.", no_args_is_help=True
+)
+
+_PROCEDURAL = "procedural:"
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(show_app, name="show")
+
+
+def _load_body(source: str, fps: float, duration_s: float) -> BodyPoses:
+    """A BVH file via the rig loader, or ``procedural:SEED`` via the procedural generator."""
+    if source.startswith(_PROCEDURAL):
+        seed_text = source[len(_PROCEDURAL) :]
+        try:
+            seed = int(seed_text)
+        except ValueError:
+            raise typer.BadParameter(
+                f"{source!r}: want procedural:SEED with an integer seed", param_hint="SOURCE"
+            ) from None
+        try:
+            from egopose.motion import generate_sequence
+        except ImportError:
+            raise typer.BadParameter(
+                "procedural motion is not available (no egopose.motion.generate_sequence)",
+                param_hint="SOURCE",
+            ) from None
+        result = generate_sequence(seed, duration_s, fps)
+        if isinstance(result, BodyPoses):
+            return result
+        from egopose.skeleton.body import body_poses
+
+        return body_poses(result)
+    path = Path(source)
+    if not path.is_file():
+        raise typer.BadParameter(f"no such file: {path}", param_hint="SOURCE")
+    from egopose.skeleton.body import load_body_poses
+
+    return load_body_poses(path, target_fps=fps)
+
+
+@show_app.command("mhi")
+def show_mhi(
+    source: str = typer.Argument(..., help="A BVH file, or procedural:SEED."),
+    out: Path = typer.Option(..., "--out", help="PNG to write (atomically)."),
+    start_s: float = typer.Option(0.0, "--start-s", min=0.0, help="Window start (s)."),
+    window_s: float = typer.Option(
+        4.0,
+        "--window-s",
+        min=0.05,
+        help="Window length (s). The network sees 1 s; a longer span is easier to read.",
+    ),
+    fps: float = typer.Option(30.0, "--fps", min=1.0, help="Frame rate to resample to."),
+    snapshots: int = typer.Option(8, "--snapshots", min=0, max=16, help="Skeleton snapshots."),
+    linear: bool = typer.Option(False, "--linear", help="Linear colour scale (default: symlog)."),
+    no_height: bool = typer.Option(False, "--no-height", help="The NoHeight variant (row 12 = 0)."),
+) -> None:
+    """Draw the motion history image of a window above skeleton snapshots (paper Fig. 3)."""
+    from egopose.camera.rig import head_camera
+    from egopose.features import motion_history_image
+    from egopose.geometry import invert_transform, transform_points
+    from egopose.viz import mhi_figure, save_figure, side_view_snapshot
+
+    body = _load_body(source, fps, start_s + window_s)
+    traj = head_camera(body)
+    columns = motion_history_image(
+        traj.Ts_world_cam, body.height_m, traj.standing_cam_height_m, include_height=not no_height
+    )
+    N = body.num_frames
+    start = int(round(start_s * body.fps))
+    if start >= N:
+        raise typer.BadParameter(
+            f"--start-s {start_s} is past the end of {source} ({N / body.fps:.2f} s)",
+            param_hint="--start-s",
+        )
+    stop = min(N, start + max(1, int(round(window_s * body.fps))))
+    times_s = np.arange(start, stop) / body.fps
+
+    frames = np.unique(np.linspace(start, stop - 1, snapshots).round().astype(int))
+    Ts_body_world = invert_transform(body.Ts_world_body[frames])
+    cams_body = transform_points(Ts_body_world, traj.Ts_world_cam[frames, :3, 3])
+    snaps = [
+        side_view_snapshot(
+            k / body.fps,
+            body.keypoints_body_m[k],
+            float(body.Ts_world_body[k, 1, 3]),
+            cams_body[i],
+            traj.f_body[k],
+            traj.u_body[k],
+        )
+        for i, k in enumerate(frames)
+    ]
+    name = source if source.startswith(_PROCEDURAL) else Path(source).name
+    title = (
+        f"Motion history image: {name}, {times_s[0]:.2f}–{times_s[-1]:.2f} s at {body.fps:g} fps "
+        f"(camera standing height {traj.standing_cam_height_m:.3f} m)"
+    )
+    fig = mhi_figure(columns[:, start:stop], times_s, snaps, title=title, symlog=not linear)
+    written = save_figure(fig, out)
+    typer.echo(f"wrote {written} ({stop - start} frames, {len(snaps)} snapshots)")

@@ -1,0 +1,19 @@
+"""Plot helpers (matplotlib, Agg backend; no pyplot state). Figures are written atomically."""
+
+from egopose.viz.io import save_figure
+from egopose.viz.mhi import (
+    SideViewSnapshot,
+    draw_mhi,
+    draw_side_view,
+    mhi_figure,
+    side_view_snapshot,
+)
+
+__all__ = [
+    "SideViewSnapshot",
+    "draw_mhi",
+    "draw_side_view",
+    "mhi_figure",
+    "save_figure",
+    "side_view_snapshot",
+]
