@@ -20,3 +20,19 @@ __all__ = [
     "forward_kinematics",
     "keypoint_index",
 ]
+
+from egopose.skeleton.body import body_poses, load_body_poses, normalize_height  # noqa: E402
+from egopose.skeleton.bvh import BVHError, load_bvh, write_bvh  # noqa: E402
+from egopose.skeleton.rig import RigMapping, RigMappingError, detect_rig  # noqa: E402
+
+__all__ += [
+    "BVHError",
+    "RigMapping",
+    "RigMappingError",
+    "body_poses",
+    "detect_rig",
+    "load_body_poses",
+    "load_bvh",
+    "normalize_height",
+    "write_bvh",
+]
