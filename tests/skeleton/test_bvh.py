@@ -19,7 +19,7 @@ from egopose.skeleton.bvh import (
     resample_motion,
     write_bvh,
 )
-from egopose.skeleton.types import Motion
+from egopose.skeleton.types import Motion, Skeleton
 
 
 def two_joint_bvh(root_order: str, root_rot_deg: dict[str, float], frame_time: float = 0.5) -> str:
@@ -457,3 +457,25 @@ def test_write_round_trip_real_files(data_root: Path, tmp_path: Path, rel: str, 
     # Auto units on the written cm file: the CMU names match, but ASF units give an implausible
     # size, so the size guess (cm) wins.
     assert load_bvh(tmp_path / "out.bvh", target_fps=None).meta["units_to_m"] == 0.01
+
+
+def test_write_keeps_names_of_leaves_that_are_not_parent_end(tmp_path: Path) -> None:
+    """Mixamo's ``HeadTop_End`` is a named leaf; BVH cannot name End Sites, so it stays a JOINT."""
+    skel = Skeleton(
+        names=("Hips", "Head", "HeadTop_End", "Head_End"),
+        parents=(-1, 0, 1, 1),
+        offsets_m=np.array([[0, 1, 0], [0, 0.5, 0], [0, 0.2, 0], [0, 0.1, 0.1]], float),
+    )
+    N = 3
+    rots = np.broadcast_to(np.eye(3), (N, 4, 3, 3)).copy()
+    trans = np.broadcast_to(skel.offsets_m, (N, 4, 3)).copy()
+    motion = Motion(skel, rots, trans, fps=30.0)
+    write_bvh(motion, tmp_path / "leaf.bvh")
+    back = load_bvh(tmp_path / "leaf.bvh", target_fps=None, units_to_m=0.01)
+    assert {"HeadTop_End", "Head_End"} <= set(back.skeleton.names)
+    _, p0 = motion.forward_kinematics()
+    _, p1 = back.forward_kinematics()
+    for name in skel.names:
+        np.testing.assert_allclose(
+            p1[:, back.skeleton.index(name)], p0[:, skel.index(name)], atol=1e-9
+        )

@@ -859,8 +859,9 @@ def write_bvh(
 
     The root gets 6 channels (``Xposition Yposition Zposition`` + the rotations in
     ``euler_order``), other joints 3 rotation channels, plus position channels when their
-    translation varies over frames or differs from their offset. Leaves named ``*_End`` whose
-    translation is their offset become End Sites (read back as ``<parent>_End``). Joints are written
+    translation varies over frames or differs from their offset. Leaves named ``<parent>_End``
+    whose translation is their offset become End Sites (read back under the same name); other
+    leaves (Mixamo's ``HeadTop_End``) stay named leaf JOINTs. Joints are written
     depth first, which is the order a reader sees. Axes are ours (+y up).
 
     Args:
@@ -885,9 +886,14 @@ def write_bvh(
     T = motion.local_translations_m
     fixed = np.all(np.abs(T - skel.offsets_m[None]) <= 1e-12, axis=(0, 2))
     end_site = [
-        j > 0 and not children[j] and skel.names[j].endswith("_End") and bool(fixed[j])
+        j > 0
+        and not children[j]
+        and re.fullmatch(re.escape(skel.names[skel.parents[j]]) + r"_End(_\d+)?", skel.names[j])
+        is not None
+        and bool(fixed[j])
         for j in range(J)
     ]
+    # Other leaves (e.g. Mixamo's HeadTop_End) stay JOINTs, since BVH cannot name an End Site.
     rot_names = tuple(f"{a}rotation" for a in order)
     pos_names = ("Xposition", "Yposition", "Zposition")
 

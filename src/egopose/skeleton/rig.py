@@ -53,6 +53,13 @@ _OPTIONAL_JOINT_FIELDS = (
     "right_toe_end",
 )
 
+_END_FALLBACKS = {
+    "left_hand_end": "left_wrist",
+    "right_hand_end": "right_wrist",
+    "left_toe_end": "left_toe",
+    "right_toe_end": "right_toe",
+}
+
 
 class RigMappingError(ValueError):
     """A mapping is invalid or does not fit a skeleton. ``missing`` lists unmapped keypoints."""
@@ -208,9 +215,16 @@ class RigMapping:
                 missing=missing,
             )
         names = set(skeleton.names)
-        changes = {
+        changes: dict[str, str | None] = {
             n: None for n in _OPTIONAL_JOINT_FIELDS if getattr(self, n) not in names | {None}
         }
+        # A rig variant without the named fingertip/toe tip often still ends the wrist or toe in
+        # an End Site (``LeftHand_End``); use it when it has length (Bandai's are zero-length).
+        for field_name, keypoint in _END_FALLBACKS.items():
+            if getattr(self, field_name) is None or field_name in changes:
+                end = f"{self.keypoints[keypoint]}_End"
+                if end in names and np.linalg.norm(skeleton.offsets_m[skeleton.index(end)]) > 1e-6:
+                    changes[field_name] = end
         return dataclasses.replace(self, **changes) if changes else self
 
     # -- JSON --------------------------------------------------------------------------------
