@@ -43,7 +43,9 @@ class Skeleton:
             raise ValueError(f"duplicate joint names: {dup}")
         for i, p in enumerate(self.parents):
             if not (-1 <= p < i) or (p == -1) != (i == 0):
-                raise ValueError(f"joint {self.names[i]!r}: parent index {p} breaks topological order")
+                raise ValueError(
+                    f"joint {self.names[i]!r}: parent index {p} breaks topological order"
+                )
 
     @property
     def num_joints(self) -> int:
@@ -83,7 +85,9 @@ class Motion:
         J = self.skeleton.num_joints
         N = self.local_rotations.shape[0]
         if self.local_rotations.shape != (N, J, 3, 3):
-            raise ValueError(f"local_rotations has shape {self.local_rotations.shape}, want (N, {J}, 3, 3)")
+            raise ValueError(
+                f"local_rotations has shape {self.local_rotations.shape}, want (N, {J}, 3, 3)"
+            )
         if self.local_translations_m.shape != (N, J, 3):
             raise ValueError(
                 f"local_translations_m has shape {self.local_translations_m.shape}, want ({N}, {J}, 3)"

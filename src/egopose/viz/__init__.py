@@ -6,6 +6,7 @@ from egopose.viz.mhi import (
     draw_mhi,
     draw_side_view,
     mhi_figure,
+    mhi_window_figure,
     side_view_snapshot,
 )
 
@@ -14,6 +15,7 @@ __all__ = [
     "draw_mhi",
     "draw_side_view",
     "mhi_figure",
+    "mhi_window_figure",
     "save_figure",
     "side_view_snapshot",
 ]

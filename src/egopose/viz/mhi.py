@@ -22,10 +22,19 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.image import AxesImage
 
+from egopose.camera.rig import CameraTrajectory
 from egopose.features.motion_history import NUM_MHI_ROWS
 from egopose.skeleton.keypoints import BONES, KEYPOINTS, bone_indices
+from egopose.skeleton.types import BodyPoses
 
-__all__ = ["SideViewSnapshot", "draw_mhi", "draw_side_view", "mhi_figure", "side_view_snapshot"]
+__all__ = [
+    "SideViewSnapshot",
+    "draw_mhi",
+    "draw_side_view",
+    "mhi_figure",
+    "mhi_window_figure",
+    "side_view_snapshot",
+]
 
 _LEFT_COLOR = "#1f77b4"
 _RIGHT_COLOR = "#ff7f0e"
@@ -250,3 +259,39 @@ def mhi_figure(
     if title:
         fig.suptitle(title, fontsize=11)
     return fig
+
+
+def mhi_window_figure(
+    body: BodyPoses,
+    traj: CameraTrajectory,
+    columns: np.ndarray,
+    start: int,
+    stop: int,
+    *,
+    snapshots: int = 8,
+    title: str = "",
+    symlog: bool = True,
+) -> Figure:
+    """:func:`mhi_figure` for frames ``[start, stop)`` of a body and its head camera.
+
+    Snapshots are spread evenly over the window; the camera is placed in each snapshot's
+    body-local frame, so the side views show the same head pose the image encodes.
+    """
+    from egopose.geometry import invert_transform, transform_points
+
+    frames = np.unique(np.linspace(start, stop - 1, snapshots).round().astype(int))
+    Ts_body_world = invert_transform(body.Ts_world_body[frames])
+    cams_body = transform_points(Ts_body_world, traj.Ts_world_cam[frames, :3, 3])
+    snaps = [
+        side_view_snapshot(
+            k / body.fps,
+            body.keypoints_body_m[k],
+            float(body.Ts_world_body[k, 1, 3]),
+            cams_body[i],
+            traj.f_body[k],
+            traj.u_body[k],
+        )
+        for i, k in enumerate(frames)
+    ]
+    times_s = np.arange(start, stop) / body.fps
+    return mhi_figure(columns[:, start:stop], times_s, snaps, title=title, symlog=symlog)

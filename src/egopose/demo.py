@@ -1,0 +1,160 @@
+"""The end-to-end demo on the project's own procedural motion (no data folder needed).
+
+What it runs today is the foundation layer end to end: procedural motion → BVH on disk → read
+back through the BVH reader and the rig mapping → height normalisation → the virtual head camera
+→ the motion history image and the wearer's keypoints as the fisheye sees them. It writes the
+pictures a person would look at and a ``summary.json`` with the numbers. The synthetic renderer,
+training and evaluation join the demo as they land.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egopose import __version__
+from egopose.camera import FisheyeCamera, head_camera
+from egopose.features import motion_history_image
+from egopose.geometry import invert_transform, transform_points
+from egopose.motion import foot_slide, generate_sequence
+from egopose.skeleton import KEYPOINTS, load_body_poses, write_bvh
+
+__all__ = ["DemoConfig", "run_demo"]
+
+_LOWERED = ("sit", "squat", "kneel_one", "kneel_both", "pick_up")
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What the demo generates. Defaults run in a few seconds on a 2-core CPU."""
+
+    sequences: int = 3
+    duration_s: float = 40.0
+    fps: float = 30.0
+    seed: int = 0
+    image_size: int = 256
+    fov_deg: float = 180.0
+
+    def __post_init__(self) -> None:
+        if self.sequences < 1:
+            raise ValueError(f"sequences must be >= 1, got {self.sequences}")
+        if not self.duration_s >= 2.0:
+            raise ValueError(f"duration_s must be >= 2, got {self.duration_s}")
+        if not self.fps > 0:
+            raise ValueError(f"fps must be positive, got {self.fps}")
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _first_window(labels: list[str], fps: float, window_s: float) -> int:
+    """Start frame of a window that opens just before the first lowered action (sit, squat...)."""
+    for i, label in enumerate(labels):
+        if label in _LOWERED:
+            return max(0, i - int(0.5 * fps))
+    return 0
+
+
+def run_demo(out_dir: Path, config: DemoConfig = DemoConfig(), *, log=print) -> dict[str, Any]:
+    """Run the demo into ``out_dir``; returns the summary it also writes as ``summary.json``."""
+    from egopose.viz import mhi_window_figure, save_figure
+    from egopose.viz.self_view import self_view_figure
+
+    out_dir = Path(out_dir)
+    (out_dir / "motion").mkdir(parents=True, exist_ok=True)
+    camera = FisheyeCamera.from_fov(config.image_size, config.image_size, config.fov_deg)
+    summary: dict[str, Any] = {"egopose": __version__, "config": config.__dict__, "sequences": []}
+    log(f"egopose demo: {config.sequences} procedural sequences of {config.duration_s:g} s")
+    log("(foundation layer: motion -> BVH -> rig -> head camera -> motion history image)")
+    first: tuple[Any, ...] | None = None
+    for k in range(config.sequences):
+        seed = config.seed + k
+        motion = generate_sequence(seed, config.duration_s, config.fps)
+        path = out_dir / "motion" / f"procedural_{seed:04d}.bvh"
+        write_bvh(motion, path)
+        # Read back through the same path a user's BVH takes.
+        body = load_body_poses(path, target_fps=config.fps)
+        traj = head_camera(body)
+        columns = motion_history_image(traj.Ts_world_cam, body.height_m, traj.standing_cam_height_m)
+        p_cam = transform_points(
+            invert_transform(traj.Ts_world_cam)[:, None], body.keypoints_world_m
+        )
+        uv, valid = camera.project(p_cam)
+        labels = list(motion.meta["actions"])[: body.num_frames]
+        g = traj.cam_height_m / traj.standing_cam_height_m
+        per_action = {}
+        for action in sorted(set(labels)):
+            sel = np.array([lab == action for lab in labels])
+            per_action[action] = {
+                "frames": int(sel.sum()),
+                "g_mean": round(float(g[sel].mean()), 3),
+                "any_keypoint_in_view": round(float(valid[sel].any(axis=1).mean()), 3),
+            }
+        slide = foot_slide(motion)
+        entry = {
+            "seed": seed,
+            "file": str(path.relative_to(out_dir)),
+            "frames": body.num_frames,
+            "subject_height_m": round(float(body.meta.get("original_height_m", np.nan)), 3),
+            "rig": body.meta.get("rig"),
+            "stance_foot_slide_mean_mps": round(float(slide["mean_mps"]), 5),
+            "keypoint_in_view_fraction": {
+                name: round(float(valid[:, i].mean()), 3) for i, name in enumerate(KEYPOINTS)
+            },
+            "actions": per_action,
+            "mhi_abs_max": round(float(np.abs(columns).max()), 3),
+        }
+        summary["sequences"].append(entry)
+        log(
+            f"  seed {seed}: {body.num_frames} frames, height {entry['subject_height_m']} m "
+            f"-> 1.70 m, actions: {', '.join(per_action)}"
+        )
+        if first is None:
+            first = (body, traj, columns, uv, valid, labels, path.name)
+
+    assert first is not None
+    body, traj, columns, uv, valid, labels, name = first
+    start = _first_window(labels, body.fps, 4.0)
+    stop = min(body.num_frames, start + int(4.0 * body.fps))
+    fig = mhi_window_figure(
+        body,
+        traj,
+        columns,
+        start,
+        stop,
+        title=f"Motion history image: {name}, {start / body.fps:.1f}-{stop / body.fps:.1f} s",
+    )
+    save_figure(fig, out_dir / "mhi.png")
+
+    # Eight frames with the most keypoints in view, at least a second apart, in time order.
+    order = np.argsort(-valid.sum(axis=1), kind="stable")
+    picked: list[int] = []
+    for i in order:
+        if all(abs(int(i) - j) >= body.fps for j in picked):
+            picked.append(int(i))
+        if len(picked) == 8:
+            break
+    picked.sort()
+    fig = self_view_figure(
+        camera,
+        [uv[i] for i in picked],
+        [valid[i] for i in picked],
+        [f"t={i / body.fps:.1f}s {labels[i]}" for i in picked],
+        title=f"The wearer's keypoints in the {config.fov_deg:g} deg head camera ({name})",
+    )
+    save_figure(fig, out_dir / "self_view.png")
+    summary["figures"] = ["mhi.png", "self_view.png"]
+    _write_json_atomic(out_dir / "summary.json", summary)
+    log(f"wrote {out_dir}/summary.json, mhi.png, self_view.png and motion/*.bvh")
+    return summary
