@@ -1,4 +1,4 @@
-"""The console script: ``--version`` and ``--help`` on every subcommand, found by walking the tree."""
+"""The console script: ``--version``, and ``--help`` on every subcommand of the tree."""
 
 from __future__ import annotations
 

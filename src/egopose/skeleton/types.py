@@ -90,7 +90,8 @@ class Motion:
             )
         if self.local_translations_m.shape != (N, J, 3):
             raise ValueError(
-                f"local_translations_m has shape {self.local_translations_m.shape}, want ({N}, {J}, 3)"
+                f"local_translations_m has shape {self.local_translations_m.shape}, "
+                f"want ({N}, {J}, 3)"
             )
         if not self.fps > 0:
             raise ValueError(f"fps must be positive, got {self.fps}")
