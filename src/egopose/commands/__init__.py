@@ -6,7 +6,7 @@ import importlib
 
 import typer
 
-_MODULES = ("bvh", "show", "motion", "demo")
+_MODULES = ("bvh", "show", "motion", "demo", "synth")
 
 
 def register_all(app: typer.Typer) -> None:

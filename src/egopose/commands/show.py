@@ -118,3 +118,88 @@ def show_mhi(
     fig = mhi_figure(columns[:, start:stop], times_s, snaps, title=title, symlog=not linear)
     written = save_figure(fig, out)
     typer.echo(f"wrote {written} ({stop - start} frames, {len(snaps)} snapshots)")
+
+
+@show_app.command("sample")
+def show_sample(
+    dataset: list[Path] = typer.Argument(..., help="Dataset folder(s) written by egopose synth."),
+    index: int = typer.Option(0, "--index", help="Frame index within the split side."),
+    out: Path = typer.Option(..., "--out", help="PNG to write (atomically)."),
+    split: str = typer.Option("all", "--split", help="train, test or all."),
+    window: int = typer.Option(30, "--window", min=1, help="Motion history window (frames)."),
+) -> None:
+    """Draw one synthetic frame: composite + mask, motion history window, 3D skeleton (Fig. 1)."""
+    from egopose.data import SyntheticDataset
+    from egopose.geometry import invert_transform, transform_points
+    from egopose.viz import save_figure
+    from egopose.viz.sample import sample_figure
+
+    ds = _open_dataset(dataset, split, window=window)
+    if not -len(ds) <= index < len(ds):
+        raise typer.BadParameter(
+            f"{index} is out of range for {len(ds)} frames ({split})", param_hint="--index"
+        )
+    assert isinstance(ds, SyntheticDataset)
+    s = ds[index]
+    assert s.rgb is not None and s.mask is not None and s.labels is not None
+    assert s.motion is not None
+    cam_body = transform_points(invert_transform(s.T_world_body), s.T_world_cam[:3, 3])
+    times_s = (s.frame_index - np.arange(window - 1, -1, -1)) / ds.fps
+    fig = sample_figure(
+        s.rgb,
+        s.mask,
+        s.labels,
+        s.uv,
+        s.in_fov,
+        s.visible,
+        s.motion,
+        times_s,
+        s.keypoints_body_m,
+        cam_body,
+        s.f_body,
+        s.u_body,
+        title=(
+            f"{s.sequence_id} ({s.subject}) frame {s.frame_index} (t = {s.time_s:.2f} s), "
+            f"g = {s.g:.3f}"
+        ),
+    )
+    written = save_figure(fig, out)
+    typer.echo(f"wrote {written}")
+
+
+def _open_dataset(roots: list[Path], split: str, **kw: object) -> object:
+    from egopose.data import DatasetError, SyntheticDataset
+
+    try:
+        return SyntheticDataset(roots if len(roots) > 1 else roots[0], split, **kw)  # type: ignore[arg-type]
+    except (DatasetError, ValueError) as exc:
+        raise typer.BadParameter(str(exc), param_hint="DATASET") from None
+
+
+@show_app.command("stats")
+def show_stats(
+    dataset: list[Path] = typer.Argument(..., help="Dataset folder(s) written by egopose synth."),
+    out: Path | None = typer.Option(
+        None, "--out", help="Folder for stats.json and stats.png (default: the dataset folder)."
+    ),
+    split: str = typer.Option("all", "--split", help="train, test or all."),
+) -> None:
+    """Frames, sequences, keypoint and part visibility, and the g distribution (PNG + JSON)."""
+    from egopose.data import SyntheticDataset, dataset_statistics
+    from egopose.synthesis.storage import write_json_atomic
+    from egopose.viz import save_figure
+    from egopose.viz.sample import G_SEATED_MAX, G_STANDING_MIN, stats_figure
+
+    ds = _open_dataset(dataset, split, fields=("mask", "labels"))
+    assert isinstance(ds, SyntheticDataset)
+    stats = dataset_statistics(ds, g_standing_min=G_STANDING_MIN, g_lowered_max=G_SEATED_MAX)
+    folder = dataset[0] if out is None else out
+    write_json_atomic(folder / "stats.json", stats)
+    png = save_figure(stats_figure(stats), folder / "stats.png")
+    typer.echo(
+        f"{stats['frames']} frames, {stats['sequences']} sequences; any body part visible in "
+        f"{stats['any_part_visible']:.3f} of frames, any keypoint in "
+        f"{stats['any_keypoint_visible']:.3f}; "
+        f"standing {stats['g_standing_fraction']:.3f}, lowered {stats['g_lowered_fraction']:.3f}"
+    )
+    typer.echo(f"wrote {folder / 'stats.json'} and {png}")

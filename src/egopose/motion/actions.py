@@ -7,7 +7,8 @@ chain without jumps; everything in between is written with quintic ramps, bumps,
 keyframes (:mod:`egopose.motion.curves`). Walking and running move the anchor; the others return
 to it. Randomness comes only from ``ctx.rng``; ``params`` overrides any drawn value.
 
-Lengths scale with the subject's height (``s = H / 1.7``); angle channels are radians.
+Lengths scale with the subject's height (``s = H / 1.7``); angle channels are radians. Frames and
+axes: docs/conventions.md (+y up, the wearer faces +z, +x is their left).
 """
 
 from __future__ import annotations
