@@ -78,8 +78,7 @@ def show_mhi(
     """Draw the motion history image of a window above skeleton snapshots (paper Fig. 3)."""
     from egopose.camera.rig import head_camera
     from egopose.features import motion_history_image
-    from egopose.geometry import invert_transform, transform_points
-    from egopose.viz import mhi_figure, save_figure, side_view_snapshot
+    from egopose.viz import mhi_window_figure, save_figure
 
     body = _load_body(source, fps, start_s + window_s)
     traj = head_camera(body)
@@ -94,30 +93,18 @@ def show_mhi(
             param_hint="--start-s",
         )
     stop = min(N, start + max(1, int(round(window_s * body.fps))))
-    times_s = np.arange(start, stop) / body.fps
-
-    frames = np.unique(np.linspace(start, stop - 1, snapshots).round().astype(int))
-    Ts_body_world = invert_transform(body.Ts_world_body[frames])
-    cams_body = transform_points(Ts_body_world, traj.Ts_world_cam[frames, :3, 3])
-    snaps = [
-        side_view_snapshot(
-            k / body.fps,
-            body.keypoints_body_m[k],
-            float(body.Ts_world_body[k, 1, 3]),
-            cams_body[i],
-            traj.f_body[k],
-            traj.u_body[k],
-        )
-        for i, k in enumerate(frames)
-    ]
     name = source if source.startswith(_PROCEDURAL) else Path(source).name
     title = (
-        f"Motion history image: {name}, {times_s[0]:.2f}–{times_s[-1]:.2f} s at {body.fps:g} fps "
+        f"Motion history image: {name}, {start / body.fps:.2f}–{(stop - 1) / body.fps:.2f} s "
+        f"at {body.fps:g} fps "
         f"(camera standing height {traj.standing_cam_height_m:.3f} m)"
     )
-    fig = mhi_figure(columns[:, start:stop], times_s, snaps, title=title, symlog=not linear)
+    fig = mhi_window_figure(
+        body, traj, columns, start, stop, snapshots=snapshots, title=title, symlog=not linear
+    )
     written = save_figure(fig, out)
-    typer.echo(f"wrote {written} ({stop - start} frames, {len(snaps)} snapshots)")
+    n_snaps = len(np.unique(np.linspace(start, stop - 1, snapshots).round()))
+    typer.echo(f"wrote {written} ({stop - start} frames, {n_snaps} snapshots)")
 
 
 @show_app.command("sample")
