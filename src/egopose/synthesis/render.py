@@ -1,0 +1,400 @@
+"""Fisheye self-view renderer: analytic ray casting of the body primitives, torch-native, batched.
+
+Design (geometry conventions: docs/conventions.md; the primitives: egopose.synthesis.body_model).
+
+* **Rays, not rasterisation.** Every pixel's unit ray comes from ``camera.pixel_rays()`` (any
+  :class:`~egopose.camera.FisheyeCamera`, rays past 90° included), cached per camera and
+  device as a float32 tensor. A ray meets a capsule or an ellipsoid in closed form, so the
+  fisheye's distortion costs nothing and the depth is exact: ``depth_m`` is the distance along
+  the ray (metres), not the ``z`` coordinate.
+* **Culling, coarse to fine.** Pixels are grouped in ``tile × tile`` tiles; each tile's rays lie
+  in a cone (axis = its normalised mean ray, half-angle = the largest angle to one of its rays).
+  Each primitive is bounded by spheres in the camera frame (three along a capsule's segment,
+  one for an ellipsoid); a sphere seen from the camera is a cone of half-angle
+  ``asin(radius / distance)``. Only the (frame, primitive, tile) triples whose cones overlap are
+  intersected per pixel. Tiles with no pixel inside the image circle are dropped; pixels
+  outside it are never hit. The body covers a small part of the image, so this cuts the work by
+  one to two orders of magnitude against the brute-force ``pixels × primitives``.
+* **Depth test by scatter.** Hits are reduced into a flat depth buffer with
+  ``scatter_reduce(amin)``; the primitive whose hit equals the buffer's value writes the label
+  and the normal. Ties (two primitives at exactly the same distance) go to either.
+* **Numerics.** float32 throughout; quadratics are solved in the cancellation-free form
+  (``q = -(b + sign(b)·sqrt(h))``, roots ``q/a`` and ``c/q``) in coordinates centred on the
+  primitive, so depths are good to ~1e-6 m. Only front faces are rendered (the nearer root must
+  be in front of the camera): the camera is outside the body (the head is built around it).
+
+Example:
+    >>> cam = FisheyeCamera.from_fov(256, 256, 180.0)
+    >>> out = render_self_view(prims, head_camera(body).Ts_world_cam, cam)  # doctest: +SKIP
+    >>> out.mask.shape, out.labels.dtype  # doctest: +SKIP
+    (torch.Size([N, 256, 256]), torch.uint8)
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from jaxtyping import Bool, Float, UInt8
+from torch import Tensor
+
+from egopose.camera.fisheye import FisheyeCamera
+from egopose.synthesis.body_model import Primitives
+
+__all__ = ["RenderOutput", "render_self_view"]
+
+_CAPSULE_CULL_SPHERES = 3
+_DEFAULT_TILE = 8
+_DEFAULT_CHUNK_FRAMES = 8
+
+
+@dataclass
+class RenderOutput:
+    """What the camera sees of the body, per frame.
+
+    Attributes:
+        mask: ``(B, H, W)`` bool, True where a ray hits the body.
+        depth_m: ``(B, H, W)`` float32, distance along the ray to the hit (metres), ``inf`` on
+            background (and outside the image circle).
+        labels: ``(B, H, W)`` uint8, index into ``PART_NAMES`` (0 = background).
+        normals_cam: ``(B, H, W, 3)`` float32 unit outward surface normals in the camera frame
+            (they face the camera), zero on background; ``None`` when not requested.
+    """
+
+    mask: Bool[Tensor, "b h w"]
+    depth_m: Float[Tensor, "b h w"]
+    labels: UInt8[Tensor, "b h w"]
+    normals_cam: Float[Tensor, "b h w 3"] | None = None
+
+    @property
+    def foreground_fraction(self) -> Float[Tensor, " b"]:
+        """Fraction of all pixels (of the image rectangle) that are foreground, per frame."""
+        return self.mask.flatten(1).float().mean(dim=1)
+
+
+@dataclass(frozen=True, eq=False)
+class _RayTiles:
+    """A camera's rays grouped in tiles, component-major for cheap broadcasting."""
+
+    rays: Tensor  # (H*W, 3) every pixel's unit ray
+    tile_rays: Tensor  # (3, T, S2) rays of each tile's slots (padding: the optical axis)
+    tile_quad: Tensor  # (6, T, S2) dx², dy², dz², 2dxdy, 2dxdz, 2dydz
+    tile_pixels: Tensor  # (T, S2) flat pixel index; H*W marks a padding slot
+    tile_dirs: Tensor  # (T, 3) unit cone axes
+    tile_cos: Tensor  # (T,) cosine of each cone's half-angle
+    tile_sin: Tensor  # (T,) its sine
+    tile_chord: Tensor  # (T,) 2 sin(half-angle / 2): the largest |d - axis| of a tile ray
+    tile_axis_quad: Tensor  # (6, T) products of the axes' components, as tile_quad
+
+
+@functools.lru_cache(maxsize=16)
+def _ray_tiles(camera: FisheyeCamera, device: str, tile: int) -> _RayTiles:
+    H, W = camera.height, camera.width
+    HW = H * W
+    rays64 = np.asarray(camera.pixel_rays(), dtype=np.float64).reshape(HW, 3)
+    valid = np.asarray(camera.valid_mask()).reshape(HW)
+    th, tw = math.ceil(H / tile), math.ceil(W / tile)
+    r = np.arange(th * tile).reshape(th, 1, tile, 1)
+    c = np.arange(tw * tile).reshape(1, tw, 1, tile)
+    flat = np.where((r < H) & (c < W), r * W + c, HW).reshape(th * tw, tile * tile)
+    flat = np.where(valid[np.minimum(flat, HW - 1)] & (flat < HW), flat, HW)
+    flat = flat[(flat < HW).any(axis=1)]
+    real = flat < HW
+    members = np.concatenate([rays64, [[0.0, 0.0, 1.0]]])[flat]  # (T, S2, 3)
+    mean = (members * real[..., None]).sum(axis=1)
+    dirs = mean / np.linalg.norm(mean, axis=-1, keepdims=True)
+    cosines = np.where(real, np.einsum("tsi,ti->ts", members, dirs), 1.0)
+    # A margin so rays on a cone's rim are not culled by float32 round-off.
+    half = np.arccos(np.clip(cosines.min(axis=1), -1.0, 1.0)) + 1e-4
+    dx, dy, dz = np.moveaxis(members, -1, 0)
+    quad = np.stack([dx * dx, dy * dy, dz * dz, 2 * dx * dy, 2 * dx * dz, 2 * dy * dz])
+    ax, ay, az = dirs.T
+    axis_quad = np.stack([ax * ax, ay * ay, az * az, 2 * ax * ay, 2 * ax * az, 2 * ay * az])
+    dev = torch.device(device)
+
+    def f32(x: np.ndarray) -> Tensor:
+        return torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float32, device=dev)
+
+    return _RayTiles(
+        rays=f32(rays64),
+        tile_rays=f32(np.moveaxis(members, -1, 0)),
+        tile_quad=f32(quad),
+        tile_pixels=torch.as_tensor(flat, dtype=torch.long, device=dev),
+        tile_dirs=f32(dirs),
+        tile_cos=f32(np.cos(half)),
+        tile_sin=f32(np.sin(half)),
+        tile_chord=f32(2.0 * np.sin(half / 2.0)),
+        tile_axis_quad=f32(axis_quad),
+    )
+
+
+def _front_root(b_half: Tensor, c: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
+    """Entry distance of ``a t² + 2 b t + c = 0`` (``h = b² - a c``) and whether it is a hit.
+
+    The nearer root, written ``c / (sqrt(h) - b)`` (no cancellation); it is an entry in front
+    of the camera exactly when ``h ≥ 0``, ``b < 0`` and ``c > 0`` (the origin is outside).
+    """
+    ok = (h >= 0) & (b_half < 0) & (c > 0)
+    t = c / (torch.sqrt(h.clamp_min(0.0)) - b_half)
+    return t, ok
+
+
+def _hit_capsules(d: Tensor, a: Tensor, b: Tensor, r: Tensor) -> Tensor:
+    """Entry distances of rays from the camera into capsules; ``inf`` on a miss.
+
+    Args:
+        d: ``(3, K, S)`` unit rays, component-major.
+        a, b: ``(K, 3)`` segment ends; ``r``: ``(K,)`` radii (camera frame, metres).
+
+    The capsule is the union of the finite cylinder's side and the two end spheres (all
+    convex), so its entry point is the nearest of theirs.
+    """
+    inf = torch.tensor(float("inf"), dtype=d.dtype, device=d.device)
+    ba = b - a
+    ad = a[:, 0:1] * d[0] + a[:, 1:2] * d[1] + a[:, 2:3] * d[2]  # (K, S)
+    bard = ba[:, 0:1] * d[0] + ba[:, 1:2] * d[1] + ba[:, 2:3] * d[2]
+    baba = (ba * ba).sum(-1, keepdim=True)  # (K, 1)
+    baoa = -(ba * a).sum(-1, keepdim=True)
+    aa = (a * a).sum(-1, keepdim=True)
+    bb = (b * b).sum(-1, keepdim=True)
+    rr = (r * r)[:, None]
+    # Infinite cylinder around a + s·ba through the origin ray: qa t² + 2 qb t + qc = 0.
+    qa = baba - bard * bard
+    qb = -baba * ad - baoa * bard
+    qc = baba * aa - baoa * baoa - rr * baba
+    t_cyl, ok = _front_root(qb, qc, qb * qb - qa * qc)
+    y = baoa + t_cyl * bard
+    t = torch.where(ok & (y > 0) & (y < baba), t_cyl, inf)
+    # End spheres: |t d - centre|² = r², half-b = -(centre · d).
+    for bh, cc in ((-ad, aa - rr), (-(ad + bard), bb - rr)):
+        t_s, ok_s = _front_root(bh, cc, bh * bh - cc)
+        t = torch.minimum(t, torch.where(ok_s, t_s, inf))
+    return t
+
+
+def _ellipsoid_metric(R: Tensor, semi: Tensor) -> Tensor:
+    """``M = R diag(1/s²) Rᵀ``: ``(p - c)ᵀ M (p - c) = 1`` on the surface; ``(..., 3, 3)``."""
+    return (R / (semi * semi)[..., None, :]) @ R.transpose(-1, -2)
+
+
+def _hit_ellipsoids(d: Tensor, quad: Tensor, c: Tensor, M: Tensor) -> Tensor:
+    """Entry distances of rays from the camera into ellipsoids; ``inf`` on a miss.
+
+    Args:
+        d: ``(3, K, S)`` unit rays; ``quad``: ``(6, K, S)`` their products (see ``_RayTiles``).
+        c: ``(K, 3)`` centres; ``M``: ``(K, 3, 3)`` metrics (:func:`_ellipsoid_metric`).
+    """
+    inf = torch.tensor(float("inf"), dtype=d.dtype, device=d.device)
+    qa = sum(mk[:, None] * qk for mk, qk in zip(_sym6(M), quad, strict=True))
+    Mc = (M @ c[:, :, None])[:, :, 0]  # (K, 3)
+    qb = -(Mc[:, 0:1] * d[0] + Mc[:, 1:2] * d[1] + Mc[:, 2:3] * d[2])
+    qc = (c * Mc).sum(-1, keepdim=True) - 1.0
+    t, ok = _front_root(qb, qc, qb * qb - qa * qc)
+    return torch.where(ok, t, inf)
+
+
+def _capsule_normals(p: Tensor, a: Tensor, b: Tensor) -> Tensor:
+    ba = b - a
+    s = (((p - a) * ba).sum(-1) / (ba * ba).sum(-1).clamp_min(1e-12)).clamp(0.0, 1.0)
+    n = p - a - s.unsqueeze(-1) * ba
+    return n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+def _ellipsoid_normals(p: Tensor, c: Tensor, M: Tensor) -> Tensor:
+    n = (M @ (p - c)[:, :, None])[:, :, 0]
+    return n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+def _sym6(M: Tensor) -> list[Tensor]:
+    """The 6 distinct entries of symmetric ``(..., 3, 3)`` matrices, in ``tile_quad`` order."""
+    return [M[..., 0, 0], M[..., 1, 1], M[..., 2, 2], M[..., 0, 1], M[..., 0, 2], M[..., 1, 2]]
+
+
+def _cull_ellipsoids(c: Tensor, M: Tensor, tiles: _RayTiles) -> Tensor:
+    """``(B, E, T)`` bool: may a ray of each tile enter each ellipsoid (conservative).
+
+    From the camera (outside: ``C = cᵀMc - 1 > 0``) a ray ``d`` enters the ellipsoid iff
+    ``d · w > 0`` and ``g(d) = dᵀ Q d ≥ 0`` with ``w = M c``, ``Q = w wᵀ - C M``. Over a tile,
+    ``|d - axis| ≤ ε`` (its chord), so ``g(d) ≤ g(axis) + 2 ε ‖Q‖_F`` and
+    ``d · w ≤ axis · w + ε ‖w‖``. This is far tighter than a bounding sphere for an ellipsoid
+    next to the camera (the head).
+    """
+    w = (M @ c[..., None])[..., 0]  # (B, E, 3)
+    C = (c * w).sum(-1) - 1.0
+    Q = w[..., :, None] * w[..., None, :] - C[..., None, None] * M
+    g_axis = sum(
+        q[..., None] * a for q, a in zip(_sym6(Q), tiles.tile_axis_quad, strict=True)
+    )  # (B, E, T)
+    eps = tiles.tile_chord
+    q_norm = Q.flatten(-2).norm(dim=-1)
+    w_axis = torch.einsum("bei,ti->bet", w, tiles.tile_dirs)
+    return (
+        (g_axis + 2.0 * eps * q_norm[..., None] >= 0)
+        & (w_axis + eps * w.norm(dim=-1)[..., None] > 0)
+        & (C > 0)[..., None]
+    )
+
+
+def _cull(centres: Tensor, radii: Tensor, tiles: _RayTiles) -> Tensor:
+    """``(B, Q, T)`` bool: does each bounding sphere's cone overlap each tile's cone.
+
+    The sphere (centre at distance ``ρ``, radius ``r``) subtends ``h = asin(r/ρ)``; the cones
+    overlap when the angle between the axes is at most ``h + α``, i.e.
+    ``c · d ≥ ρ cos(h + α) = ρ cos h cos α - r sin α``. A camera inside the sphere sees it
+    everywhere.
+    """
+    dist = centres.norm(dim=-1)  # (B, Q)
+    dist_cos_h = torch.sqrt((dist * dist - radii * radii).clamp_min(0.0))
+    lhs = torch.einsum("bqi,ti->bqt", centres, tiles.tile_dirs)
+    rhs = dist_cos_h[..., None] * tiles.tile_cos - radii[..., None] * tiles.tile_sin
+    return (lhs >= rhs) | (dist <= radii)[..., None]
+
+
+def _as_transforms(Ts_world_cam: np.ndarray | Tensor) -> np.ndarray:
+    T = Ts_world_cam.detach().cpu().numpy() if isinstance(Ts_world_cam, Tensor) else Ts_world_cam
+    T = np.asarray(T, dtype=np.float64)
+    if T.ndim == 2:
+        T = T[None]
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"Ts_world_cam must have shape (B, 4, 4), got {T.shape}")
+    return T
+
+
+def render_self_view(
+    prims: Primitives,
+    Ts_world_cam: Float[np.ndarray, "b 4 4"] | Float[Tensor, "b 4 4"],
+    camera: FisheyeCamera,
+    *,
+    frames: Sequence[int] | np.ndarray | None = None,
+    device: str | torch.device = "cpu",
+    normals: bool = True,
+    tile: int = _DEFAULT_TILE,
+    chunk_frames: int = _DEFAULT_CHUNK_FRAMES,
+) -> RenderOutput:
+    """Render what the head camera sees of the wearer's body.
+
+    Args:
+        prims: the body's primitives (world frame), ``N`` frames.
+        Ts_world_cam: ``(B, 4, 4)`` camera poses, row ``i`` for ``frames[i]`` (all ``N`` frames
+            when ``frames`` is None, so ``B == N``).
+        camera: the fisheye camera (any size, FOV, distortion).
+        frames: indices into ``prims``' frame axis, ``B`` of them; default all.
+        device: torch device to render on.
+        normals: also compute ``normals_cam`` (the shading engineer's input).
+        tile: culling tile size in pixels.
+        chunk_frames: frames cast together (bounds the memory of the per-pixel pass).
+
+    Returns:
+        :class:`RenderOutput` with ``B`` frames.
+    """
+    T = _as_transforms(Ts_world_cam)
+    idx = np.arange(prims.num_frames) if frames is None else np.asarray(frames, dtype=np.int64)
+    if idx.ndim != 1:
+        raise ValueError(f"frames must be a 1-D sequence of indices, got shape {idx.shape}")
+    if idx.size and (idx.min() < -prims.num_frames or idx.max() >= prims.num_frames):
+        raise ValueError(
+            f"frames out of range for {prims.num_frames} frames: {idx.min()}..{idx.max()}"
+        )
+    if T.shape[0] != idx.size:
+        raise ValueError(
+            f"Ts_world_cam has {T.shape[0]} poses but {idx.size} frames are rendered "
+            "(pass Ts_world_cam[frames] with frames=...)"
+        )
+    if tile < 1 or chunk_frames < 1:
+        raise ValueError(f"tile and chunk_frames must be >= 1, got {tile}, {chunk_frames}")
+    dev = torch.device(device)
+    tiles = _ray_tiles(camera, str(dev), int(tile))
+    H, W = camera.height, camera.width
+    HW, B = H * W, idx.size
+    depth = torch.full((B, HW), float("inf"), dtype=torch.float32, device=dev)
+    labels = torch.zeros((B, HW), dtype=torch.uint8, device=dev)
+    normals_out = torch.zeros((B, HW, 3), dtype=torch.float32, device=dev) if normals else None
+
+    # Primitives in each camera frame (float64 on the host, then float32).
+    Ts_cam_world = np.linalg.inv(T)
+    R_cw, t_cw = Ts_cam_world[:, None, :3, :3], Ts_cam_world[:, None, :3, 3]
+
+    def to_cam(p_world: np.ndarray) -> np.ndarray:
+        return np.einsum("bpij,bpj->bpi", R_cw, p_world) + t_cw
+
+    def f32(x: np.ndarray) -> Tensor:
+        return torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float32, device=dev)
+
+    cap_a = f32(to_cam(prims.capsule_a_world_m[idx]))
+    cap_b = f32(to_cam(prims.capsule_b_world_m[idx]))
+    ell_c = f32(to_cam(prims.ellipsoid_center_world_m[idx]))
+    ell_R = f32(R_cw @ prims.ellipsoid_Rs_world[idx])
+    ell_s = f32(prims.ellipsoid_semi_axes_m[idx])
+    cap_r = f32(prims.capsule_radius_m)
+    part_ids = {
+        "capsule": torch.as_tensor(prims.capsule_part_ids, dtype=torch.uint8, device=dev),
+        "ellipsoid": torch.as_tensor(prims.ellipsoid_part_ids, dtype=torch.uint8, device=dev),
+    }
+    C, S = prims.num_capsules, _CAPSULE_CULL_SPHERES
+    piece = (torch.arange(S, device=dev, dtype=torch.float32) + 0.5) / S
+
+    with torch.no_grad():
+        for start in range(0, B, chunk_frames):
+            sl = slice(start, min(start + chunk_frames, B))
+            nb = sl.stop - sl.start
+            a, b, ec = cap_a[sl], cap_b[sl], ell_c[sl]
+            eM = _ellipsoid_metric(ell_R[sl], ell_s[sl])
+            # Bounding spheres: S equal pieces of each capsule, one sphere per ellipsoid.
+            centres = a[:, :, None] + piece[None, None, :, None] * (b - a)[:, :, None]
+            radii = (b - a).norm(dim=-1)[:, :, None] / (2 * S) + cap_r[None, :, None]
+            hits = {
+                "capsule": _cull(
+                    centres.reshape(nb, C * S, 3), radii.expand(nb, C, S).reshape(nb, C * S), tiles
+                )
+                .reshape(nb, C, S, tiles.tile_dirs.shape[0])
+                .any(dim=2),
+                "ellipsoid": _cull_ellipsoids(ec, eM, tiles),
+            }
+            # One slot past the chunk's pixels takes the padding slots of the tiles.
+            buf = torch.full((nb * HW + 1,), float("inf"), dtype=torch.float32, device=dev)
+            cands = []
+            for kind, hit in hits.items():
+                fb, fp, ft = torch.nonzero(hit, as_tuple=True)
+                if fb.numel() == 0:
+                    continue
+                d = tiles.tile_rays.index_select(1, ft)  # (3, K, S2)
+                if kind == "capsule":
+                    t_hit = _hit_capsules(d, a[fb, fp], b[fb, fp], cap_r[fp])
+                    geom = (a[fb, fp], b[fb, fp])
+                else:
+                    M = eM[fb, fp]
+                    t_hit = _hit_ellipsoids(d, tiles.tile_quad.index_select(1, ft), ec[fb, fp], M)
+                    geom = (ec[fb, fp], M)
+                pix = tiles.tile_pixels.index_select(0, ft)  # (K, S2)
+                flat = torch.where(pix < HW, fb[:, None] * HW + pix, nb * HW)
+                buf.scatter_reduce_(0, flat.reshape(-1), t_hit.reshape(-1), reduce="amin")
+                cands.append((kind, t_hit, flat, fp, geom))
+            lab = torch.zeros(nb * HW + 1, dtype=torch.uint8, device=dev)
+            nrm = torch.zeros(nb * HW + 1, 3, dtype=torch.float32, device=dev) if normals else None
+            for kind, t_hit, flat, fp, geom in cands:
+                win = (t_hit < float("inf")) & (t_hit == buf[flat])
+                k, s_ = torch.nonzero(win, as_tuple=True)
+                where = flat[k, s_]
+                lab[where] = part_ids[kind][fp[k]]
+                if nrm is not None:
+                    p = tiles.rays[where % HW] * t_hit[k, s_][:, None]
+                    if kind == "capsule":
+                        nrm[where] = _capsule_normals(p, geom[0][k], geom[1][k])
+                    else:
+                        nrm[where] = _ellipsoid_normals(p, geom[0][k], geom[1][k])
+            depth[sl] = buf[:-1].reshape(nb, HW)
+            labels[sl] = lab[:-1].reshape(nb, HW)
+            if normals_out is not None and nrm is not None:
+                normals_out[sl] = nrm[:-1].reshape(nb, HW, 3)
+
+    depth_img = depth.reshape(B, H, W)
+    return RenderOutput(
+        mask=depth_img < float("inf"),
+        depth_m=depth_img,
+        labels=labels.reshape(B, H, W),
+        normals_cam=normals_out.reshape(B, H, W, 3) if normals_out is not None else None,
+    )

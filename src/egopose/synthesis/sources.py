@@ -1,0 +1,271 @@
+"""Where synthetic sequences come from: ``--source`` specs, BVH discovery, subjects, seeds.
+
+Design. A build starts from a list of :class:`SequenceSource` records, one per output sequence,
+discovered once and in a fixed order from the ``--source`` specs, so that every shard of a
+SLURM array (and every rerun) agrees on the same list, the same ids, the same split and the same
+per-sequence seeds:
+
+* ``bvh:DIR`` — every ``*.bvh`` under ``DIR``, recursively, sorted by relative path. The subject
+  is ``<rig>:<name>`` with ``<rig>`` the detected rig (``cmu``, ``bandai``, ...) and ``<name>``
+  the ``subject`` column of a ``MANIFEST.tsv`` next to the files (in the file's folder or one
+  above it, up to ``DIR``), else the file's first folder under ``DIR`` (CMU's subject folders:
+  ``01/01_01.bvh`` → ``cmu:01``), else ``unknown``. ``MANIFEST.tsv``'s ``sha256`` column, when
+  present, is checked against the file.
+* ``procedural:N`` — ``N`` procedural sequences (``egopose.motion.generate_sequence``); the
+  k-th has subject ``procedural:<k>`` and a duration drawn from its own seed.
+
+Discovery reads only BVH headers (joint tree and frame count) and resolves the rig, so a file
+that cannot be parsed or mapped is skipped before any rendering, with its reason; a file whose
+motion section turns out broken is skipped later by the builder.
+
+Seeds come from ``np.random.SeedSequence((global seed, *words of sha256(purpose, key)))``: a
+function of the global seed and a name only, never of the order, the shard or the time.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "PROCEDURAL_DURATION_S",
+    "SequenceSource",
+    "SkippedSource",
+    "SourceSpec",
+    "discover_sources",
+    "file_sha256",
+    "parse_source_spec",
+    "seed_sequence",
+]
+
+PROCEDURAL_DURATION_S = (20.0, 40.0)
+"""Range of procedural sequence durations (uniform per sequence), like the CMU clips' length."""
+
+_ID_SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+class SourceSpecError(ValueError):
+    """A ``--source`` value that cannot be used (bad syntax, missing folder, no files)."""
+
+
+@dataclass(frozen=True)
+class SourceSpec:
+    """One parsed ``--source``: ``kind`` is ``"bvh"`` (``path`` set) or ``"procedural"``
+    (``count`` set)."""
+
+    kind: str
+    path: Path | None = None
+    count: int = 0
+
+    def __str__(self) -> str:
+        return f"bvh:{self.path}" if self.kind == "bvh" else f"procedural:{self.count}"
+
+
+@dataclass(frozen=True)
+class SequenceSource:
+    """One sequence to synthesise.
+
+    Attributes:
+        id: unique, filesystem-safe id (``cmu_mocap-01-01_01``, ``procedural-00003``).
+        subject: ``cmu:01``, ``bandai:unknown``, ``procedural:3``.
+        kind: ``"bvh"`` or ``"procedural"``.
+        source: the BVH path (as given, resolved) or ``procedural:<k>``.
+        sha256: the BVH file's sha256 (``""`` for procedural sources).
+        rig: the detected rig name (``""`` for procedural sources).
+        estimated_frames: frames at the target rate (from the header or the drawn duration),
+            before ``--max-frames-per-sequence``; used to balance splits and size progress bars.
+        procedural_index: ``k`` of a procedural sequence (-1 otherwise).
+        duration_s: a procedural sequence's duration (0 otherwise).
+    """
+
+    id: str
+    subject: str
+    kind: str
+    source: str
+    sha256: str = ""
+    rig: str = ""
+    estimated_frames: int = 0
+    procedural_index: int = -1
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class SkippedSource:
+    """A file left out, with the reason (recorded in the manifest)."""
+
+    id: str
+    source: str
+    reason: str
+    sha256: str = ""
+
+
+def parse_source_spec(text: str) -> SourceSpec:
+    """Parse ``bvh:DIR`` or ``procedural:N``.
+
+    Raises:
+        SourceSpecError: the syntax is wrong, ``DIR`` is not a folder or ``N`` is not >= 1.
+    """
+    kind, sep, rest = text.partition(":")
+    if not sep or kind not in ("bvh", "procedural"):
+        raise SourceSpecError(f"--source {text!r}: want bvh:DIR or procedural:N")
+    if kind == "bvh":
+        if not rest:
+            raise SourceSpecError(f"--source {text!r}: bvh: needs a folder")
+        path = Path(rest).expanduser()
+        if not path.is_dir():
+            raise SourceSpecError(f"--source {text!r}: {path} is not a folder")
+        return SourceSpec("bvh", path=path.resolve())
+    try:
+        count = int(rest)
+    except ValueError:
+        raise SourceSpecError(f"--source {text!r}: N in procedural:N must be an integer") from None
+    if count < 1:
+        raise SourceSpecError(f"--source {text!r}: N must be >= 1, got {count}")
+    return SourceSpec("procedural", count=count)
+
+
+def seed_sequence(seed: int, purpose: str, key: str) -> np.random.SeedSequence:
+    """A seed sequence from the global seed and a name (``("sequence", id)``, ``("subject", s)``).
+
+    The name is hashed (sha256) into four 32-bit words, so seeds are independent of order.
+    """
+    digest = hashlib.sha256(f"{purpose}\0{key}".encode()).digest()
+    words = [int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4)]
+    return np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *words])
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _safe_id(text: str) -> str:
+    return _ID_SAFE.sub("_", text).strip("_") or "x"
+
+
+def _read_manifest_tsv(folder: Path) -> dict[str, dict[str, str]]:
+    """``file`` (relative to ``folder``) → row of ``folder/MANIFEST.tsv``; empty if absent."""
+    path = folder / "MANIFEST.tsv"
+    if not path.is_file():
+        return {}
+    with open(path, encoding="utf-8", newline="") as fh:
+        rows = list(csv.DictReader(fh, delimiter="\t"))
+    return {row["file"]: row for row in rows if row.get("file")}
+
+
+def _manifest_row(
+    path: Path, root: Path, cache: dict[Path, dict[str, dict[str, str]]]
+) -> dict[str, str] | None:
+    """The MANIFEST.tsv row describing ``path`` in its folder or an ancestor up to ``root``."""
+    folder = path.parent
+    while True:
+        if folder not in cache:
+            cache[folder] = _read_manifest_tsv(folder)
+        row = cache[folder].get(path.relative_to(folder).as_posix())
+        if row is not None or folder == root or root not in folder.parents:
+            return row
+        folder = folder.parent
+
+
+def _bvh_record(
+    path: Path, root: Path, fps: float, manifest_cache: dict[Path, dict[str, dict[str, str]]]
+) -> SequenceSource | SkippedSource:
+    from egopose.skeleton.bvh import BVHError, read_bvh_header
+    from egopose.skeleton.rig import RigMappingError, resolve_rig
+    from egopose.skeleton.types import Skeleton
+
+    rel = path.relative_to(root)
+    seq_id = _safe_id(f"{root.name}-{rel.with_suffix('').as_posix().replace('/', '-')}")
+    sha = file_sha256(path)
+    try:
+        info = read_bvh_header(path)
+        skeleton = Skeleton(info.names, info.parents, np.asarray(info.offsets, dtype=float))
+        rig = resolve_rig(skeleton, None)
+    except (BVHError, RigMappingError, ValueError, UnicodeError) as exc:
+        return SkippedSource(seq_id, str(path), f"{type(exc).__name__}: {exc}", sha)
+    row = _manifest_row(path, root, manifest_cache)
+    if row is not None and row.get("sha256") and row["sha256"].lower() != sha:
+        return SkippedSource(
+            seq_id, str(path), f"sha256 {sha} differs from MANIFEST.tsv ({row['sha256']})", sha
+        )
+    name = (row or {}).get("subject", "").strip()
+    if not name or name.lower() == "unknown":
+        name = rel.parts[0] if len(rel.parts) > 1 else "unknown"
+    kept = max(0, info.num_frames - rig.leading_frames_to_drop)
+    frames = int(math.floor(kept / info.fps * fps)) if info.fps > 0 else kept
+    return SequenceSource(
+        id=seq_id,
+        subject=f"{rig.name}:{name}",
+        kind="bvh",
+        source=str(path),
+        sha256=sha,
+        rig=rig.name,
+        estimated_frames=max(frames, 1),
+    )
+
+
+def discover_sources(
+    specs: list[SourceSpec], *, seed: int, fps: float
+) -> tuple[list[SequenceSource], list[SkippedSource]]:
+    """Every sequence of ``specs`` in a fixed order, and the files skipped with their reasons.
+
+    Args:
+        specs: parsed ``--source`` values, in command-line order.
+        seed: the global seed (procedural durations are drawn from it).
+        fps: the target frame rate (for the frame-count estimates).
+
+    Raises:
+        SourceSpecError: a folder without ``*.bvh`` files, or two sources giving the same id.
+    """
+    sequences: list[SequenceSource] = []
+    skipped: list[SkippedSource] = []
+    manifest_cache: dict[Path, dict[str, dict[str, str]]] = {}
+    k_next = 0
+    for spec in specs:
+        if spec.kind == "bvh":
+            assert spec.path is not None
+            files = sorted(
+                spec.path.rglob("*.bvh"), key=lambda p: p.relative_to(spec.path).as_posix()
+            )
+            files = [f for f in files if f.is_file()]
+            if not files:
+                raise SourceSpecError(f"--source {spec}: no *.bvh files under {spec.path}")
+            for path in files:
+                record = _bvh_record(path, spec.path, fps, manifest_cache)
+                (sequences if isinstance(record, SequenceSource) else skipped).append(record)
+        else:
+            lo, hi = PROCEDURAL_DURATION_S
+            for k in range(k_next, k_next + spec.count):
+                seq_id = f"procedural-{k:05d}"
+                rng = np.random.default_rng(seed_sequence(seed, "duration", seq_id))
+                duration_s = float(rng.uniform(lo, hi))
+                sequences.append(
+                    SequenceSource(
+                        id=seq_id,
+                        subject=f"procedural:{k}",
+                        kind="procedural",
+                        source=f"procedural:{k}",
+                        estimated_frames=max(1, int(round(duration_s * fps))),
+                        procedural_index=k,
+                        duration_s=duration_s,
+                    )
+                )
+            k_next += spec.count
+    seen: dict[str, str] = {}
+    for rec in [*sequences, *skipped]:
+        if rec.id in seen:
+            raise SourceSpecError(
+                f"sequence id {rec.id!r} comes from both {seen[rec.id]} and {rec.source} "
+                "(is a folder given twice?)"
+            )
+        seen[rec.id] = rec.source
+    return sequences, skipped

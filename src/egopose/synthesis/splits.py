@@ -1,0 +1,174 @@
+"""Train/test splits of a synthetic dataset, fixed at discovery time (so every shard agrees).
+
+Design. Two methods, both deterministic functions of the sequence list and a seed:
+
+* ``paper``: the paper splits its 240 sequences into 180 train and 60 test, i.e. 3:1, at random.
+  We shuffle the sequence ids (sorted first, so the input order does not matter) with
+  ``default_rng(seed)`` and put ``round(n / 4)`` of them into test.
+* ``by-subject``: subjects are disjoint between train and test. Subjects are grouped and a set of
+  test subjects is chosen whose frame total is as near as possible to a quarter of all frames:
+  exhaustively for up to :data:`EXHAUSTIVE_MAX_SUBJECTS` subjects (ties broken by the seeded
+  subject order), otherwise a seeded greedy fill followed by single-swap improvement. Both sides
+  get at least one subject when there are two or more.
+
+Frames are the discovery estimates (header frame counts at the target rate), so the split never
+depends on which sequences happen to render.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["EXHAUSTIVE_MAX_SUBJECTS", "SPLIT_METHODS", "TEST_FRACTION", "Split", "make_split"]
+
+SPLIT_METHODS = ("paper", "by-subject")
+TEST_FRACTION = 0.25
+"""60 of 240 sequences in the paper (180 train / 60 test)."""
+EXHAUSTIVE_MAX_SUBJECTS = 16
+
+
+@dataclass(frozen=True)
+class Split:
+    """Sequence ids per side. ``frames`` holds the frame totals the split was balanced on."""
+
+    method: str
+    seed: int
+    train: tuple[str, ...]
+    test: tuple[str, ...]
+    frames: dict[str, int] = field(default_factory=dict)
+
+    def side_of(self, seq_id: str) -> str:
+        if seq_id in self.train:
+            return "train"
+        if seq_id in self.test:
+            return "test"
+        raise KeyError(f"sequence {seq_id!r} is in neither side of the {self.method} split")
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method,
+            "seed": self.seed,
+            "train": list(self.train),
+            "test": list(self.test),
+            "frames": dict(self.frames),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> Split:
+        return cls(
+            method=str(data["method"]),
+            seed=int(data["seed"]),
+            train=tuple(data["train"]),
+            test=tuple(data["test"]),
+            frames={k: int(v) for k, v in dict(data.get("frames", {})).items()},
+        )
+
+
+def _paper(ids: Sequence[str], seed: int) -> tuple[list[str], list[str]]:
+    order = sorted(ids)
+    perm = np.random.default_rng(seed).permutation(len(order))
+    n_test = int(round(len(order) * TEST_FRACTION))
+    test = {order[i] for i in perm[:n_test]}
+    return [i for i in order if i not in test], [i for i in order if i in test]
+
+
+def _choose_test_subjects(totals: np.ndarray, target: float, rng: np.random.Generator) -> set[int]:
+    """Indices of subjects whose total is nearest ``target`` (at least one out, one in)."""
+    S = len(totals)
+    order = rng.permutation(S)  # ties go to the first set found in this seeded order
+    if S <= EXHAUSTIVE_MAX_SUBJECTS:
+        best: tuple[float, int] | None = None
+        best_set: set[int] = set()
+        for r in range(1, S):
+            for combo in itertools.combinations(order.tolist(), r):
+                err = abs(float(totals[list(combo)].sum()) - target)
+                key = (err, r)
+                if best is None or key < best:
+                    best, best_set = key, set(combo)
+        return best_set
+    chosen: set[int] = set()
+    total = 0.0
+    for s in order.tolist():
+        if abs(total + totals[s] - target) < abs(total - target) and len(chosen) < S - 1:
+            chosen.add(s)
+            total += float(totals[s])
+    if not chosen:
+        s = int(order[np.argmin(np.abs(totals[order] - target))])
+        chosen, total = {s}, float(totals[s])
+    improved = True
+    while improved:
+        improved = False
+        for a in sorted(chosen):
+            for b in order.tolist():
+                if b in chosen:
+                    continue
+                new = total - totals[a] + totals[b]
+                if abs(new - target) < abs(total - target) - 1e-9:
+                    chosen.remove(a)
+                    chosen.add(b)
+                    total = float(new)
+                    improved = True
+                    break
+            if improved:
+                break
+    return chosen
+
+
+def _by_subject(
+    ids: Sequence[str], subjects: Mapping[str, str], frames: Mapping[str, int], seed: int
+) -> tuple[list[str], list[str]]:
+    names = sorted({subjects[i] for i in ids})
+    if len(names) < 2:
+        raise ValueError(f"--split by-subject needs at least two subjects, found {names or 'none'}")
+    totals = np.array([sum(frames[i] for i in ids if subjects[i] == s) for s in names], float)
+    test_idx = _choose_test_subjects(
+        totals, TEST_FRACTION * totals.sum(), np.random.default_rng(seed)
+    )
+    test_subjects = {names[k] for k in test_idx}
+    order = sorted(ids)
+    return (
+        [i for i in order if subjects[i] not in test_subjects],
+        [i for i in order if subjects[i] in test_subjects],
+    )
+
+
+def make_split(
+    method: str,
+    ids: Sequence[str],
+    *,
+    subjects: Mapping[str, str],
+    frames: Mapping[str, int],
+    seed: int,
+) -> Split:
+    """Split sequence ``ids`` into train and test.
+
+    Args:
+        method: ``"paper"`` (random sequences, 3:1) or ``"by-subject"`` (disjoint subjects, 3:1
+            by frames as near as possible).
+        ids: the sequence ids.
+        subjects: subject of every id.
+        frames: frame count of every id.
+        seed: the split's seed.
+
+    Example:
+        >>> s = make_split("paper", [f"s{i}" for i in range(8)], subjects={}, frames={}, seed=0)
+        >>> len(s.train), len(s.test)
+        (6, 2)
+    """
+    if method not in SPLIT_METHODS:
+        raise ValueError(f"split method {method!r} is not one of {', '.join(SPLIT_METHODS)}")
+    if len(set(ids)) != len(ids):
+        raise ValueError("sequence ids are not unique")
+    if method == "paper":
+        train, test = _paper(ids, seed)
+    else:
+        train, test = _by_subject(ids, subjects, frames, seed)
+    counted = {
+        "train": int(sum(frames.get(i, 0) for i in train)),
+        "test": int(sum(frames.get(i, 0) for i in test)),
+    }
+    return Split(method, int(seed), tuple(train), tuple(test), counted)
