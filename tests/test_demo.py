@@ -27,6 +27,10 @@ def test_demo_writes_figures_summary_and_readable_bvh(tmp_path: Path) -> None:
     assert lowered and all(actions[a]["g_mean"] < 0.85 for a in lowered)
     # The head camera looks forward: the head keypoint itself is never in view.
     assert entry["keypoint_in_view_fraction"]["head"] == 0.0
-    for name in ("mhi.png", "self_view.png"):
+    # The synthetic dataset holds every frame, and the wearer is visible in some of them.
+    assert on_disk["dataset"]["frames"] == 600 and on_disk["dataset"]["sequences"] == 1
+    assert 0.05 < on_disk["dataset"]["any_body_part_visible"] <= 1.0
+    assert (tmp_path / "dataset" / "manifest.json").is_file()
+    for name in ("mhi.png", "self_view.png", "sample.png", "dataset/stats.png"):
         image = np.asarray(Image.open(tmp_path / name).convert("L"), dtype=float)
         assert image.shape[0] > 300 and image.shape[1] > 600 and image.std() > 10

@@ -1,10 +1,10 @@
 """The end-to-end demo on the project's own procedural motion (no data folder needed).
 
-What it runs today is the foundation layer end to end: procedural motion → BVH on disk → read
-back through the BVH reader and the rig mapping → height normalisation → the virtual head camera
-→ the motion history image and the wearer's keypoints as the fisheye sees them. It writes the
-pictures a person would look at and a ``summary.json`` with the numbers. The synthetic renderer,
-training and evaluation join the demo as they land.
+What it runs today, end to end: procedural motion → BVH on disk → read back through the BVH
+reader and the rig mapping → height normalisation → the virtual head camera → the motion history
+image → the synthetic data engine (the wearer's body rendered in the fisheye view, shaded and
+composited on backgrounds, written as a dataset) → the pictures a person would look at and a
+``summary.json`` with the numbers. Training and evaluation join the demo as they land.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ class DemoConfig:
     """What the demo generates. Defaults run in a few seconds on a 2-core CPU."""
 
     sequences: int = 3
-    duration_s: float = 40.0
+    duration_s: float = 20.0
     fps: float = 30.0
     seed: int = 0
     image_size: int = 256
@@ -76,7 +76,8 @@ def run_demo(out_dir: Path, config: DemoConfig = DemoConfig(), *, log=print) -> 
     camera = FisheyeCamera.from_fov(config.image_size, config.image_size, config.fov_deg)
     summary: dict[str, Any] = {"egopose": __version__, "config": config.__dict__, "sequences": []}
     log(f"egopose demo: {config.sequences} procedural sequences of {config.duration_s:g} s")
-    log("(foundation layer: motion -> BVH -> rig -> head camera -> motion history image)")
+    log("(motion -> BVH -> rig -> head camera -> motion history image -> synthetic dataset;")
+    log(" training and evaluation are not built yet)")
     first: tuple[Any, ...] | None = None
     for k in range(config.sequences):
         seed = config.seed + k
@@ -154,7 +155,47 @@ def run_demo(out_dir: Path, config: DemoConfig = DemoConfig(), *, log=print) -> 
         title=f"The wearer's keypoints in the {config.fov_deg:g} deg head camera ({name})",
     )
     save_figure(fig, out_dir / "self_view.png")
-    summary["figures"] = ["mhi.png", "self_view.png"]
+    summary["dataset"] = _synthesise(out_dir, config, log)
+    summary["figures"] = ["mhi.png", "self_view.png", "sample.png", "dataset/stats.png"]
     _write_json_atomic(out_dir / "summary.json", summary)
-    log(f"wrote {out_dir}/summary.json, mhi.png, self_view.png and motion/*.bvh")
+    log(f"wrote {out_dir}: summary.json, mhi.png, self_view.png, sample.png, motion/, dataset/")
     return summary
+
+
+def _synthesise(out_dir: Path, config: DemoConfig, log) -> dict[str, Any]:
+    """Render the demo's motion into a synthetic dataset and draw one sample and the statistics."""
+    from egopose.data import SyntheticDataset, dataset_statistics
+    from egopose.synthesis.dataset import SynthConfig, build_dataset
+    from egopose.viz import save_figure
+    from egopose.viz.sample import (
+        G_SEATED_MAX,
+        G_STANDING_MIN,
+        dataset_sample_figure,
+        stats_figure,
+    )
+
+    report = build_dataset(
+        [f"bvh:{out_dir / 'motion'}"],
+        out_dir / "dataset",
+        SynthConfig(fps=config.fps, image_size=config.image_size, fov_deg=config.fov_deg),
+        split="paper",
+    )
+    log(
+        f"synthesised {report.frames} frames of {report.sequences} sequences in "
+        f"{report.seconds:.1f} s ({report.frames / max(report.seconds, 1e-9):.0f} frames/s; "
+        f"{report.reused} reused)"
+    )
+    ds = SyntheticDataset(out_dir / "dataset", "all", fields=("mask", "labels", "rgb"), window=30)
+    stats = dataset_statistics(ds, g_standing_min=G_STANDING_MIN, g_lowered_max=G_SEATED_MAX)
+    _write_json_atomic(out_dir / "dataset" / "stats.json", stats)
+    save_figure(stats_figure(stats), out_dir / "dataset" / "stats.png")
+    # The frame with the most visible keypoints: the picture shows the most of the wearer.
+    index = int(np.argmax(ds.array("visible").sum(axis=1)))
+    save_figure(dataset_sample_figure(ds, index), out_dir / "sample.png")
+    return {
+        "frames": report.frames,
+        "sequences": report.sequences,
+        "seconds": round(report.seconds, 2),
+        "any_body_part_visible": stats.get("any_part_visible"),
+        "sample_index": index,
+    }

@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
 def demo(
     out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder."),
     sequences: int = typer.Option(3, "--sequences", min=1, help="Procedural sequences."),
-    duration_s: float = typer.Option(40.0, "--duration-s", min=2.0, help="Seconds each."),
+    duration_s: float = typer.Option(20.0, "--duration-s", min=2.0, help="Seconds each."),
     seed: int = typer.Option(0, "--seed", help="Seed of the first sequence."),
 ) -> None:
     """Run the pipeline end to end on the project's own procedural motion (no data needed)."""

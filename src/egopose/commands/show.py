@@ -116,40 +116,15 @@ def show_sample(
     window: int = typer.Option(30, "--window", min=1, help="Motion history window (frames)."),
 ) -> None:
     """Draw one synthetic frame: composite + mask, motion history window, 3D skeleton (Fig. 1)."""
-    from egopose.data import SyntheticDataset
-    from egopose.geometry import invert_transform, transform_points
     from egopose.viz import save_figure
-    from egopose.viz.sample import sample_figure
+    from egopose.viz.sample import dataset_sample_figure
 
     ds = _open_dataset(dataset, split, window=window)
     if not -len(ds) <= index < len(ds):
         raise typer.BadParameter(
             f"{index} is out of range for {len(ds)} frames ({split})", param_hint="--index"
         )
-    assert isinstance(ds, SyntheticDataset)
-    s = ds[index]
-    assert s.rgb is not None and s.mask is not None and s.labels is not None
-    assert s.motion is not None
-    cam_body = transform_points(invert_transform(s.T_world_body), s.T_world_cam[:3, 3])
-    times_s = (s.frame_index - np.arange(window - 1, -1, -1)) / ds.fps
-    fig = sample_figure(
-        s.rgb,
-        s.mask,
-        s.labels,
-        s.uv,
-        s.in_fov,
-        s.visible,
-        s.motion,
-        times_s,
-        s.keypoints_body_m,
-        cam_body,
-        s.f_body,
-        s.u_body,
-        title=(
-            f"{s.sequence_id} ({s.subject}) frame {s.frame_index} (t = {s.time_s:.2f} s), "
-            f"g = {s.g:.3f}"
-        ),
-    )
+    fig = dataset_sample_figure(ds, index)  # type: ignore[arg-type]
     written = save_figure(fig, out)
     typer.echo(f"wrote {written}")
 

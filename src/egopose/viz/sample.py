@@ -13,16 +13,26 @@ distribution of ``g`` (camera height / standing camera height). Plain arrays in,
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
+from egopose.geometry import invert_transform, transform_points
 from egopose.skeleton.keypoints import BONES, KEYPOINTS, bone_indices
 from egopose.viz.mhi import _F_COLOR, _U_COLOR, _bone_color, draw_mhi
 
-__all__ = ["G_SEATED_MAX", "G_STANDING_MIN", "sample_figure", "stats_figure"]
+if TYPE_CHECKING:
+    from egopose.data import SyntheticDataset
+
+__all__ = [
+    "G_SEATED_MAX",
+    "G_STANDING_MIN",
+    "dataset_sample_figure",
+    "sample_figure",
+    "stats_figure",
+]
 
 G_STANDING_MIN = 0.9
 """``g`` at or above this counts as standing (upright, walking) in the statistics."""
@@ -179,3 +189,34 @@ def stats_figure(stats: Mapping[str, Any], *, dpi: int = 100) -> Figure:
         fontsize=10,
     )
     return fig
+
+
+def dataset_sample_figure(ds: SyntheticDataset, index: int) -> Figure:
+    """:func:`sample_figure` for frame ``index`` of a dataset opened with mask, labels and rgb
+    fields and a motion window (the paper's Fig. 1 layout)."""
+    s = ds[index]
+    if s.rgb is None or s.mask is None or s.labels is None or s.motion is None:
+        raise ValueError(
+            "dataset_sample_figure needs the fields mask, labels, rgb and a motion window"
+        )
+    window = s.motion.shape[-1]
+    cam_body = transform_points(invert_transform(s.T_world_body), s.T_world_cam[:3, 3])
+    times_s = (s.frame_index - np.arange(window - 1, -1, -1)) / ds.fps
+    return sample_figure(
+        s.rgb,
+        s.mask,
+        s.labels,
+        s.uv,
+        s.in_fov,
+        s.visible,
+        s.motion,
+        times_s,
+        s.keypoints_body_m,
+        cam_body,
+        s.f_body,
+        s.u_body,
+        title=(
+            f"{s.sequence_id} ({s.subject}) frame {s.frame_index} (t = {s.time_s:.2f} s), "
+            f"g = {s.g:.3f}"
+        ),
+    )
