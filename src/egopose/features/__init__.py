@@ -1,4 +1,5 @@
-"""Features computed from camera poses and images: the motion history image (paper 3.2.1)."""
+"""Features computed from camera poses and images: the motion history image (paper 3.2.1) and
+the pose volume of stage 2 (paper 3.3)."""
 
 from egopose.features.motion_history import (
     HEIGHT_ROW,
@@ -11,15 +12,27 @@ from egopose.features.motion_history import (
     motion_history_image,
     motion_history_windows,
 )
+from egopose.features.pose_volume import (
+    HEAD_TO_CAMERA_M,
+    camera_pose_from_head,
+    head_to_camera_offsets_m,
+    pose_volume,
+    voxel_centres_body_m,
+)
 
 __all__ = [
+    "HEAD_TO_CAMERA_M",
     "HEIGHT_ROW",
     "MHI_ROW_LABELS",
     "NUM_MHI_ROWS",
     "ROTATION_ROWS",
     "TRANSLATION_ROWS",
     "MotionHistoryConfig",
+    "camera_pose_from_head",
+    "head_to_camera_offsets_m",
     "mhi_windows",
     "motion_history_image",
     "motion_history_windows",
+    "pose_volume",
+    "voxel_centres_body_m",
 ]
