@@ -1,0 +1,281 @@
+"""One frozen, validated configuration for every network of the pipeline (docs/models.md).
+
+Design. :class:`ModelConfig` holds the input sizes the networks are built for, the paper's
+feature sizes (a 512-d motion feature, a 16-d balanced shape feature, a 41³ pose volume over
+2 m), the widths of every layer, and the ablation ``variant``. Two presets:
+
+* ``"paper"``: the paper's input sizes (shape net on 256×256 images, paper 3.2.2) with modest
+  widths (the paper's own widths are in its lost figures);
+* ``"cpu"``: the same feature sizes and volume, a 128×128 shape-net input (the caller resizes the
+  fisheye image; the coordinate maps are resolution independent, see
+  :func:`egopose.models.shape_net.coordinate_maps`) and narrower layers, sized for the ≤ 20 ms per
+  frame CPU target of the whole pipeline (measured by ``benchmarks/models.py``).
+
+``ModelConfig.preset(name, **overrides)`` builds a preset with some fields replaced; the plain
+constructor takes every value as given (its defaults are the paper preset's), which is what
+:meth:`ModelConfig.from_dict` needs to restore a saved config exactly.
+
+Variants (paper 4, the ablations): ``full``; ``motion_only`` and ``shape_only`` drop a stage-1
+branch; ``no_height`` zeroes the height row of the motion history image inside the motion feature
+net; ``stage1_rnn`` is stage 1 with a GRU over time (:class:`egopose.models.Stage1RNN`);
+``hand_map`` feeds a 2-channel hand heat map to the shape feature net instead of the mask.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from egopose.features.motion_history import HEIGHT_ROW
+
+__all__ = ["PRESETS", "VARIANTS", "ModelConfig"]
+
+PRESETS: tuple[str, ...] = ("paper", "cpu")
+VARIANTS: tuple[str, ...] = (
+    "full",
+    "motion_only",
+    "shape_only",
+    "no_height",
+    "stage1_rnn",
+    "hand_map",
+)
+
+SHAPE_NET_STAGES = 4
+"""Stride-2 stages of the shape net (features at 1/2 … 1/16): the image side must divide by 16."""
+SHAPE_FEATURE_STAGES = 4
+"""Stride-2 stages of the shape feature net: the mask side must divide by 16."""
+VOLUME_NET_STAGES = 4
+"""Stride-2 stages of the 3D CNN (41 → 21 → 11 → 6 → 3 voxels per side; any size works)."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes, widths and variant of the networks.
+
+    Attributes:
+        preset: the preset the values started from (``"paper"`` or ``"cpu"``); recorded, not
+            used by the networks.
+        variant: one of :data:`VARIANTS`.
+        image_size: side of the square RGB image the shape net takes (and predicts a mask at).
+        use_coord_maps: append the normalised x/y coordinate maps to the shape-net input (paper
+            3.2.2; 5 input channels instead of 3).
+        mhi_window: motion history columns per window (frames).
+        mhi_rows: motion history rows (13: ``vec(R−I)``, ``a·d̂``, ``c(g−m)``).
+        motion_feature_dim: length of the motion feature (paper: 512).
+        shape_feature_dim: length of the balanced shape feature (paper: 16).
+        mask_size: side of the shape feature net's input (the mask or hand map, downsampled).
+        volume_size: pose-volume voxels per side (paper: 41).
+        volume_extent_m: side of the pose-volume cube (paper: 2 m).
+        hand_map_sigma_px: standard deviation of the HandMap Gaussians, in pixels of the
+            ``mask_size`` grid.
+        shape_net_widths: channels of the shape net's four stages (at 1/2, 1/4, 1/8, 1/16).
+        shape_net_skip_channels: channels each scale is projected to before upsampling.
+        shape_net_head_channels: hidden channels of the full-resolution 1×1 head.
+        motion_net_widths: channels of the motion feature net's two conv stages.
+        shape_feature_widths: channels of the shape feature net's four stride-2 convolutions.
+        shape_feature_hidden: length of the (unbalanced) shape feature after the conv stack.
+        balancer_hidden: hidden width of the balancer.
+        keypoint_head_hidden: hidden width of the stage-1 keypoint head.
+        head_vector_hidden: hidden width of the f and u heads.
+        rnn_hidden: GRU state size of the ``stage1_rnn`` variant.
+        volume_net_widths: channels of the 3D CNN's four stride-2 convolutions.
+        volume_feature_dim: length of the flattened-and-projected volume feature.
+        stage2_hidden: hidden width of the stage-2 regressor.
+    """
+
+    preset: str = "paper"
+    variant: str = "full"
+    image_size: int = 256
+    use_coord_maps: bool = True
+    mhi_window: int = 30
+    mhi_rows: int = 13
+    motion_feature_dim: int = 512
+    shape_feature_dim: int = 16
+    mask_size: int = 64
+    volume_size: int = 41
+    volume_extent_m: float = 2.0
+    hand_map_sigma_px: float = 2.0
+    shape_net_widths: tuple[int, ...] = (16, 32, 48, 64)
+    shape_net_skip_channels: int = 8
+    shape_net_head_channels: int = 16
+    motion_net_widths: tuple[int, ...] = (32, 64)
+    shape_feature_widths: tuple[int, ...] = (16, 32, 64, 64)
+    shape_feature_hidden: int = 256
+    balancer_hidden: int = 64
+    keypoint_head_hidden: int = 512
+    head_vector_hidden: int = 128
+    rnn_hidden: int = 512
+    volume_net_widths: tuple[int, ...] = (8, 16, 32, 64)
+    volume_feature_dim: int = 256
+    stage2_hidden: int = 512
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"ModelConfig.preset must be one of {PRESETS}, got {self.preset!r}")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"ModelConfig.variant must be one of {VARIANTS}, got {self.variant!r}")
+        if not isinstance(self.use_coord_maps, bool):
+            raise ValueError(
+                f"ModelConfig.use_coord_maps must be a bool, got {self.use_coord_maps!r}"
+            )
+        for name in (
+            "image_size",
+            "mhi_window",
+            "mhi_rows",
+            "motion_feature_dim",
+            "shape_feature_dim",
+            "mask_size",
+            "volume_size",
+            "shape_net_skip_channels",
+            "shape_net_head_channels",
+            "shape_feature_hidden",
+            "balancer_hidden",
+            "keypoint_head_hidden",
+            "head_vector_hidden",
+            "rnn_hidden",
+            "volume_feature_dim",
+            "stage2_hidden",
+        ):
+            _check_positive_int(name, getattr(self, name))
+        for name, length in (
+            ("shape_net_widths", SHAPE_NET_STAGES),
+            ("motion_net_widths", 2),
+            ("shape_feature_widths", SHAPE_FEATURE_STAGES),
+            ("volume_net_widths", VOLUME_NET_STAGES),
+        ):
+            value = getattr(self, name)
+            if not (
+                isinstance(value, tuple)
+                and len(value) == length
+                and all(_is_int(w) and w >= 1 for w in value)
+            ):
+                raise ValueError(
+                    f"ModelConfig.{name} must be a tuple of {length} positive ints, got {value!r}"
+                )
+        if self.image_size % 2**SHAPE_NET_STAGES:
+            raise ValueError(
+                f"ModelConfig.image_size must be divisible by {2**SHAPE_NET_STAGES} (the shape "
+                f"net's downsampling), got {self.image_size}"
+            )
+        if self.mask_size % 2**SHAPE_FEATURE_STAGES:
+            raise ValueError(
+                f"ModelConfig.mask_size must be divisible by {2**SHAPE_FEATURE_STAGES} (the shape "
+                f"feature net's downsampling), got {self.mask_size}"
+            )
+        if self.variant == "no_height" and self.mhi_rows <= HEIGHT_ROW:
+            raise ValueError(
+                f"ModelConfig.mhi_rows must exceed the height row {HEIGHT_ROW} for the no_height "
+                f"variant, got {self.mhi_rows}"
+            )
+        for name in ("volume_extent_m", "hand_map_sigma_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (
+                isinstance(value, int | float) and math.isfinite(value) and value > 0
+            ):
+                raise ValueError(f"ModelConfig.{name} must be a positive number, got {value!r}")
+
+    # Derived properties: what each variant builds.
+    @property
+    def uses_motion(self) -> bool:
+        """Whether stage 1 has the motion branch (all variants but ``shape_only``)."""
+        return self.variant != "shape_only"
+
+    @property
+    def uses_shape(self) -> bool:
+        """Whether stage 1 has the shape branch (all variants but ``motion_only``)."""
+        return self.variant != "motion_only"
+
+    @property
+    def shape_input_channels(self) -> int:
+        """Channels of the shape feature net's input: 2 for ``hand_map``, else 1 (the mask)."""
+        return 2 if self.variant == "hand_map" else 1
+
+    @property
+    def shape_net_in_channels(self) -> int:
+        """Channels of the shape net's input: RGB plus the two coordinate maps when used."""
+        return 5 if self.use_coord_maps else 3
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as a JSON-compatible dict (tuples become lists)."""
+        return {
+            f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v
+            for f in dataclasses.fields(self)
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
+        """Rebuild a config saved by :meth:`to_dict`.
+
+        Fields missing from ``data`` take the values of ``data["preset"]`` (default ``"paper"``),
+        so a config saved before a field existed still loads.
+
+        Raises:
+            ValueError: ``data`` has keys that are not fields (named), or a value is invalid.
+        """
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"ModelConfig.from_dict: unknown field(s) {unknown}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return _preset(cls, values.pop("preset", "paper"), **values)
+
+
+def _preset(cls: type[ModelConfig], name: str, **overrides: Any) -> ModelConfig:
+    """``ModelConfig.preset(name, **overrides)``: the named preset with some fields replaced.
+
+    Args:
+        name: ``"paper"`` or ``"cpu"`` (module docstring).
+        **overrides: field values that replace the preset's.
+
+    Raises:
+        ValueError: unknown preset or field (named), or an invalid value.
+
+    Example:
+        >>> ModelConfig.preset("cpu", variant="motion_only").image_size
+        128
+    """
+    if name not in _PRESET_VALUES:
+        raise ValueError(f"ModelConfig.preset: unknown preset {name!r}; one of {PRESETS}")
+    names = {f.name for f in dataclasses.fields(cls)} - {"preset"}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(f"ModelConfig.preset: unknown field(s) {unknown}")
+    return cls(**{**_PRESET_VALUES[name], **overrides, "preset": name})
+
+
+# The API names both the field (``cfg.preset == "cpu"``) and the constructor
+# (``ModelConfig.preset("cpu")``) ``preset``. A classmethod set on the class after the dataclass is
+# built serves both: the generated ``__init__`` already holds the field's default, and an
+# instance's own attribute shadows a non-data descriptor such as a classmethod.
+ModelConfig.preset = classmethod(_preset)  # type: ignore[assignment,method-assign]
+
+_PRESET_VALUES: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "cpu": {
+        "image_size": 128,
+        "shape_net_widths": (12, 24, 32, 48),
+        "shape_net_skip_channels": 8,
+        "shape_net_head_channels": 8,
+        "motion_net_widths": (16, 32),
+        "shape_feature_widths": (8, 16, 32, 32),
+        "shape_feature_hidden": 128,
+        "balancer_hidden": 32,
+        "keypoint_head_hidden": 256,
+        "head_vector_hidden": 64,
+        "rnn_hidden": 256,
+        "volume_net_widths": (8, 16, 24, 32),
+        "volume_feature_dim": 128,
+        "stage2_hidden": 256,
+    },
+}
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _check_positive_int(name: str, value: Any) -> None:
+    if not (_is_int(value) and value >= 1):
+        raise ValueError(f"ModelConfig.{name} must be a positive int, got {value!r}")
