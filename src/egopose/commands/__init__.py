@@ -6,7 +6,7 @@ import importlib
 
 import typer
 
-_MODULES = ("bvh", "show", "motion", "demo", "synth")
+_MODULES = ("bvh", "show", "motion", "demo", "synth", "train")
 
 
 def register_all(app: typer.Typer) -> None:

@@ -1,0 +1,149 @@
+"""``egopose train shape|stage1|stage2``: train one stage of the pipeline (docs/training.md).
+
+The paper's order: the shape net on the composites; stage 1 on the motion history windows and
+the mask the trained shape net predicts (``--shape-run``; ``--gt-mask`` uses the rendered mask);
+stage 2 on a trained stage 1 (``--stage1-run``). Rerunning the same command continues from the
+run folder's last checkpoint. Under ``torchrun`` the same command trains with DDP.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+__all__ = ["register", "train_command"]
+
+
+def register(app: typer.Typer) -> None:
+    app.command("train")(train_command)
+
+
+def train_command(
+    stage: str = typer.Argument(..., help="shape, stage1 or stage2."),
+    data: list[Path] = typer.Option(
+        ..., "--data", help="Synthetic dataset folder (repeat for shard folders)."
+    ),
+    out: Path = typer.Option(..., "--out", help="Run folder (created; a rerun resumes)."),
+    preset: str = typer.Option("cpu", "--preset", help="cpu or paper (model and schedule)."),
+    max_steps: int | None = typer.Option(None, "--max-steps", help="Optimiser steps."),
+    batch_size: int | None = typer.Option(None, "--batch-size", help="Global batch size."),
+    lr: float | None = typer.Option(None, "--lr", help="Peak learning rate (AdamW)."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of init, data order, augmentation."),
+    val_every: int | None = typer.Option(None, "--val-every", help="Validate every N steps."),
+    checkpoint_every: int | None = typer.Option(
+        None, "--checkpoint-every", help="Also checkpoint every N steps between validations."
+    ),
+    val_frames: int | None = typer.Option(
+        None, "--val-frames", help="Validate on at most N held-out frames (evenly spaced)."
+    ),
+    val_subjects: list[str] | None = typer.Option(
+        None, "--val-subjects", help="Train-split subjects to hold out for validation (repeatable)."
+    ),
+    shape_run: Path | None = typer.Option(
+        None, "--shape-run", help="Trained shape run whose predicted masks stage 1 uses."
+    ),
+    stage1_run: Path | None = typer.Option(None, "--stage1-run", help="Stage-1 run (stage 2)."),
+    gt_mask: bool = typer.Option(False, "--gt-mask", help="Use the rendered mask, not the net's."),
+    variant: str = typer.Option("full", "--variant", help="Model variant (stage 1)."),
+    coord_maps: bool = typer.Option(
+        True, "--coord-maps/--no-coord-maps", help="Shape net with/without coordinate maps."
+    ),
+    mirror: bool = typer.Option(True, "--mirror/--no-mirror", help="Left/right mirroring."),
+    clip_frames: int = typer.Option(16, "--clip-frames", help="Clip length for stage1_rnn."),
+    device: str | None = typer.Option(None, "--device", help="cpu or cuda (default: auto)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+) -> None:
+    """Train the shape net, stage 1 or stage 2 on a synthetic dataset's train split."""
+    import torch
+
+    from egopose.models import ModelConfig
+    from egopose.training.checkpoint import CheckpointError, read_run_config
+    from egopose.training.config import PRESETS, STAGES, TrainConfig
+    from egopose.training.loop import init_distributed, train
+    from egopose.training.stages import (
+        ShapeTask,
+        Stage1Task,
+        Stage2Task,
+        open_training_data,
+    )
+
+    if stage not in STAGES:
+        raise typer.BadParameter(f"{stage!r}: want one of {', '.join(STAGES)}", param_hint="STAGE")
+    if preset not in PRESETS:
+        raise typer.BadParameter(f"{preset!r}: want cpu or paper", param_hint="--preset")
+    for root in data:
+        if not root.is_dir():
+            raise typer.BadParameter(f"{root} is not a folder", param_hint="--data")
+    if stage == "stage2" and stage1_run is None:
+        raise typer.BadParameter("stage 2 needs --stage1-run RUN", param_hint="--stage1-run")
+    if stage == "stage1" and variant == "stage1_rnn" and clip_frames < 1:
+        raise typer.BadParameter(f"{clip_frames}: want >= 1", param_hint="--clip-frames")
+    try:
+        cfg = TrainConfig.preset(
+            stage,
+            preset,
+            max_steps=max_steps,
+            batch_size=batch_size,
+            lr=lr,
+            seed=seed,
+            val_every=val_every,
+            val_max_frames=val_frames,
+            checkpoint_every=checkpoint_every,
+            mirror=mirror,
+        )
+        ctx = init_distributed(device)
+        torch.manual_seed(cfg.seed)  # the initial weights
+        subjects = list(val_subjects) if val_subjects else None
+        if stage == "shape":
+            model_cfg = ModelConfig.preset(preset, use_coord_maps=coord_maps)
+            tdata = open_training_data(
+                data, fields=("mask", "rgb"), window=None, val_subjects=subjects, seed=cfg.seed
+            )
+            task = ShapeTask(model_cfg, tdata, val_max_frames=cfg.val_max_frames)
+        elif stage == "stage1":
+            model_cfg = ModelConfig.preset(preset, variant=variant)
+            fields = ("mask",) if gt_mask else ("rgb",) if shape_run is not None else ()
+            tdata = open_training_data(
+                data,
+                fields=fields,
+                window=model_cfg.mhi_window,
+                val_subjects=subjects,
+                seed=cfg.seed,
+            )
+            task = Stage1Task(
+                model_cfg,
+                tdata,
+                gt_mask=gt_mask,
+                shape_run=shape_run,
+                val_max_frames=cfg.val_max_frames,
+                clip_frames=clip_frames,
+            )
+        else:
+            assert stage1_run is not None
+            s1 = read_run_config(stage1_run, stage="stage1")
+            window = int(s1["model"]["mhi_window"])
+            fields = ("mask",) if gt_mask else ("rgb",)
+            tdata = open_training_data(
+                data, fields=fields, window=window, val_subjects=subjects, seed=cfg.seed
+            )
+            task = Stage2Task(
+                tdata, stage1_run=stage1_run, gt_mask=gt_mask, val_max_frames=cfg.val_max_frames
+            )
+        result = train(task, cfg, out, ctx=ctx, progress=progress)
+    except (CheckpointError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(1) from None
+    if ctx.is_main:
+        val = ", ".join(f"{k} {v:.4g}" for k, v in result.val.items())
+        resumed = f" (resumed at step {result.resumed_from})" if result.resumed_from else ""
+        typer.echo(
+            f"{stage}: {result.step} steps{resumed} in {result.seconds:.1f} s "
+            f"({result.step_time_s * 1000:.0f} ms/step median); train loss "
+            f"{result.train_loss:.4g}; held-out subjects {', '.join(tdata.info['val_subjects'])}: "
+            f"{val}; run {out}"
+        )
+    if ctx.distributed:
+        import torch.distributed as dist
+
+        dist.destroy_process_group()

@@ -1,0 +1,146 @@
+"""``egopose train`` end to end on a tiny procedural dataset: every entry point and variant for
+a few steps, the run folder's contents, argument and resume errors, and a killed process that is
+rerun and ends with the weights of an uninterrupted run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from egopose.cli import app
+from egopose.synthesis.dataset import SynthConfig, build_dataset
+from egopose.training.checkpoint import load_run
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("train_cli") / "ds"
+    build_dataset(
+        ["procedural:4"],
+        root,
+        SynthConfig(image_size=64, max_frames_per_sequence=24, seed=1),
+        progress=False,
+    )
+    return root
+
+
+def train(ds: Path, stage: str, out: Path, *extra: str, steps: int = 3) -> object:
+    args = ["train", stage, "--data", str(ds), "--out", str(out), "--preset", "cpu"]
+    args += ["--max-steps", str(steps), "--batch-size", "4", "--val-every", str(steps)]
+    args += ["--val-frames", "8"]
+    return runner.invoke(app, [*args, "--no-progress", *extra])
+
+
+def test_shape_then_stage1_then_stage2(ds: Path, tmp_path: Path) -> None:
+    r = train(ds, "shape", tmp_path / "shape")
+    assert r.exit_code == 0, r.output
+    assert "shape: 3 steps" in r.output and "iou" in r.output
+    r = train(ds, "stage1", tmp_path / "s1", "--shape-run", str(tmp_path / "shape"))
+    assert r.exit_code == 0, r.output
+    r = train(ds, "stage2", tmp_path / "s2", "--stage1-run", str(tmp_path / "s1"))
+    assert r.exit_code == 0, r.output
+
+    shape_cfg, _ = load_run(tmp_path / "shape", stage="shape")
+    s1, _ = load_run(tmp_path / "s1", stage="stage1")
+    s2, weights = load_run(tmp_path / "s2", stage="stage2")
+    manifest = json.loads((ds / "manifest.json").read_text())
+    test_ids = set(manifest["split"]["test"])
+    test_subjects = {r["subject"] for r in manifest["sequences"] if r["id"] in test_ids}
+    for cfg in (shape_cfg, s1, s2):
+        assert cfg["step"] == 3 and cfg["code"]["egopose_version"]
+        assert cfg["model"]["preset"] == "cpu"
+        d = cfg["dataset"]
+        assert not set(d["val_subjects"]) & set(d["train_subjects"])
+        assert not (set(d["val_subjects"]) | set(d["train_subjects"])) & test_subjects
+        assert d["train_frames"] + d["val_frames"] == manifest["split"]["frames"]["train"]
+    assert s1["mask_source"] == "shape_net"
+    assert s1["upstream"]["shape_run"]["weights_sha256"] == shape_cfg["weights_sha256"]
+    assert s2["upstream"]["stage1_run"]["weights_sha256"] == s1["weights_sha256"]
+    # q = 20 px at 256 px, scaled to the 128-pixel masks of the cpu shape net.
+    assert s1["loss_weights"]["truncation_px"] == pytest.approx(10.0)
+    assert s2["train"]["stage"] == "stage2" and s2["train"]["max_steps"] == 3
+    assert any(k.startswith("volume_net") for k in weights)
+    lines = [json.loads(x) for x in (tmp_path / "s2" / "metrics.jsonl").read_text().splitlines()]
+    (val,) = [m for m in lines if m["split"] == "val"]
+    assert 0 < val["mpjpe_cm"] < 500 and "stage1_mpjpe_cm" in val and "train_mpjpe_cm" in val
+    assert (tmp_path / "s2" / "metrics.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "variant, extra",
+    [
+        ("motion_only", ()),
+        ("hand_map", ()),
+        ("no_height", ("--gt-mask",)),
+        ("shape_only", ("--gt-mask",)),
+        ("stage1_rnn", ("--gt-mask", "--clip-frames", "4")),
+    ],
+)
+def test_stage1_variants(ds: Path, tmp_path: Path, variant: str, extra: tuple[str, ...]) -> None:
+    r = train(ds, "stage1", tmp_path / variant, "--variant", variant, *extra, steps=2)
+    assert r.exit_code == 0, r.output
+    cfg, _ = load_run(tmp_path / variant, stage="stage1")
+    assert cfg["model"]["variant"] == variant
+    assert cfg["mask_source"] == ("gt" if extra else None)
+    assert cfg["clip_frames"] == (4 if variant == "stage1_rnn" else 1)
+
+
+def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
+    r = train(ds, "stage2", tmp_path / "x")
+    assert r.exit_code == 2 and "--stage1-run" in r.output
+    r = train(ds, "stage9", tmp_path / "x")
+    assert r.exit_code == 2
+    r = train(ds, "stage1", tmp_path / "x")
+    assert r.exit_code == 1 and "--shape-run RUN" in r.output
+    r = train(ds, "stage1", tmp_path / "x", "--gt-mask", "--val-subjects", "nobody")
+    assert r.exit_code == 1 and "not in the train split" in r.output
+    assert train(ds, "stage1", tmp_path / "run", "--gt-mask", steps=2).exit_code == 0
+    r = train(ds, "stage1", tmp_path / "run", "--gt-mask", "--lr", "0.5", steps=2)
+    assert r.exit_code == 1 and "train.{lr}" in r.output
+    r = train(ds, "stage1", tmp_path / "rnn", "--gt-mask", "--variant", "stage1_rnn", steps=1)
+    assert r.exit_code == 0, r.output
+    r = train(ds, "stage2", tmp_path / "s2", "--stage1-run", str(tmp_path / "rnn"))
+    assert r.exit_code == 1 and "stage1_rnn" in r.output
+
+
+def test_killed_run_resumes_to_the_uninterrupted_weights(ds: Path, tmp_path: Path) -> None:
+    def command(out: Path) -> list[str]:
+        return [
+            sys.executable, "-m", "egopose.cli", "train", "stage1", "--data", str(ds),
+            "--out", str(out), "--gt-mask", "--max-steps", "60", "--batch-size", "4",
+            "--val-every", "30", "--checkpoint-every", "5", "--val-frames", "8", "--no-progress",
+        ]  # fmt: skip
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the subprocesses, so float reductions run in the same order
+    try:
+        ref = runner.invoke(app, command(tmp_path / "ref")[3:])
+    finally:
+        torch.set_num_threads(threads)
+    assert ref.exit_code == 0, ref.output
+    proc = subprocess.Popen(command(tmp_path / "run"), env=env, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while not list((tmp_path / "run" / "checkpoints").glob("step-*")):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = json.loads((tmp_path / "run" / "config.json").read_text())["step"]
+    assert done < 60  # killed mid-run
+    rerun = subprocess.run(command(tmp_path / "run"), env=env, capture_output=True, text=True)
+    assert rerun.returncode == 0, rerun.stderr
+    assert "resumed at step" in rerun.stdout
+    a, b = load_run(tmp_path / "ref")[1], load_run(tmp_path / "run")[1]
+    assert all(torch.equal(a[k], b[k]) for k in a)
