@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,80 +15,13 @@ from egopose.cli import app
 FPS = 30
 N_FRAMES = 60
 
-# (name, parent, offset in cm): a Mixamo-named rig, Y up, facing +Z, arms hanging down.
-_JOINTS = [
-    ("Hips", None, (0, 0, 0)),
-    ("Spine", "Hips", (0, 10, 0)),
-    ("Spine1", "Spine", (0, 12, 0)),
-    ("Spine2", "Spine1", (0, 12, 0)),
-    ("Neck", "Spine2", (0, 16, 0)),
-    ("Head", "Neck", (0, 10, 2)),
-    ("HeadTop_End", "Head", (0, 17, 1)),
-]
-for _side, _s in (("Left", 1), ("Right", -1)):
-    _JOINTS += [
-        (f"{_side}Shoulder", "Spine2", (6 * _s, 10, 0)),
-        (f"{_side}Arm", f"{_side}Shoulder", (12 * _s, 0, 0)),
-        (f"{_side}ForeArm", f"{_side}Arm", (0, -28, 0)),
-        (f"{_side}Hand", f"{_side}ForeArm", (0, -26, 0)),
-        (f"{_side}HandMiddle4", f"{_side}Hand", (0, -8, 0)),
-        (f"{_side}UpLeg", "Hips", (9 * _s, -5, 0)),
-        (f"{_side}Leg", f"{_side}UpLeg", (0, -42, 0)),
-        (f"{_side}Foot", f"{_side}Leg", (0, -42, 0)),
-        (f"{_side}ToeBase", f"{_side}Foot", (0, -5, 12)),
-        (f"{_side}Toe_End", f"{_side}ToeBase", (0, 0, 5)),
-    ]
-
-
-def _channels(name: str, t: float) -> list[float]:
-    """Per-joint channel values at time t: a walk along +Z with swinging legs and a nodding head."""
-    phase = 2 * math.pi * t / 1.1
-    if name == "Hips":
-        return [0.0, 95.0 + 2.0 * math.cos(2 * phase), 120.0 * t, 0.0, 0.0, 8.0 * t]
-    swing = {"LeftUpLeg": 25.0, "RightUpLeg": -25.0, "LeftArm": -15.0, "RightArm": 15.0}
-    if name in swing:
-        return [0.0, swing[name] * math.sin(phase), 0.0]
-    if name == "Head":
-        return [0.0, 12.0 * math.sin(2 * math.pi * t / 1.5), 20.0 * math.sin(2 * math.pi * t / 2)]
-    return [0.0, 0.0, 0.0]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "synthesis"))
+from synth_fake_backend import tiny_bvh_text as _shared_tiny_bvh_text  # noqa: E402
 
 
 def tiny_bvh_text() -> str:
-    children: dict[str | None, list[str]] = {}
-    offsets = {}
-    for name, parent, off in _JOINTS:
-        children.setdefault(parent, []).append(name)
-        offsets[name] = off
-    lines: list[str] = ["HIERARCHY"]
-    order: list[str] = []
-
-    def emit(name: str, depth: int) -> None:
-        pad = "  " * depth
-        kind = "ROOT" if depth == 0 else "JOINT"
-        lines.append(f"{pad}{kind} {name}")
-        lines.append(pad + "{")
-        lines.append(f"{pad}  OFFSET " + " ".join(f"{v:.4f}" for v in offsets[name]))
-        rot = "Zrotation Xrotation Yrotation"
-        if depth == 0:
-            lines.append(f"{pad}  CHANNELS 6 Xposition Yposition Zposition {rot}")
-        else:
-            lines.append(f"{pad}  CHANNELS 3 {rot}")
-        order.append(name)
-        kids = children.get(name, [])
-        for kid in kids:
-            emit(kid, depth + 1)
-        if not kids:
-            lines.extend(
-                [f"{pad}  End Site", pad + "  {", f"{pad}    OFFSET 0.0 2.0 0.0", pad + "  }"]
-            )
-        lines.append(pad + "}")
-
-    emit("Hips", 0)
-    lines += ["MOTION", f"Frames: {N_FRAMES}", f"Frame Time: {1 / FPS:.7f}"]
-    for k in range(N_FRAMES):
-        t = k / FPS
-        lines.append(" ".join(f"{v:.5f}" for name in order for v in _channels(name, t)))
-    return "\n".join(lines) + "\n"
+    """The shared tiny walking Mixamo-named BVH (tests/synthesis/synth_fake_backend.py)."""
+    return _shared_tiny_bvh_text(frames=N_FRAMES, fps=FPS)
 
 
 @pytest.fixture

@@ -16,27 +16,9 @@ from egopose.camera import FisheyeCamera
 from egopose.geometry import make_transform, rot_x, rot_y
 from egopose.skeleton.keypoints import KEYPOINTS
 from egopose.skeleton.types import BodyPoses
+from egopose.synthesis.body_model import PART_NAMES
 from egopose.synthesis.dataset import KEYPOINT_PARTS, SynthBackend
 
-PART_NAMES = (
-    "background",
-    "head",
-    "neck",
-    "torso",
-    "pelvis",
-    "left_upper_arm",
-    "left_forearm",
-    "left_hand",
-    "right_upper_arm",
-    "right_forearm",
-    "right_hand",
-    "left_thigh",
-    "left_shin",
-    "left_foot",
-    "right_thigh",
-    "right_shin",
-    "right_foot",
-)
 SPHERE_RADIUS_M = 0.06
 
 _TEMPLATE = {
