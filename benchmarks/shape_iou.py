@@ -69,7 +69,11 @@ def main() -> None:
         indices = np.linspace(0, n - 1, args.max_frames).round().astype(int)
     results = {str(run): score_run(run, dataset, indices, args.batch) for run in args.run}
 
-    print(f"{'run':40s} {'coord maps':>10s} {'px':>4s} {'frames':>7s} {'IoU':>6s} {'frame IoU':>9s}")
+    header = ("run", "coord maps", "px", "frames", "IoU", "frame IoU")
+    print(
+        f"{header[0]:40s} {header[1]:>10s} {header[2]:>4s} {header[3]:>7s} {header[4]:>6s} "
+        f"{header[5]:>9s}"
+    )
     for run, r in results.items():
         print(
             f"{run:40s} {str(r['coord_maps']):>10s} {r['image_size']:4d} {r['frames']:7d} "

@@ -80,6 +80,10 @@ def test_show_sample_and_stats(built: Path, tmp_path: Path) -> None:
         (["--source", "procedural:2", "--split", "random"], "by-subject"),
         (["--source", "procedural:2", "--image-size", "4"], "image_size"),
         (["--source", "procedural:2", "--workers", "0"], ">= 1"),
+        (["--source", "procedural:2", "--phases", "0"], "--phases"),
+        (["--source", "procedural:2", "--speeds", "0.9,fast"], "not a number"),
+        (["--source", "procedural:2", "--speeds", "2.5"], "outside [0.5, 2.0]"),
+        (["--source", "procedural:2", "--speeds", "1,1.0"], "given twice"),
     ],
 )
 def test_bad_arguments_fail_before_any_work(tmp_path: Path, args: list[str], message: str) -> None:
@@ -102,3 +106,17 @@ def test_strict_fails_on_a_bad_bvh(tmp_path: Path) -> None:
     )
     assert result.exit_code == 1
     assert "--strict" in result.output and "bad.bvh" in result.output
+
+
+def test_synth_variants_from_the_command_line(tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    args = ["synth", "--source", "procedural:1", "--out", str(out), "--image-size", "32"]
+    args += ["--max-frames-per-sequence", "4", "--phases", "2", "--speeds", "1.0,0.5"]
+    result = runner.invoke(app, [*args, "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert "2 sequences, 8 frames (2 built" in result.output
+    assert "1 sources have fewer than --phases 2 phases" in result.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [r["id"] for r in manifest["sequences"]] == ["procedural-00000@s0.5", "procedural-00000"]
+    assert {r["group"] for r in manifest["sequences"]} == {"procedural-00000"}
+    assert manifest["config"]["speeds"] == [0.5, 1.0] and manifest["config"]["phases"] == 2

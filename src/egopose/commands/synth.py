@@ -4,7 +4,9 @@
 renders every frame's self-view (mask, part labels, RGB composite on a background), records the
 poses, head vectors, motion history columns and keypoint visibility, and writes
 ``DIR/sequences/<id>.npz`` plus ``DIR/manifest.json`` and ``DIR/splits.json``. Reruns resume;
-``--shard I/N`` builds one slice of a SLURM array (docs/dataset.md).
+``--shard I/N`` builds one slice of a SLURM array; ``--phases K`` and ``--speeds LIST`` add
+time-phase and playback-speed variants of every source as sequences of their own
+(docs/dataset.md).
 """
 
 from __future__ import annotations
@@ -40,10 +42,24 @@ def synth(
     backgrounds: Path | None = typer.Option(
         None, "--backgrounds", help="Folder of background photos (default: procedural)."
     ),
+    phases: int = typer.Option(
+        1,
+        "--phases",
+        help="Time phases per BVH file whose rate is m x --fps (at most m; CMU 120 fps: 4).",
+    ),
+    speeds: str = typer.Option(
+        "1.0", "--speeds", help="Comma-separated playback speeds in [0.5, 2], e.g. 0.85,1.0,1.15."
+    ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Render a synthetic dataset from BVH folders and/or procedural motion."""
-    from egopose.synthesis.dataset import SynthConfig, SynthError, build_dataset, parse_shard
+    from egopose.synthesis.dataset import (
+        SynthConfig,
+        SynthError,
+        build_dataset,
+        parse_shard,
+        parse_speeds,
+    )
     from egopose.synthesis.sources import SourceSpecError, parse_source_spec
     from egopose.synthesis.splits import SPLIT_METHODS
 
@@ -61,6 +77,12 @@ def synth(
         )
     if workers < 1:
         raise typer.BadParameter(f"{workers}: want >= 1", param_hint="--workers")
+    if phases < 1:
+        raise typer.BadParameter(f"{phases}: want >= 1", param_hint="--phases")
+    try:
+        speed_values = parse_speeds(speeds)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--speeds") from None
     if backgrounds is not None and not backgrounds.is_dir():
         raise typer.BadParameter(f"{backgrounds} is not a folder", param_hint="--backgrounds")
     try:
@@ -70,6 +92,8 @@ def synth(
             seed=seed,
             max_frames_per_sequence=max_frames,
             backgrounds_dir=None if backgrounds is None else str(backgrounds.resolve()),
+            phases=phases,
+            speeds=speed_values,
         )
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
@@ -93,5 +117,11 @@ def synth(
         f"({report.built} built, {report.reused} reused, {len(report.skipped)} skipped) "
         f"in {report.seconds:.1f} s ({rate:.1f} frames/s)"
     )
+    if report.phases_limited:
+        typer.echo(
+            f"{len(report.phases_limited)} sources have fewer than --phases {phases} phases "
+            f"(e.g. {next(iter(report.phases_limited.values()))}); see the manifest's variants",
+            err=True,
+        )
     for s in report.skipped:
         typer.echo(f"skipped {s['source']}: {s['reason']}", err=True)

@@ -360,12 +360,16 @@ def load_body_poses(
     units_to_m: float | None = None,
     up_axis: str = "y",
     drop_root_jumps: bool = True,
+    time_offset_s: float = 0.0,
+    speed: float = 1.0,
 ) -> BodyPoses:
     """Read a BVH file and turn it into :class:`BodyPoses` with the rig's defaults.
 
     The rig is resolved from the file's header first, so its defaults apply to the load:
     ``drop_leading_frames=None`` drops ``rig.leading_frames_to_drop`` (CMU: frame 0, the added
-    T-pose). Other arguments as :func:`~egopose.skeleton.bvh.load_bvh` and :func:`body_poses`.
+    T-pose). ``time_offset_s`` and ``speed`` shift and speed up the resampling (the phase and
+    playback-speed augmentations of ``egopose synth``; ``k / file fps`` starts k file frames
+    later). Other arguments as :func:`~egopose.skeleton.bvh.load_bvh` and :func:`body_poses`.
     """
     from egopose.skeleton.bvh import load_bvh, read_bvh_header
 
@@ -380,5 +384,7 @@ def load_body_poses(
         units_to_m=units_to_m,
         up_axis=up_axis,
         drop_root_jumps=drop_root_jumps,
+        time_offset_s=time_offset_s,
+        speed=speed,
     )
     return body_poses(motion, mapping, height_m=height_m)

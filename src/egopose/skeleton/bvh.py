@@ -37,7 +37,11 @@ Design:
 - **Resampling** (:func:`resample_motion`) is time based: output frame k is at ``t_k = k / fps_out``
   for every ``t_k ≤ (N - 1) / fps_in`` (the time of the last file frame), so the first frame is kept
   exactly and the last sample never extrapolates. Translations are interpolated linearly,
-  rotations slerped; integer rate ratios (120 → 30) pick exact frames (every 4th).
+  rotations slerped; integer rate ratios (120 → 30) pick exact frames (every 4th). Two optional
+  knobs serve training augmentation: ``time_offset_s`` starts the samples later (a *phase*: with
+  ``k / fps_in`` the 30 fps samples of a 120 fps file start k file frames later, exactly as if k
+  more leading frames were dropped) and ``speed`` reads the motion ``speed`` times faster
+  (source time ``t_k = time_offset_s + speed · k / fps_out``, labelled ``fps_out``).
 - **Writing** (:func:`write_bvh`) emits the root with 6 channels, other joints with 3 rotation
   channels (6 when their translation varies, e.g. Bandai's Hips), ``*_End`` leaves as End Sites,
   and replaces the target atomically.
@@ -668,6 +672,8 @@ def parse_bvh(
     units_to_m: float | None = None,
     up_axis: str = "y",
     drop_root_jumps: bool = True,
+    time_offset_s: float = 0.0,
+    speed: float = 1.0,
 ) -> Motion:
     """Parse BVH ``text`` into a :class:`Motion` in our conventions (pure, no file access).
 
@@ -681,6 +687,7 @@ def parse_bvh(
         raise ValueError(f"units_to_m must be positive and finite, got {units_to_m}")
     if up_axis not in ("y", "z"):
         raise ValueError(f"up_axis must be 'y' or 'z', got {up_axis!r}")
+    _check_resample_args(time_offset_s, speed)
 
     lines = text.lstrip("\ufeff").splitlines()
     info = _parse_header(lines, source)
@@ -748,8 +755,9 @@ def parse_bvh(
         source=source,
         meta=meta,
     )
-    if target_fps is not None:
-        motion = resample_motion(motion, target_fps)
+    if target_fps is not None or time_offset_s != 0.0 or speed != 1.0:
+        out_fps = fps if target_fps is None else target_fps
+        motion = resample_motion(motion, out_fps, time_offset_s=time_offset_s, speed=speed)
     return motion
 
 
@@ -761,6 +769,8 @@ def load_bvh(
     units_to_m: float | None = None,
     up_axis: str = "y",
     drop_root_jumps: bool = True,
+    time_offset_s: float = 0.0,
+    speed: float = 1.0,
 ) -> Motion:
     """Read a BVH file into a :class:`Motion` (metres, +y up; docs/conventions.md).
 
@@ -773,6 +783,11 @@ def load_bvh(
             ``meta["units_to_m"]`` and ``meta["units_reason"]``.
         up_axis: the file's up axis, ``"y"`` or ``"z"`` (converted to our +y).
         drop_root_jumps: drop the frames before an implausible trajectory jump early in the file.
+        time_offset_s: start resampling this late, counted from the first kept frame (after
+            ``drop_leading_frames`` and a root-jump cut); :func:`resample_motion`.
+        speed: playback speed of the resampling (> 1 plays faster); :func:`resample_motion`.
+            With a non-default ``time_offset_s`` or ``speed`` and ``target_fps=None`` the
+            motion is resampled at the file's rate.
 
     Returns:
         The motion; ``meta`` holds the provenance (file rate, units, dropped frames, warnings).
@@ -791,33 +806,69 @@ def load_bvh(
         units_to_m=units_to_m,
         up_axis=up_axis,
         drop_root_jumps=drop_root_jumps,
+        time_offset_s=time_offset_s,
+        speed=speed,
     )
 
 
-def resample_motion(motion: Motion, target_fps: float) -> Motion:
-    """Resample a motion in time to ``target_fps``.
+def _check_resample_args(time_offset_s: float, speed: float) -> None:
+    if not (math.isfinite(time_offset_s) and time_offset_s >= 0):
+        raise ValueError(f"time_offset_s must be finite and >= 0, got {time_offset_s}")
+    if not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed must be positive and finite, got {speed}")
 
-    Output frame k is at ``t_k = k / target_fps`` for every ``t_k <= (N - 1) / fps`` (the first
-    frame is kept exactly, nothing is extrapolated past the last frame). Translations are linearly
-    interpolated, rotations slerped between the two neighbouring frames; a sample that falls on a
-    source frame (to 1e-9 of a frame) copies it, so 120 → 30 fps picks every 4th frame exactly.
+
+def resample_motion(
+    motion: Motion, target_fps: float, *, time_offset_s: float = 0.0, speed: float = 1.0
+) -> Motion:
+    """Resample a motion in time to ``target_fps``, optionally from a later start and faster.
+
+    Output frame k samples the input at time ``t_k = time_offset_s + speed · k / target_fps``
+    (seconds from the input's first frame) for every ``t_k <= (N - 1) / fps`` (nothing is
+    extrapolated past the last frame) and is labelled ``target_fps``: ``speed = 1.25`` plays the
+    motion 1.25 times faster (resampling at ``target_fps / speed`` and relabelling),
+    ``time_offset_s = k / fps`` starts k input frames later. Translations are linearly
+    interpolated, rotations slerped between the two neighbouring frames; a sample that falls on
+    an input frame (to 1e-9 of a frame) copies it, so 120 → 30 fps picks every 4th frame exactly,
+    from any integer frame offset.
 
     Args:
         motion: the motion to resample.
         target_fps: the new frame rate (> 0).
+        time_offset_s: where the first sample lies (>= 0, at most the input's duration).
+        speed: playback speed (> 0; 1 keeps real time).
 
     Returns:
-        A new Motion at ``target_fps`` with ``meta["resampled_from_fps"]`` set (the input itself
-        when the rate already matches).
+        A new Motion at ``target_fps`` with ``meta["resampled_from_fps"]`` (and, when not the
+        defaults, ``meta["resample_time_offset_s"]`` and ``meta["playback_speed"]``) set; the
+        input itself when the rate already matches and the defaults are used.
+
+    Raises:
+        ValueError: a non-positive rate or speed, or an offset past the last frame.
+
+    Example:
+        >>> sk = Skeleton(("root",), (-1,), np.zeros((1, 3)))
+        >>> x = np.arange(9.0)[:, None, None] * [1.0, 0.0, 0.0]
+        >>> m = Motion(sk, np.tile(np.eye(3), (9, 1, 1, 1)), x, fps=120.0)
+        >>> resample_motion(m, 30.0, time_offset_s=1 / 120).local_translations_m[:, 0, 0]
+        array([1., 5.])
     """
     if not (math.isfinite(target_fps) and target_fps > 0):
         raise ValueError(f"target_fps must be positive and finite, got {target_fps}")
-    if motion.fps == target_fps:
+    _check_resample_args(time_offset_s, speed)
+    default = time_offset_s == 0.0 and speed == 1.0
+    if motion.fps == target_fps and default:
         return motion
     N = motion.num_frames
-    ratio = motion.fps / target_fps  # source frames per output frame
-    K = int(math.floor((N - 1) / ratio + 1e-9)) + 1
-    s = np.arange(K) * ratio
+    start = time_offset_s * motion.fps  # in input frames
+    if start > N - 1 + 1e-9:
+        raise ValueError(
+            f"time_offset_s={time_offset_s} lies past the last frame of {motion.source} "
+            f"({N} frames at {motion.fps} fps)"
+        )
+    ratio = motion.fps * speed / target_fps  # input frames per output frame
+    K = int(math.floor((N - 1 - start) / ratio + 1e-9)) + 1
+    s = start + np.arange(K) * ratio
     i0 = np.minimum(np.floor(s + 1e-9).astype(np.int64), N - 1)
     w = s - i0
     w[np.abs(w) < 1e-9] = 0.0
@@ -833,6 +884,9 @@ def resample_motion(motion: Motion, target_fps: float) -> Motion:
         rotations[between] = slerp_matrices(R0, R1, w[between][:, None])
     meta = dict(motion.meta)
     meta["resampled_from_fps"] = motion.fps
+    if not default:
+        meta["resample_time_offset_s"] = float(time_offset_s)
+        meta["playback_speed"] = float(speed)
     return Motion(
         skeleton=motion.skeleton,
         local_rotations=rotations,

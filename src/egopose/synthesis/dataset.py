@@ -5,7 +5,10 @@ Design. A build is three steps:
 1. **Discover** (:mod:`egopose.synthesis.sources`): the ``--source`` specs become one ordered
    list of sequences with ids, subjects and frame estimates; unreadable BVH files are skipped
    with their reasons. The split (:mod:`egopose.synthesis.splits`) is fixed here, over the
-   whole list, so every shard writes the same one.
+   whole list, so every shard writes the same one. Each source first becomes its phase and
+   playback-speed variants (``--phases``, ``--speeds``;
+   :func:`~egopose.synthesis.sources.expand_variants`), sequences of their own that share the
+   source's subject and record its id as their ``group``; the split keeps a group together.
 2. **Synthesise** each sequence of this shard (index ``% N == I``), in-process or in a spawn
    pool of ``--workers`` processes: load the body (BVH via the rig loader, or the procedural
    generator), attach the head camera with the subject's mount jitter, and per frame render the
@@ -19,12 +22,15 @@ Design. A build is three steps:
 
 Determinism: every random draw comes from ``SeedSequence(global seed, name)`` streams
 (:func:`~egopose.synthesis.sources.seed_sequence`): the body shape and the mount jitter from
-the subject, the appearance, shading, backgrounds and augmentation from the sequence id, so the
-output does not depend on the order, the shard or the number of workers (workers use one torch
-thread each, the in-process path too, so float reductions are the same).
+the subject, the appearance, shading, backgrounds and augmentation from the sequence id (a
+variant's own id: variants get new appearances and backgrounds), a procedural motion from the
+group, so the output does not depend on the order, the shard or the number of workers (workers
+use one torch thread each, the in-process path too, so float reductions are the same).
 
 Resume: a sequence whose file exists and whose recorded ``config_hash`` (the content config,
-the sequence id and the source file's sha256) matches is not rebuilt.
+the sequence id, the source file's sha256 and, for a variant, its phase and speed) matches is
+not rebuilt. ``phases`` and ``speeds`` choose *which* sequences exist, not what any one holds,
+so they are left out of the content config: changing them builds only the new variants.
 
 Geometry follows docs/conventions.md: keypoints in the body-local frame, ``f``/``u`` the camera's
 axes in that frame, ``T_world_cam`` in the OpenCV camera convention, pixel centres at integers.
@@ -54,10 +60,12 @@ from egopose.skeleton.keypoints import KEYPOINTS
 from egopose.skeleton.types import BodyPoses
 from egopose.synthesis import storage
 from egopose.synthesis.sources import (
+    SPEED_RANGE,
     SequenceSource,
     SourceSpec,
     SourceSpecError,
     discover_sources,
+    expand_variants,
     parse_source_spec,
     seed_sequence,
 )
@@ -77,6 +85,7 @@ __all__ = [
     "hand_centres_world",
     "keypoint_visibility",
     "parse_shard",
+    "parse_speeds",
     "synthesize_sequence",
 ]
 
@@ -107,7 +116,7 @@ KEYPOINT_PARTS: dict[str, tuple[str, ...]] = {
 
 HAND_PARTS: tuple[tuple[str, ...], tuple[str, ...]] = (("left_hand",), ("right_hand",))
 
-_HASH_EXCLUDE = ("backgrounds_dir",)
+_HASH_EXCLUDE = ("backgrounds_dir", "phases", "speeds")
 
 
 class SynthError(RuntimeError):
@@ -138,6 +147,10 @@ class SynthConfig:
         backgrounds_per_sequence: each sequence draws this many backgrounds once and each frame
             pastes one of them at random (a procedural room costs 15-30 ms to trace, more than
             everything else per frame together; the shape net sees a new mix every sequence).
+        phases: time phases per BVH source whose file rate is an integer multiple ``m`` of
+            ``fps`` (at most ``m``, evenly spread: ``sources.phase_offsets``).
+        speeds: playback speeds, each a sequence per phase (sorted, distinct, in
+            :data:`~egopose.synthesis.sources.SPEED_RANGE`; ``s > 1`` plays faster).
     """
 
     fps: float = 30.0
@@ -152,8 +165,21 @@ class SynthConfig:
     num_body_shapes: int = 190
     backgrounds_dir: str | None = None
     backgrounds_per_sequence: int = 8
+    phases: int = 1
+    speeds: tuple[float, ...] = (1.0,)
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.phases, int) and self.phases >= 1):
+            raise ValueError(f"SynthConfig.phases must be an int >= 1, got {self.phases!r}")
+        speeds = tuple(sorted(float(v) for v in self.speeds))
+        lo, hi = SPEED_RANGE
+        bad = [v for v in speeds if not (math.isfinite(v) and lo <= v <= hi)]
+        if not speeds or bad or len(set(speeds)) != len(speeds):
+            raise ValueError(
+                f"SynthConfig.speeds must be distinct values in [{lo}, {hi}], got "
+                f"{list(self.speeds)}"
+            )
+        object.__setattr__(self, "speeds", speeds)
         if not (math.isfinite(self.fps) and self.fps > 0):
             raise ValueError(f"SynthConfig.fps must be positive, got {self.fps}")
         if not (isinstance(self.image_size, int) and 16 <= self.image_size <= 4096):
@@ -215,7 +241,10 @@ class SynthBackend:
         background: ``(rng, camera, folder | None) -> (H,W,3)`` in [0, 1].
         composite: ``(fg, mask, backgrounds, camera=camera) -> (B,H,W,3)``.
         photometric_augment: ``(images, rng) -> images``.
-        generate_motion: ``(seed, duration_s, fps) -> Motion | BodyPoses``.
+        generate_motion: ``(seed, duration_s, fps) -> Motion | BodyPoses``. A speed variant
+            resamples a returned Motion; a BodyPoses cannot be resampled, so the variant asks
+            again at ``fps / speed`` and relabels it ``fps`` (right for a generator that samples
+            a continuous-time motion, like the test backend's).
         name: recorded in the manifest and hashed into the content config.
     """
 
@@ -472,7 +501,13 @@ def content_config(config: SynthConfig, backend: SynthBackend) -> dict[str, Any]
 
 
 def sequence_config_hash(content: dict[str, Any], src: SequenceSource) -> str:
-    return _hash({**content, "id": src.id, "source_sha256": src.sha256, "kind": src.kind})
+    """The hash a sequence file records: content config, id, source hash, kind and, for a
+    variant only (so the real-time phase-0 sequence keeps the hash it had before variants
+    existed), the group, phase and speed."""
+    key = {**content, "id": src.id, "source_sha256": src.sha256, "kind": src.kind}
+    if src.is_variant:
+        key["variant"] = {"group": src.group, "phase_frames": src.phase_frames, "speed": src.speed}
+    return _hash(key)
 
 
 def code_version() -> dict[str, str | None]:
@@ -513,6 +548,28 @@ def parse_shard(text: str) -> tuple[int, int]:
     return index, count
 
 
+def parse_speeds(text: str) -> tuple[float, ...]:
+    """``"0.85,1.0,1.15"`` → ``(0.85, 1.0, 1.15)`` (sorted; each in ``SPEED_RANGE``, distinct).
+
+    Raises:
+        ValueError: naming the bad value.
+    """
+    parts = [p.strip() for p in text.split(",")]
+    out: list[float] = []
+    for part in parts:
+        try:
+            value = float(part)
+        except ValueError:
+            raise ValueError(f"--speeds {text!r}: {part!r} is not a number") from None
+        lo, hi = SPEED_RANGE
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise ValueError(f"--speeds {text!r}: {part} is outside [{lo}, {hi}]")
+        if value in out:
+            raise ValueError(f"--speeds {text!r}: {part} is given twice")
+        out.append(value)
+    return tuple(sorted(out))
+
+
 # ---- one sequence ------------------------------------------------------------------------------
 
 
@@ -522,20 +579,33 @@ class _SkipSequence(Exception):
 
 def _load_body(src: SequenceSource, config: SynthConfig, backend: SynthBackend) -> BodyPoses:
     from egopose.skeleton.body import body_poses, load_body_poses
-    from egopose.skeleton.bvh import BVHError
+    from egopose.skeleton.bvh import BVHError, resample_motion
     from egopose.skeleton.rig import RigMappingError
 
     if src.kind == "bvh":
+        if src.phase_frames and not src.source_fps > 0:
+            raise ValueError(f"{src.id}: a phase variant needs the file's rate (source_fps)")
+        offset_s = src.phase_frames / src.source_fps if src.phase_frames else 0.0
         try:
-            body = load_body_poses(Path(src.source), target_fps=config.fps)
+            body = load_body_poses(
+                Path(src.source), target_fps=config.fps, time_offset_s=offset_s, speed=src.speed
+            )
         except (BVHError, RigMappingError, ValueError, OSError) as exc:
             raise _SkipSequence(f"{type(exc).__name__}: {exc}") from exc
     else:
-        motion_seed = int(seed_sequence(config.seed, "motion", src.id).generate_state(1)[0])
+        # The group's seed and duration: a speed variant plays its speed-1 sequence's motion
+        # (the generator plans its actions to fit the duration, so a longer one is not a
+        # continuation); under --max-frames-per-sequence a fast variant has fewer frames.
+        motion_seed = int(seed_sequence(config.seed, "motion", src.group).generate_state(1)[0])
         duration_s = src.duration_s
         if config.max_frames_per_sequence is not None:
             duration_s = min(duration_s, (config.max_frames_per_sequence + 1) / config.fps)
         result = backend.generate_motion(motion_seed, duration_s, config.fps)
+        if src.speed != 1.0 and isinstance(result, BodyPoses):
+            again = backend.generate_motion(motion_seed, duration_s, config.fps / src.speed)
+            result = dataclasses.replace(again, fps=float(config.fps))
+        elif src.speed != 1.0:
+            result = resample_motion(result, config.fps, speed=src.speed)
         body = result if isinstance(result, BodyPoses) else body_poses(result)
     if body.num_frames < 1:
         raise _SkipSequence("no frames after loading")
@@ -670,6 +740,9 @@ def synthesize_sequence(
         "format_version": storage.FORMAT_VERSION,
         "id": src.id,
         "subject": src.subject,
+        "group": src.group,
+        "phase_frames": src.phase_frames,
+        "speed": src.speed,
         "kind": src.kind,
         "source": src.source,
         "sha256": src.sha256,
@@ -709,6 +782,9 @@ def _record(src: SequenceSource, frames: int, path: Path, config_hash: str) -> d
     return {
         "id": src.id,
         "subject": src.subject,
+        "group": src.group,
+        "phase_frames": src.phase_frames,
+        "speed": src.speed,
         "kind": src.kind,
         "source": src.source,
         "sha256": src.sha256,
@@ -749,7 +825,8 @@ def _init_worker(threads: int) -> None:
 
 @dataclass(frozen=True)
 class BuildReport:
-    """What a build did. ``built`` + ``reused`` = sequences written or kept this run."""
+    """What a build did. ``built`` + ``reused`` = sequences written or kept this run;
+    ``phases_limited`` maps each source that has fewer phases than asked to the reason."""
 
     out_dir: Path
     manifest_path: Path
@@ -759,6 +836,7 @@ class BuildReport:
     reused: int
     skipped: tuple[dict[str, str], ...]
     seconds: float
+    phases_limited: dict[str, str] = dataclasses.field(default_factory=dict)
 
 
 def _manifest_name(shard: tuple[int, int]) -> str:
@@ -841,8 +919,11 @@ def build_dataset(
         raise SynthError(f"--backgrounds {config.backgrounds_dir}: not a folder")
     try:
         specs = [s if isinstance(s, SourceSpec) else parse_source_spec(s) for s in sources]
-        sequences, skipped = discover_sources(specs, seed=config.seed, fps=config.fps)
-    except SourceSpecError as exc:
+        bases, skipped = discover_sources(specs, seed=config.seed, fps=config.fps)
+        sequences, limited = expand_variants(
+            bases, phases=config.phases, speeds=config.speeds, fps=config.fps
+        )
+    except (SourceSpecError, ValueError) as exc:
         raise SynthError(str(exc)) from None
     if strict and skipped:
         raise SynthError(f"--strict: {skipped[0].source}: {skipped[0].reason}")
@@ -856,6 +937,7 @@ def build_dataset(
             split,
             [s.id for s in sequences],
             subjects={s.id: s.subject for s in sequences},
+            groups={s.id: s.group for s in sequences},
             frames={
                 s.id: min(s.estimated_frames, config.max_frames_per_sequence or s.estimated_frames)
                 for s in sequences
@@ -920,6 +1002,12 @@ def build_dataset(
         },
         "shard": {"index": index, "count": count},
         "num_discovered": len(sequences),
+        "variants": {
+            "phases": config.phases,
+            "speeds": list(config.speeds),
+            "groups": len({s.group for s in sequences}),
+            "phases_limited": limited,
+        },
         "sequences": records,
         "skipped": all_skipped,
         "split": the_split.to_dict(),
@@ -937,4 +1025,5 @@ def build_dataset(
         reused=reused,
         skipped=tuple(all_skipped),
         seconds=time.perf_counter() - t0,
+        phases_limited=limited,
     )

@@ -18,6 +18,24 @@ Discovery reads only BVH headers (joint tree and frame count) and resolves the r
 that cannot be parsed or mapped is skipped before any rendering, with its reason; a file whose
 motion section turns out broken is skipped later by the builder.
 
+Variants (:func:`expand_variants`) turn each discovered source into one sequence per *phase*
+and *playback speed*, two training augmentations:
+
+* **phases** — a file recorded at ``m`` times the target rate (CMU: 120 fps, ``m = 4`` at 30 fps)
+  holds ``m`` interleaved 30 fps sequences; phase ``k`` starts ``k`` file frames later. ``K``
+  phases are spread evenly over the ``m`` (``offset_k = k·m // K``: ``K = 2`` of ``m = 4`` gives
+  offsets 0 and 2). A source with a non-integer or unit ``m`` (Bandai Namco's 30 fps files),
+  and a procedural source (generated at the target rate), has only offset 0; the builder
+  records that in the manifest.
+* **speeds** — speed ``s`` resamples the motion at ``fps / s`` and labels it ``fps``
+  (``s > 1`` plays faster), within :data:`SPEED_RANGE`.
+
+A variant's id is the source's id plus ``@p<offset>`` (offset in file frames, so changing ``K``
+keeps the ids of the offsets two settings share) and ``@s<speed>`` (``repr`` of the float), each
+left out at its identity value: the plain id is the real-time phase-0 sequence, as without
+variants. Base ids never contain ``@``. A variant keeps its source's subject and records the
+base id as its ``group``; splits keep a group on one side.
+
 Seeds come from ``np.random.SeedSequence((global seed, *words of sha256(purpose, key)))``: a
 function of the global seed and a name only, never of the order, the shard or the time.
 """
@@ -25,9 +43,11 @@ function of the global seed and a name only, never of the order, the shard or th
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,17 +55,24 @@ import numpy as np
 
 __all__ = [
     "PROCEDURAL_DURATION_S",
+    "SPEED_RANGE",
     "SequenceSource",
     "SkippedSource",
     "SourceSpec",
     "discover_sources",
+    "expand_variants",
     "file_sha256",
     "parse_source_spec",
+    "phase_offsets",
     "seed_sequence",
+    "variant_id",
 ]
 
 PROCEDURAL_DURATION_S = (20.0, 40.0)
 """Range of procedural sequence durations (uniform per sequence), like the CMU clips' length."""
+
+SPEED_RANGE = (0.5, 2.0)
+"""Allowed playback speeds (inclusive): beyond them a walk stops looking like a walk."""
 
 _ID_SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
@@ -82,6 +109,12 @@ class SequenceSource:
             before ``--max-frames-per-sequence``; used to balance splits and size progress bars.
         procedural_index: ``k`` of a procedural sequence (-1 otherwise).
         duration_s: a procedural sequence's duration (0 otherwise).
+        group: the id of the source this variant comes from (its own id when not a variant;
+            empty means the id).
+        phase_frames: the phase: the variant starts this many file frames later.
+        speed: playback speed (> 1 plays faster).
+        source_fps: a BVH file's frame rate (0 for procedural sources).
+        source_frames: a BVH file's frames after the rig's leading drop (0 for procedural).
     """
 
     id: str
@@ -93,6 +126,20 @@ class SequenceSource:
     estimated_frames: int = 0
     procedural_index: int = -1
     duration_s: float = 0.0
+    group: str = ""
+    phase_frames: int = 0
+    speed: float = 1.0
+    source_fps: float = 0.0
+    source_frames: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.group:
+            object.__setattr__(self, "group", self.id)
+
+    @property
+    def is_variant(self) -> bool:
+        """Whether this is a shifted or sped-up copy (not the real-time phase-0 sequence)."""
+        return self.phase_frames != 0 or self.speed != 1.0
 
 
 @dataclass(frozen=True)
@@ -201,7 +248,6 @@ def _bvh_record(
     if not name or name.lower() == "unknown":
         name = rel.parts[0] if len(rel.parts) > 1 else "unknown"
     kept = max(0, info.num_frames - rig.leading_frames_to_drop)
-    frames = int(math.floor(kept / info.fps * fps)) if info.fps > 0 else kept
     return SequenceSource(
         id=seq_id,
         subject=f"{rig.name}:{name}",
@@ -209,8 +255,17 @@ def _bvh_record(
         source=str(path),
         sha256=sha,
         rig=rig.name,
-        estimated_frames=max(frames, 1),
+        estimated_frames=_bvh_frames(kept, info.fps, fps, 0, 1.0),
+        source_fps=float(info.fps),
+        source_frames=kept,
     )
+
+
+def _bvh_frames(kept: int, file_fps: float, fps: float, phase_frames: int, speed: float) -> int:
+    """Frames at ``fps`` of ``kept`` file frames read from ``phase_frames`` on at ``speed``."""
+    left = max(0, kept - phase_frames)
+    frames = int(math.floor(left / file_fps * fps / speed)) if file_fps > 0 else left
+    return max(frames, 1)
 
 
 def discover_sources(
@@ -269,3 +324,111 @@ def discover_sources(
             )
         seen[rec.id] = rec.source
     return sequences, skipped
+
+
+def phase_offsets(file_fps: float, fps: float, phases: int) -> tuple[int, ...]:
+    """The phase offsets (in file frames) of ``phases`` phases of a ``file_fps`` source.
+
+    ``m = file_fps / fps`` must be an integer >= 2 for more than offset 0; ``K = min(phases, m)``
+    offsets are spread evenly, ``k·m // K`` for ``k < K``.
+
+    Example:
+        >>> phase_offsets(120.0, 30.0, 2), phase_offsets(120.0, 30.0, 9), phase_offsets(30, 30, 4)
+        ((0, 2), (0, 1, 2, 3), (0,))
+    """
+    if phases < 1:
+        raise ValueError(f"phases must be >= 1, got {phases}")
+    if not (file_fps > 0 and fps > 0):
+        return (0,)
+    ratio = file_fps / fps
+    m = int(round(ratio))
+    if m < 2 or abs(ratio - m) > 1e-6 * m:
+        return (0,)
+    count = min(phases, m)
+    return tuple(k * m // count for k in range(count))
+
+
+def variant_id(base_id: str, phase_frames: int, speed: float) -> str:
+    """``base`` + ``@p<offset>`` (when not 0) + ``@s<speed>`` (when not 1; ``repr`` of the float).
+
+    Example:
+        >>> variant_id("cmu_mocap-01-01_01", 2, 1.15), variant_id("procedural-00003", 0, 1.0)
+        ('cmu_mocap-01-01_01@p2@s1.15', 'procedural-00003')
+    """
+    out = base_id
+    if phase_frames:
+        out += f"@p{int(phase_frames)}"
+    if speed != 1.0:
+        out += f"@s{float(speed)!r}"
+    return out
+
+
+def expand_variants(
+    sequences: Sequence[SequenceSource],
+    *,
+    phases: int = 1,
+    speeds: Sequence[float] = (1.0,),
+    fps: float = 30.0,
+) -> tuple[list[SequenceSource], dict[str, str]]:
+    """Every (phase, speed) variant of every source, in a fixed order, and the limited sources.
+
+    Order: the sources' order, then phase offsets ascending, then ``speeds`` in the given order
+    (the builder sorts them), so every shard and rerun sees the same list.
+
+    Args:
+        sequences: discovered sources (not variants themselves).
+        phases: phases wanted per BVH source (:func:`phase_offsets`); procedural sources have one.
+        speeds: playback speeds (each in :data:`SPEED_RANGE`, no repeats).
+        fps: the target frame rate.
+
+    Returns:
+        The variants, and ``{group: reason}`` for each source that got fewer phases than asked
+        (empty when ``phases == 1``).
+
+    Raises:
+        ValueError: ``phases < 1``, an empty, repeated or out-of-range speed.
+    """
+    speeds = [float(s) for s in speeds]
+    if not speeds:
+        raise ValueError("speeds is empty: give at least one playback speed")
+    lo, hi = SPEED_RANGE
+    for s in speeds:
+        if not (math.isfinite(s) and lo <= s <= hi):
+            raise ValueError(f"speed {s} is outside [{lo}, {hi}]")
+    if len(set(speeds)) != len(speeds):
+        raise ValueError(f"speeds {speeds} repeat a value")
+    if phases < 1:
+        raise ValueError(f"phases must be >= 1, got {phases}")
+    out: list[SequenceSource] = []
+    limited: dict[str, str] = {}
+    for src in sequences:
+        if src.is_variant or src.group != src.id:
+            raise ValueError(f"{src.id} is a variant already; expand the discovered sources")
+        if src.kind == "bvh":
+            offsets = phase_offsets(src.source_fps, fps, phases)
+            if len(offsets) < phases:
+                limited[src.id] = (
+                    f"{len(offsets)} of {phases} phases: the file's {src.source_fps:g} fps is "
+                    f"{src.source_fps / fps:.4g} x --fps {fps:g}"
+                )
+        else:
+            offsets = (0,)
+            if phases > 1:
+                limited[src.id] = "1 phase: procedural motion is generated at --fps"
+        for k in offsets:
+            for s in speeds:
+                if src.kind == "bvh":
+                    frames = _bvh_frames(src.source_frames, src.source_fps, fps, k, s)
+                else:
+                    frames = max(1, int(round(src.duration_s * fps / s)))
+                out.append(
+                    dataclasses.replace(
+                        src,
+                        id=variant_id(src.id, k, s),
+                        group=src.id,
+                        phase_frames=k,
+                        speed=s,
+                        estimated_frames=frames,
+                    )
+                )
+    return out, limited

@@ -1,18 +1,24 @@
 """Train/test splits of a synthetic dataset, fixed at discovery time (so every shard agrees).
 
-Design. Two methods, both deterministic functions of the sequence list and a seed:
+Design. Two methods, both deterministic functions of the sequence list and a seed. Sequences
+come in *groups* (the phase and speed variants of one source, :mod:`egopose.synthesis.sources`);
+a group never straddles the split, or the test side would hold a resampling of a training clip.
 
 * ``paper``: the paper splits its 240 sequences into 180 train and 60 test, i.e. 3:1, at random.
-  We shuffle the sequence ids (sorted first, so the input order does not matter) with
-  ``default_rng(seed)`` and put ``round(n / 4)`` of them into test.
+  We shuffle the group ids (sorted first, so the input order does not matter) with
+  ``default_rng(seed)`` and put ``round(n / 4)`` of the ``n`` groups into test, with all their
+  variants. Without variants every group is one sequence, so this is the paper's rule, and
+  adding or removing variants never moves a source to the other side.
 * ``by-subject``: subjects are disjoint between train and test. Subjects are grouped and a set of
   test subjects is chosen whose frame total is as near as possible to a quarter of all frames:
   exhaustively for up to :data:`EXHAUSTIVE_MAX_SUBJECTS` subjects (ties broken by the seeded
   subject order), otherwise a seeded greedy fill followed by single-swap improvement. Both sides
   get at least one subject when there are two or more.
 
-Frames are the discovery estimates (header frame counts at the target rate), so the split never
-depends on which sequences happen to render.
+The variants of a group share its subject, so ``by-subject`` keeps groups together as it is
+(a group spanning two subjects is an error). Frames are the discovery estimates (header frame
+counts at the target rate, variants included), so the split never depends on which sequences
+happen to render.
 """
 
 from __future__ import annotations
@@ -68,12 +74,13 @@ class Split:
         )
 
 
-def _paper(ids: Sequence[str], seed: int) -> tuple[list[str], list[str]]:
+def _paper(ids: Sequence[str], groups: Mapping[str, str], seed: int) -> tuple[list[str], list[str]]:
+    names = sorted({groups[i] for i in ids})
+    perm = np.random.default_rng(seed).permutation(len(names))
+    n_test = int(round(len(names) * TEST_FRACTION))
+    test = {names[i] for i in perm[:n_test]}
     order = sorted(ids)
-    perm = np.random.default_rng(seed).permutation(len(order))
-    n_test = int(round(len(order) * TEST_FRACTION))
-    test = {order[i] for i in perm[:n_test]}
-    return [i for i in order if i not in test], [i for i in order if i in test]
+    return [i for i in order if groups[i] not in test], [i for i in order if groups[i] in test]
 
 
 def _choose_test_subjects(totals: np.ndarray, target: float, rng: np.random.Generator) -> set[int]:
@@ -143,16 +150,23 @@ def make_split(
     subjects: Mapping[str, str],
     frames: Mapping[str, int],
     seed: int,
+    groups: Mapping[str, str] | None = None,
 ) -> Split:
-    """Split sequence ``ids`` into train and test.
+    """Split sequence ``ids`` into train and test, keeping each group on one side.
 
     Args:
-        method: ``"paper"`` (random sequences, 3:1) or ``"by-subject"`` (disjoint subjects, 3:1
+        method: ``"paper"`` (random groups, 3:1) or ``"by-subject"`` (disjoint subjects, 3:1
             by frames as near as possible).
         ids: the sequence ids.
         subjects: subject of every id.
         frames: frame count of every id.
         seed: the split's seed.
+        groups: group of every id (the source a variant comes from); ``None`` or a missing id
+            makes the id its own group.
+
+    Raises:
+        ValueError: an unknown method, repeated ids, or (``by-subject``) a group whose
+            sequences have different subjects.
 
     Example:
         >>> s = make_split("paper", [f"s{i}" for i in range(8)], subjects={}, frames={}, seed=0)
@@ -163,9 +177,18 @@ def make_split(
         raise ValueError(f"split method {method!r} is not one of {', '.join(SPLIT_METHODS)}")
     if len(set(ids)) != len(ids):
         raise ValueError("sequence ids are not unique")
+    group_of = {i: (groups or {}).get(i, i) for i in ids}
     if method == "paper":
-        train, test = _paper(ids, seed)
+        train, test = _paper(ids, group_of, seed)
     else:
+        subject_of_group: dict[str, str] = {}
+        for i in ids:
+            known = subject_of_group.setdefault(group_of[i], subjects[i])
+            if known != subjects[i]:
+                raise ValueError(
+                    f"group {group_of[i]!r} holds sequences of subjects {known!r} and "
+                    f"{subjects[i]!r}"
+                )
         train, test = _by_subject(ids, subjects, frames, seed)
     counted = {
         "train": int(sum(frames.get(i, 0) for i in train)),
