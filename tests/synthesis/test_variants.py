@@ -164,12 +164,11 @@ def test_build_variants_groups_content_and_resume(bvh_dir: Path, tmp_path: Path)
     fast, meta_fast = seq(out, "procedural-00000@s1.5")
     np.testing.assert_array_equal(fast["Ts_world_body"][0:8:2], base["Ts_world_body"][0:12:3])
     assert not np.array_equal(fast["Ts_world_body"][1], base["Ts_world_body"][1])
-    # Same subject: same body shape and mount; own id: new appearance and pictures.
+    # Same subject: same mount; own id: a resampled body shape, new appearance and pictures.
     b0, meta_b0 = seq(out, "bvh-07-07_01")
-    assert (
-        meta_b0["body_shape_index"] == meta_p2["body_shape_index"] == meta_s15["body_shape_index"]
-    )
-    assert meta_b0["head_rig"] == meta_p2["head_rig"]
+    shapes = {m["body_shape_index"] for m in (meta_b0, meta_p2, meta_s15)}
+    assert len(shapes) == 3
+    assert meta_b0["head_rig"] == meta_p2["head_rig"] == meta_s15["head_rig"]
     assert meta_b0["appearance"] != meta_p2["appearance"]
     assert meta_base["appearance"] != meta_fast["appearance"]
 

@@ -638,8 +638,11 @@ def synthesize_sequence(
     H = W = config.image_size
 
     # Subject-level draws: body shape and mount jitter (same for all of a subject's sequences).
+    # A time-phase/speed variant is augmentation, so it draws its own body shape (body-shape
+    # resampling); the plain sequence keeps the subject's.
     bank = _shape_bank(backend.body_shape_bank, config.num_body_shapes, config.seed)
-    shape_index = int(seed_sequence(config.seed, "shape", src.subject).generate_state(1)[0]) % len(
+    shape_key = src.id if src.is_variant else src.subject
+    shape_index = int(seed_sequence(config.seed, "shape", shape_key).generate_state(1)[0]) % len(
         bank
     )
     shape = bank[shape_index]
