@@ -132,7 +132,11 @@ def test_killed_run_resumes_to_the_uninterrupted_weights(ds: Path, tmp_path: Pat
     assert ref.exit_code == 0, ref.output
     proc = subprocess.Popen(command(tmp_path / "run"), env=env, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 60
-    while not list((tmp_path / "run" / "checkpoints").glob("step-*")):
+    # A checkpoint folder is renamed into place before the run's own config.json is written.
+    while not (
+        list((tmp_path / "run" / "checkpoints").glob("step-*"))
+        and (tmp_path / "run" / "config.json").is_file()
+    ):
         assert proc.poll() is None and time.monotonic() < deadline
         time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
