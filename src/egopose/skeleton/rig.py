@@ -299,6 +299,26 @@ def _sided(left: dict[str, str], mirror: Callable[[str], str]) -> dict[str, str]
 
 _LIMBS = ("shoulder", "elbow", "wrist", "hip", "knee", "ankle", "toe")
 
+# The MotionBuilder limb names that the CMU conversion and Mixamo share.
+_MOTIONBUILDER_LIMBS = _sided(
+    dict(
+        zip(
+            [f"left_{p}" for p in _LIMBS],
+            [
+                "LeftArm",
+                "LeftForeArm",
+                "LeftHand",
+                "LeftUpLeg",
+                "LeftLeg",
+                "LeftFoot",
+                "LeftToeBase",
+            ],
+            strict=True,
+        )
+    ),
+    lambda n: "Right" + n.removeprefix("Left"),
+)
+
 # CMU MotionBuilder-style (Hahne's 2010 conversion). Neck sits on Spine1: the neck base is Neck1.
 # On the zero-rotation pose the Head joint's local +Z is forward and +Y up (verified: walking,
 # docs/skeleton.md). The Head End Site is below the head top, so it is not trusted.
@@ -308,17 +328,7 @@ _CMU = RigMapping(
         "head": "Head",
         "neck": "Neck1",
         "spine": "Spine1",
-        **_sided(
-            dict(
-                zip(
-                    [f"left_{p}" for p in _LIMBS],
-                    ["LeftArm", "LeftForeArm", "LeftHand"]
-                    + ["LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"],
-                    strict=True,
-                )
-            ),
-            lambda n: "Right" + n.removeprefix("Left"),
-        ),
+        **_MOTIONBUILDER_LIMBS,
     },
     head_joint="Head",
     head_forward_local=(0.0, 0.0, 1.0),
@@ -392,17 +402,7 @@ _MIXAMO = RigMapping(
         "head": "Head",
         "neck": "Neck",
         "spine": "Spine2",
-        **_sided(
-            dict(
-                zip(
-                    [f"left_{p}" for p in _LIMBS],
-                    ["LeftArm", "LeftForeArm", "LeftHand"]
-                    + ["LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"],
-                    strict=True,
-                )
-            ),
-            lambda n: "Right" + n.removeprefix("Left"),
-        ),
+        **_MOTIONBUILDER_LIMBS,
     },
     head_joint="Head",
     head_forward_local=(0.0, 0.0, 1.0),
