@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -66,7 +67,9 @@ def _first_window(labels: list[str], fps: float, window_s: float) -> int:
     return 0
 
 
-def run_demo(out_dir: Path, config: DemoConfig = DemoConfig(), *, log=print) -> dict[str, Any]:
+def run_demo(
+    out_dir: Path, config: DemoConfig = DemoConfig(), *, log: Callable[[str], Any] = print
+) -> dict[str, Any]:
     """Run the demo into ``out_dir``; returns the summary it also writes as ``summary.json``."""
     from egopose.viz import mhi_window_figure, save_figure
     from egopose.viz.self_view import self_view_figure
@@ -162,7 +165,7 @@ def run_demo(out_dir: Path, config: DemoConfig = DemoConfig(), *, log=print) -> 
     return summary
 
 
-def _synthesise(out_dir: Path, config: DemoConfig, log) -> dict[str, Any]:
+def _synthesise(out_dir: Path, config: DemoConfig, log: Callable[[str], Any]) -> dict[str, Any]:
     """Render the demo's motion into a synthetic dataset and draw one sample and the statistics."""
     from egopose.data import SyntheticDataset, dataset_statistics
     from egopose.synthesis.dataset import SynthConfig, build_dataset
