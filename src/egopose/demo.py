@@ -9,9 +9,6 @@ composited on backgrounds, written as a dataset) → the pictures a person would
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from egopose import __version__
+from egopose.atomic import write_json_atomic
 from egopose.camera import FisheyeCamera, head_camera
 from egopose.features import motion_history_image
 from egopose.geometry import invert_transform, transform_points
@@ -49,14 +47,6 @@ class DemoConfig:
             raise ValueError(f"duration_s must be >= 2, got {self.duration_s}")
         if not self.fps > 0:
             raise ValueError(f"fps must be positive, got {self.fps}")
-
-
-def _write_json_atomic(path: Path, data: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def _first_window(labels: list[str], fps: float, window_s: float) -> int:
@@ -160,7 +150,7 @@ def run_demo(
     save_figure(fig, out_dir / "self_view.png")
     summary["dataset"] = _synthesise(out_dir, config, log)
     summary["figures"] = ["mhi.png", "self_view.png", "sample.png", "dataset/stats.png"]
-    _write_json_atomic(out_dir / "summary.json", summary)
+    write_json_atomic(out_dir / "summary.json", summary)
     log(f"wrote {out_dir}: summary.json, mhi.png, self_view.png, sample.png, motion/, dataset/")
     return summary
 
@@ -190,7 +180,7 @@ def _synthesise(out_dir: Path, config: DemoConfig, log: Callable[[str], Any]) ->
     )
     ds = SyntheticDataset(out_dir / "dataset", "all", fields=("mask", "labels", "rgb"), window=30)
     stats = dataset_statistics(ds, g_standing_min=G_STANDING_MIN, g_lowered_max=G_SEATED_MAX)
-    _write_json_atomic(out_dir / "dataset" / "stats.json", stats)
+    write_json_atomic(out_dir / "dataset" / "stats.json", stats)
     save_figure(stats_figure(stats), out_dir / "dataset" / "stats.png")
     # The frame with the most visible keypoints: the picture shows the most of the wearer.
     index = int(np.argmax(ds.array("visible").sum(axis=1)))

@@ -16,8 +16,6 @@ The same holds for the JSON documents (:func:`write_json_atomic`).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -25,6 +23,8 @@ from typing import Any
 
 import cv2
 import numpy as np
+
+from egopose.atomic import atomic_open, write_json_atomic
 
 __all__ = [
     "FORMAT_NAME",
@@ -67,29 +67,6 @@ SEQUENCE_ARRAYS: dict[str, tuple[str, str]] = {
     "rgb_offsets": ("int64", "(N + 1,) byte offsets of each frame's JPEG in rgb_jpeg"),
     "meta_json": ("uint8", "(bytes,) UTF-8 JSON: ids, subject, config hash, rig, shape, ..."),
 }
-
-
-def _file_mode() -> int:
-    """``0o666`` less the process umask (what ``open`` would give; mkstemp gives 0o600)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-def write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
-    """Write ``data`` as indented JSON via a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, _file_mode())
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=1, sort_keys=False)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def read_json(path: Path) -> dict[str, Any]:
@@ -151,15 +128,8 @@ def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], meta: Mapping[s
     out["meta_json"] = np.frombuffer(json.dumps(dict(meta), sort_keys=True).encode(), np.uint8)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz.tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, _file_mode())
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **out)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as fh:
+        np.savez_compressed(fh, **out)
 
 
 def read_sequence_meta(path: Path) -> dict[str, Any] | None:
