@@ -53,17 +53,16 @@ import io
 import math
 import os
 import re
-import tempfile
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import chain
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from egopose.atomic import atomic_open
 from egopose.geometry import rot_x, rot_y, rot_z, slerp_matrices
 from egopose.skeleton.types import Motion, Skeleton, forward_kinematics
 
@@ -994,13 +993,5 @@ def write_bvh(
     out += ["MOTION", f"Frames: {N}", f"Frame Time: {1.0 / motion.fps:.12g}"]
     text = "\n".join(out) + "\n" + buf.getvalue()
 
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "w") as fh:
+        fh.write(text)

@@ -40,6 +40,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from egopose.atomic import atomic_open
 from egopose.training.checkpoint import (
     CheckpointError,
     latest_checkpoint,
@@ -190,24 +191,23 @@ def _truncate_metrics(run_dir: Path, step: int) -> None:
     if not path.is_file():
         return
     keep = [m for m in read_metrics(run_dir) if int(m["step"]) <= step]
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("".join(json.dumps(m) + "\n" for m in keep), encoding="utf-8")
-    os.replace(tmp, path)
+    with atomic_open(path, "w") as fh:
+        fh.write("".join(json.dumps(m) + "\n" for m in keep))
 
 
 def plot_metrics(run_dir: Path) -> Path:
     """Write ``RUN/metrics.png``: training and validation loss, and every other validation
     metric, against the step (atomic: saved to a temporary file and renamed)."""
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from egopose.viz import save_figure
 
     lines = read_metrics(run_dir)
     train = [m for m in lines if m["split"] == "train"]
     val = [m for m in lines if m["split"] == "val"]
     extra = sorted({k for m in val for k in m if k not in ("step", "split", "loss", "time_s")})
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig = Figure(figsize=(11, 4), dpi=90)
+    axes = fig.subplots(1, 2)
     ax = axes[0]
     if train:
         ax.plot([m["step"] for m in train], [m["loss"] for m in train], label="train", lw=1)
@@ -227,12 +227,7 @@ def plot_metrics(run_dir: Path) -> Path:
         ax.legend()
     ax.grid(alpha=0.3)
     fig.subplots_adjust(left=0.07, right=0.98, bottom=0.13, top=0.9, wspace=0.25)
-    out = Path(run_dir) / PLOT_NAME
-    tmp = out.with_name(f".{out.stem}.tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, out)
-    return out
+    return save_figure(fig, Path(run_dir) / PLOT_NAME)
 
 
 def _append_metrics(run_dir: Path, record: Mapping[str, Any]) -> None:
