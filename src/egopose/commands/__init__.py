@@ -6,7 +6,7 @@ import importlib
 
 import typer
 
-_MODULES = ("bvh", "show", "motion", "demo", "synth", "train")
+_MODULES = ("bvh", "show", "motion", "demo", "synth", "train", "eval", "calibrate")
 
 
 def register_all(app: typer.Typer) -> None:

@@ -1,0 +1,127 @@
+"""``egopose calibrate``: up, scale, height and floor of a device trajectory (docs/trajectories.md).
+
+``egopose calibrate TRAJECTORY --format tum|aria|colmap|euroc --segment START END
+[--out FILE.json] [--height-m H] [--metric] [--up-method fused|camera|squat] [--up-axis z]
+[--timestamp-unit s|ms|us|ns] [--timestamp-regex RE | --fps FPS] [--floor-only]`` reads the
+trajectory, calibrates it from the stand-then-squat segment ``[START, END]`` (seconds, in the
+trajectory's clock) with :func:`egopose.runtime.calibrate_squat`, prints the result and, with
+``--out``, saves it as JSON (:meth:`egopose.runtime.Calibration.to_json`). ``--floor-only``
+(metric, gravity-aligned trajectories such as Aria MPS or EuRoC) only finds the floor from a
+standing segment with :func:`egopose.runtime.floor_from_standing`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Mount ``calibrate`` on the root CLI."""
+    app.command("calibrate")(calibrate)
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code=1)
+
+
+def calibrate(
+    trajectory: Path = typer.Argument(..., help="Trajectory file.", exists=True, dir_okay=False),
+    format: str = typer.Option(..., "--format", help="tum, aria, colmap or euroc."),
+    segment: tuple[float, float] = typer.Option(
+        ..., "--segment", help="START END (s) of the stand-then-squat segment."
+    ),
+    out: Path | None = typer.Option(None, "--out", help="Write the calibration as JSON here."),
+    height_m: float | None = typer.Option(
+        None, "--height-m", help="The wearer's height if known (sets the metric scale)."
+    ),
+    metric: bool | None = typer.Option(
+        None, "--metric/--not-metric", help="Override whether the trajectory is in metres."
+    ),
+    up_method: str = typer.Option("fused", "--up-method", help="fused, camera or squat."),
+    up_axis: str | None = typer.Option(
+        None, "--up-axis", help="tum/colmap/euroc: the file's up axis (y or z) if known."
+    ),
+    timestamp_unit: str | None = typer.Option(
+        None, "--timestamp-unit", help="tum/colmap: unit of the timestamps (s, ms, us, ns)."
+    ),
+    timestamp_regex: str | None = typer.Option(
+        None, "--timestamp-regex", help="colmap: regex whose group 1 is the time in NAME."
+    ),
+    fps: float | None = typer.Option(None, "--fps", help="colmap: times from the image order."),
+    floor_only: bool = typer.Option(
+        False, "--floor-only", help="Metric +y-up trajectory: only find the floor (standing)."
+    ),
+) -> None:
+    """Calibrate TRAJECTORY from a stand-then-squat segment; print (and save) the result."""
+    import numpy as np
+
+    from egopose.runtime import (
+        FORMATS,
+        CalibrationError,
+        TrajectoryError,
+        calibrate_squat,
+        floor_from_standing,
+        read_trajectory,
+    )
+
+    if format not in FORMATS:
+        _fail(f"--format must be one of {', '.join(FORMATS)}, got {format!r}")
+    if up_method not in ("fused", "camera", "squat"):
+        _fail(f"--up-method must be fused, camera or squat, got {up_method!r}")
+    start_s, end_s = segment
+    if not end_s > start_s:
+        _fail(f"--segment END must be after START, got {start_s} {end_s}")
+    kwargs: dict[str, object] = {}
+    if up_axis is not None:
+        if format == "aria":
+            _fail("--up-axis does not apply to aria (its world is gravity-aligned)")
+        if up_axis not in ("y", "z"):
+            _fail(f"--up-axis must be y or z, got {up_axis!r}")
+        kwargs["up_axis"] = up_axis
+    if timestamp_unit is not None:
+        if format not in ("tum", "colmap"):
+            _fail("--timestamp-unit applies to tum and colmap only")
+        if timestamp_unit not in ("s", "ms", "us", "ns"):
+            _fail(f"--timestamp-unit must be s, ms, us or ns, got {timestamp_unit!r}")
+        kwargs["timestamp_unit"] = timestamp_unit
+    if format == "colmap":
+        if (timestamp_regex is None) == (fps is None):
+            _fail("colmap needs exactly one of --timestamp-regex and --fps")
+        kwargs["timestamp_regex"] = timestamp_regex
+        kwargs["fps"] = fps
+    elif timestamp_regex is not None or fps is not None:
+        _fail("--timestamp-regex and --fps apply to colmap only")
+    try:
+        traj = read_trajectory(trajectory, format, **kwargs)
+        if floor_only:
+            cal = floor_from_standing(
+                traj, start_s, end_s, **({"height_m": height_m} if height_m else {})
+            )
+        else:
+            cal = calibrate_squat(
+                traj,
+                start_s,
+                end_s,
+                height_m=height_m,
+                metric=metric,
+                up_method=up_method,  # type: ignore[arg-type]
+            )
+    except (TrajectoryError, CalibrationError, ValueError) as exc:
+        _fail(str(exc))
+        return
+    fmt = np.array2string
+    typer.echo(f"trajectory: {traj.source}, {traj.num_frames} frames")
+    typer.echo(f"segment_s: {cal.segment_s[0]:g} .. {cal.segment_s[1]:g}")
+    typer.echo(f"up_world: {fmt(cal.up_world, precision=6)}")
+    typer.echo(f"scale_m_per_unit: {cal.scale:.6g}")
+    typer.echo(f"height_m: {cal.height_m:.4f} ({cal.height_source})")
+    typer.echo(f"height_traj: {cal.height_traj:.6g}")
+    typer.echo(f"standing_cam_height_m: {cal.standing_cam_height_m:.4f}")
+    typer.echo(f"floor_point_world: {fmt(cal.floor_point_world, precision=6)}")
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(cal.to_json() + "\n")
+        typer.echo(f"wrote {out}")
