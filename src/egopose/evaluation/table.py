@@ -1,0 +1,240 @@
+"""Scoring every method with the same code, and the benchmark table in the paper's layout.
+
+Design. :func:`evaluate` reads the ground truth of the chosen frames once
+(:func:`~egopose.evaluation.predictors.ground_truth`), asks each :class:`Predictor` for the same
+frames and scores them with :func:`~egopose.evaluation.metrics.frame_errors` and
+:func:`~egopose.evaluation.metrics.summarize`. The result is the ``results.json`` document
+(schema: docs/evaluation.md, stable); :func:`format_table` and :func:`results_markdown` render
+it as the paper's Table 1 (rows Keypoints, Head V1, Head V2 as ``mean (std)``; one column per
+method).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egopose.data import SyntheticDataset
+from egopose.evaluation.metrics import (
+    VISIBILITY_CLASSES,
+    frame_errors,
+    summarize,
+    visibility_counts,
+)
+from egopose.evaluation.predictors import GroundTruth, Prediction, Predictor, ground_truth
+
+__all__ = [
+    "PAPER_METHODS",
+    "PAPER_ROWS",
+    "paper_order",
+    "dataset_info",
+    "evaluate",
+    "format_table",
+    "results_markdown",
+    "write_results",
+]
+
+PAPER_ROWS: tuple[tuple[str, str], ...] = (
+    ("Keypoints", "keypoints_cm"),
+    ("Head V1", "head_f_deg"),
+    ("Head V2", "head_u_deg"),
+)
+"""The rows of the paper's Table 1: label and metric."""
+PAPER_METHODS: tuple[str, ...] = (
+    "Stage1",
+    "Stage1RNN",
+    "FullModel",
+    "ShapeOnly",
+    "MotionOnly",
+    "NoHeight",
+    "HandMap",
+    "xr-egopose",
+    "pd-egopose",
+    "HeadOnly",
+    "AllStand",
+    "AllSit",
+)
+"""The columns of the paper's Table 1, in its order (HeadOnly is ours)."""
+
+
+def paper_order(names: Sequence[str]) -> list[int]:
+    """Positions that sort ``names`` into the paper's column order; other names (renamed runs,
+    ``-gtmask`` runs) follow the paper method they start with, or go last, in the given order."""
+
+    def key(k: int) -> tuple[int, int]:
+        name = names[k]
+        for rank, m in enumerate(PAPER_METHODS):
+            if name == m or name.startswith(m + "-") or name.startswith(m + "+"):
+                return rank, k
+        return len(PAPER_METHODS), k
+
+    return sorted(range(len(names)), key=key)
+
+
+_EXTRA_ROWS: tuple[tuple[str, str], ...] = (
+    ("PA-MPJPE", "pa_mpjpe_cm"),
+    ("Upper body", "upper_cm"),
+    ("Lower body", "lower_cm"),
+)
+
+
+def dataset_info(dataset: SyntheticDataset, indices: np.ndarray) -> dict[str, Any]:
+    """The ``"dataset"`` entry of ``results.json``: what was scored."""
+    from egopose.training.data import manifest_hash
+
+    return {
+        "roots": [str(Path(r).resolve()) for r in dataset.roots],
+        "manifest_hash": manifest_hash(dataset),
+        "config_hash": dataset.manifest.get("config_hash"),
+        "split_kind": dataset.manifest.get("split", {}).get("kind"),
+        "sequences": dataset.num_sequences,
+        "frames_in_split": len(dataset),
+        "frames_scored": int(len(indices)),
+        "camera": dataset.manifest.get("camera"),
+    }
+
+
+def evaluate(
+    dataset: SyntheticDataset,
+    indices: np.ndarray,
+    predictors: Sequence[Predictor],
+    *,
+    progress: bool = False,
+) -> tuple[dict[str, Any], GroundTruth, dict[str, Prediction]]:
+    """Score every predictor on the frames ``indices`` of ``dataset``.
+
+    Returns:
+        ``(results, ground truth, predictions by method name)``; ``results`` is the
+        ``results.json`` document (docs/evaluation.md).
+
+    Raises:
+        ValueError: two predictors share a name.
+    """
+    from tqdm.auto import tqdm
+
+    names = [p.name for p in predictors]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"method names {dup} appear twice; name runs apart with NAME=RUN_DIR")
+    idx = np.asarray(indices, dtype=np.int64)
+    gt = ground_truth(dataset, idx)
+    methods: dict[str, Any] = {}
+    predictions: dict[str, Prediction] = {}
+    for p in tqdm(predictors, desc="methods", unit="method", disable=not progress):
+        pred = p.predict(dataset, idx)
+        if len(pred) != len(idx):
+            raise ValueError(f"{p.name}: {len(pred)} predictions for {len(idx)} frames")
+        errors = frame_errors(pred.keypoints, pred.f, pred.u, gt.keypoints, gt.f, gt.u)
+        entry = summarize(errors, gt.visibility)
+        source = getattr(p, "source", None)
+        entry["source"] = source() if callable(source) else {"kind": type(p).__name__}
+        methods[p.name] = entry
+        predictions[p.name] = pred
+    info = dataset_info(dataset, idx)
+    info["visibility_frames"] = dict(visibility_counts(gt.visibility))
+    results = {
+        "dataset": info,
+        "split": dataset.side,
+        "n_frames": int(len(idx)),
+        "methods": methods,
+    }
+    return results, gt, predictions
+
+
+def _cell(stat: Mapping[str, Any]) -> str:
+    if stat.get("mean") is None:
+        return "–"
+    return f"{stat['mean']:.2f} ({stat['std']:.2f})"
+
+
+def _rows(results: Mapping[str, Any], rows: Sequence[tuple[str, str]]) -> list[list[str]]:
+    methods = results["methods"]
+    return [[label] + [_cell(methods[m][key]) for m in methods] for label, key in rows]
+
+
+def format_table(results: Mapping[str, Any], *, extra_rows: bool = False) -> str:
+    """The paper's Table 1 as plain text: rows Keypoints (cm), Head V1 and V2 (degrees), each
+    ``mean (std)`` over frames; one column per method (with ``extra_rows``: PA-MPJPE, upper and
+    lower body too)."""
+    header = ["", *results["methods"]]
+    body = _rows(results, PAPER_ROWS + (_EXTRA_ROWS if extra_rows else ()))
+    widths = [max(len(r[c]) for r in [header, *body]) for c in range(len(header))]
+    lines = ["  ".join(h.rjust(w) if c else h.ljust(w) for c, (h, w) in enumerate(zip(r, widths,
+             strict=True))) for r in [header, *body]]  # fmt: skip
+    return "\n".join(lines)
+
+
+def _md(header: list[str], rows: list[list[str]]) -> list[str]:
+    return [
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|",
+        *("| " + " | ".join(r) + " |" for r in rows),
+    ]
+
+
+def results_markdown(results: Mapping[str, Any], figures: Sequence[str] = ()) -> str:
+    """``results.md``: the paper's table, the extra metrics, the split by visibility, how each
+    method was made, and links to the figures."""
+    methods = results["methods"]
+    d = results["dataset"]
+    out = [
+        "# Evaluation results",
+        "",
+        f"Dataset {', '.join(d['roots'])}, split side `{results['split']}`: "
+        f"{results['n_frames']} of {d['frames_in_split']} frames scored. Keypoint errors in cm "
+        "(body-local frame, 1.70 m body), head errors in degrees; mean (std) over frames.",
+        "",
+        *_md(["", *methods], _rows(results, PAPER_ROWS + _EXTRA_ROWS)),
+        "",
+        "## By visibility",
+        "",
+        "Keypoint error (cm) by what of the body the frame shows (`none`: empty mask; "
+        "`hands_only`: only hands; `more`: any other part).",
+        "",
+    ]
+    vis_rows = []
+    for c in VISIBILITY_CLASSES:
+        n = d["visibility_frames"][c]
+        vis_rows.append(
+            [f"{c} ({n})"]
+            + [_cell(methods[m]["by_visibility"][c]["keypoints_cm"]) for m in methods]
+        )
+    out += [*_md(["", *methods], vis_rows), "", "## Methods", ""]
+    for m, entry in methods.items():
+        src = entry.get("source", {})
+        out.append(f"- **{m}**: " + ", ".join(f"{k} `{v}`" for k, v in src.items()))
+    if figures:
+        out += ["", "## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figures]
+    return "\n".join(out) + "\n"
+
+
+def write_results(
+    out_dir: Path, results: Mapping[str, Any], figures: Sequence[str] = ()
+) -> tuple[Path, Path]:
+    """Write ``results.json`` and ``results.md`` into ``out_dir`` atomically."""
+    from egopose.training.checkpoint import write_json_atomic
+
+    out_dir = Path(out_dir)
+    json_path = out_dir / "results.json"
+    write_json_atomic(json_path, results)
+    md_path = out_dir / "results.md"
+    _write_text_atomic(md_path, results_markdown(results, figures))
+    return json_path, md_path
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
