@@ -20,7 +20,9 @@ def register(app: typer.Typer) -> None:
 
 
 def train_command(
-    stage: str = typer.Argument(..., help="shape, stage1 or stage2."),
+    stage: str = typer.Argument(
+        ..., help="shape, stage1, stage2, or a baseline: xr_egopose, pd_egopose, head_only."
+    ),
     data: list[Path] = typer.Option(
         ..., "--data", help="Synthetic dataset folder (repeat for shard folders)."
     ),
@@ -57,6 +59,7 @@ def train_command(
     """Train the shape net, stage 1 or stage 2 on a synthetic dataset's train split."""
     import torch
 
+    from egopose.baselines.tasks import BASELINE_STAGES, SPECS, BaselineTask, baseline_train_config
     from egopose.models import ModelConfig
     from egopose.training.checkpoint import CheckpointError, read_run_config
     from egopose.training.config import PRESETS, STAGES, TrainConfig
@@ -68,8 +71,9 @@ def train_command(
         open_training_data,
     )
 
-    if stage not in STAGES:
-        raise typer.BadParameter(f"{stage!r}: want one of {', '.join(STAGES)}", param_hint="STAGE")
+    if stage not in STAGES + BASELINE_STAGES:
+        want = ", ".join(STAGES + BASELINE_STAGES)
+        raise typer.BadParameter(f"{stage!r}: want one of {want}", param_hint="STAGE")
     if preset not in PRESETS:
         raise typer.BadParameter(f"{preset!r}: want cpu or paper", param_hint="--preset")
     for root in data:
@@ -80,7 +84,8 @@ def train_command(
     if stage == "stage1" and variant == "stage1_rnn" and clip_frames < 1:
         raise typer.BadParameter(f"{clip_frames}: want >= 1", param_hint="--clip-frames")
     try:
-        cfg = TrainConfig.preset(
+        make_cfg = baseline_train_config if stage in BASELINE_STAGES else TrainConfig.preset
+        cfg = make_cfg(
             stage,
             preset,
             max_steps=max_steps,
@@ -101,6 +106,12 @@ def train_command(
                 data, fields=("mask", "rgb"), window=None, val_subjects=subjects, seed=cfg.seed
             )
             task = ShapeTask(model_cfg, tdata, val_max_frames=cfg.val_max_frames)
+        elif stage in BASELINE_STAGES:
+            tdata = open_training_data(
+                data, fields=(), window=None, val_subjects=subjects, seed=cfg.seed
+            )
+            model_cfg = SPECS[stage].config()
+            task = BaselineTask(stage, model_cfg, tdata, val_max_frames=cfg.val_max_frames)
         elif stage == "stage1":
             model_cfg = ModelConfig.preset(preset, variant=variant)
             fields = ("mask",) if gt_mask else ("rgb",) if shape_run is not None else ()
