@@ -46,6 +46,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     _train(ds, "stage1", out["rnn"], "--gt-mask", "--variant", "stage1_rnn", "--clip-frames", "4")
     out["motion"] = root / "motion"
     _train(ds, "stage1", out["motion"], "--variant", "motion_only")
+    out["head_only"] = root / "head_only"
+    _train(ds, "head_only", out["head_only"])
     return out
 
 
@@ -95,6 +97,19 @@ def test_eval_end_to_end(runs: dict[str, Path], tmp_path: Path) -> None:
     assert "| Keypoints |" in md and "FullModel" in md
     for fig in ("per_keypoint.png", "visibility.png", "qualitative.png"):
         assert (out / fig).stat().st_size > 5000
+
+
+def test_eval_routes_baseline_runs_to_their_predictor(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "eval"
+    args = ["eval", "--data", str(runs["ds"]), "--runs", str(runs["head_only"])]
+    args += ["--baselines", "AllStand", "--out", str(out), "--no-progress", "--figure-frames", "0"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    methods = json.loads((out / "results.json").read_text())["methods"]
+    assert list(methods) == ["HeadOnly", "AllStand"]
+    assert np.isfinite(methods["HeadOnly"]["keypoints_cm"]["mean"])
 
 
 def test_run_predictor_is_invariant_to_batching_and_causal(runs: dict[str, Path]) -> None:

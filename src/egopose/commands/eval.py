@@ -41,8 +41,8 @@ def eval_command(
     runs: list[str] = typer.Option(
         [],
         "--runs",
-        help="Trained stage1/stage2 run folders, as RUN_DIR or NAME=RUN_DIR (several may follow "
-        "one --runs).",
+        help="Trained stage1/stage2 or baseline (xr_egopose, pd_egopose, head_only) run folders, "
+        "as RUN_DIR or NAME=RUN_DIR (several may follow one --runs).",
     ),
     out: Path = typer.Option(..., "--out", help="Output folder (results.json, results.md, PNGs)."),
     split: str = typer.Option("test", "--split", help="test, or all (every sequence)."),
@@ -60,12 +60,13 @@ def eval_command(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
     """Score runs and baselines on a dataset; print the paper's table, write results and figures."""
+    from egopose.baselines import BASELINE_STAGES, load_baseline
     from egopose.data import SyntheticDataset
     from egopose.data.reader import DatasetError
     from egopose.evaluation.figures import write_figures
     from egopose.evaluation.predictors import RunPredictor, all_sit, all_stand, evenly_spaced
     from egopose.evaluation.table import evaluate, format_table, paper_order, write_results
-    from egopose.training.checkpoint import CheckpointError
+    from egopose.training.checkpoint import CheckpointError, read_run_config
 
     run_args = [*runs, *ctx.args]
     bad_opts = [a for a in ctx.args if a.startswith("-")]
@@ -98,7 +99,9 @@ def eval_command(
             raise ValueError(f"the {split} side of {', '.join(map(str, data))} has no frames")
         masks: dict = {}  # shape-net masks, shared by runs on the same shape run
         predictors: list = [
-            RunPredictor(
+            load_baseline(path, name=name)
+            if read_run_config(path).get("stage") in BASELINE_STAGES
+            else RunPredictor(
                 path, name=name, batch_size=batch_size, progress=progress, mask_cache=masks
             )
             for name, path in parsed
