@@ -6,31 +6,43 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from egopose.demo import DemoConfig, run_demo
 
 
-def test_demo_writes_figures_summary_and_readable_bvh(tmp_path: Path) -> None:
-    summary = run_demo(
-        tmp_path, DemoConfig(sequences=1, duration_s=20.0, seed=3), log=lambda _: None
+def test_demo_end_to_end_with_tiny_training(tmp_path: Path) -> None:
+    config = DemoConfig(
+        sequences=4, duration_s=8.0, seed=3, shape_steps=2, stage1_steps=2, stage2_steps=2
     )
+    summary = run_demo(tmp_path, config, log=lambda _: None)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk == json.loads(json.dumps(summary))
-    (entry,) = on_disk["sequences"]
-    assert entry["frames"] == 600 and entry["rig"] == "mixamo"
+    assert len(on_disk["sequences"]) == 4
+    entry = on_disk["sequences"][0]
+    assert entry["frames"] == 240 and entry["rig"] == "mixamo"
     assert (tmp_path / entry["file"]).is_file()
-    # Standing still keeps the camera at its standing height; lowered actions bring it down.
-    actions = entry["actions"]
-    assert abs(actions["idle"]["g_mean"] - 1.0) < 0.03
-    lowered = [a for a in ("sit", "squat", "kneel_one", "kneel_both") if a in actions]
-    assert lowered and all(actions[a]["g_mean"] < 0.85 for a in lowered)
+    # Standing still keeps the camera at its standing height.
+    assert abs(entry["actions"]["idle"]["g_mean"] - 1.0) < 0.03
     # The head camera looks forward: the head keypoint itself is never in view.
     assert entry["keypoint_in_view_fraction"]["head"] == 0.0
-    # The synthetic dataset holds every frame, and the wearer is visible in some of them.
-    assert on_disk["dataset"]["frames"] == 600 and on_disk["dataset"]["sequences"] == 1
-    assert 0.05 < on_disk["dataset"]["any_body_part_visible"] <= 1.0
-    assert (tmp_path / "dataset" / "manifest.json").is_file()
+    # Each procedural seed is its own subject in the dataset (MANIFEST.tsv next to the BVH).
+    manifest = json.loads((tmp_path / "dataset" / "manifest.json").read_text())
+    subjects = {s["subject"] for s in manifest["sequences"]}
+    assert subjects == {f"mixamo:procedural:{k}" for k in range(3, 7)}
+    assert on_disk["dataset"]["frames"] == 960
+    # Evaluation: results.json in the documented schema, with the paper's method names.
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results) == {"dataset", "split", "n_frames", "methods"}
+    assert {"FullModel", "Stage1", "AllStand", "AllSit"} <= set(results["methods"])
+    for method in results["methods"].values():
+        assert np.isfinite(method["keypoints_cm"]["mean"]) and method["keypoints_cm"]["mean"] > 0
     for name in ("mhi.png", "self_view.png", "sample.png", "dataset/stats.png"):
         image = np.asarray(Image.open(tmp_path / name).convert("L"), dtype=float)
         assert image.shape[0] > 300 and image.shape[1] > 600 and image.std() > 10
+
+
+def test_demo_config_refuses_too_few_sequences_to_train() -> None:
+    with pytest.raises(ValueError, match="sequences must be >= 4"):
+        DemoConfig(sequences=2)

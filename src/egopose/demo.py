@@ -1,14 +1,20 @@
 """The end-to-end demo on the project's own procedural motion (no data folder needed).
 
-What it runs today, end to end: procedural motion → BVH on disk → read back through the BVH
-reader and the rig mapping → height normalisation → the virtual head camera → the motion history
-image → the synthetic data engine (the wearer's body rendered in the fisheye view, shaded and
-composited on backgrounds, written as a dataset) → the pictures a person would look at and a
-``summary.json`` with the numbers. Training and evaluation join the demo as they land.
+End to end: procedural motion → BVH on disk (with a MANIFEST.tsv naming each file's subject) →
+read back through the BVH reader and the rig mapping → height normalisation → the virtual head
+camera → the motion history image → the synthetic data engine (the wearer's body rendered in the
+fisheye view, shaded and composited on backgrounds, written as a dataset) → ``egopose train``
+shape net, stage 1 and stage 2 at a small step count of the ``cpu`` preset → ``egopose eval``
+against AllStand and AllSit on the dataset's test split → the table, ``results.json`` and the
+pictures a person would look at, plus a ``summary.json``. Training and evaluation run as the same
+``egopose`` commands a user would type, in subprocesses, and their commands are printed.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +28,8 @@ from egopose.camera import FisheyeCamera, head_camera
 from egopose.features import motion_history_image
 from egopose.geometry import invert_transform, transform_points
 from egopose.motion import foot_slide, generate_sequence
-from egopose.skeleton import KEYPOINTS, load_body_poses, write_bvh
+from egopose.motion.folder import write_motion_folder
+from egopose.skeleton import KEYPOINTS, load_body_poses
 
 __all__ = ["DemoConfig", "run_demo"]
 
@@ -33,12 +40,16 @@ _LOWERED = ("sit", "squat", "kneel_one", "kneel_both", "pick_up")
 class DemoConfig:
     """What the demo generates. Defaults run in a few seconds on a 2-core CPU."""
 
-    sequences: int = 3
-    duration_s: float = 20.0
+    sequences: int = 8
+    duration_s: float = 30.0
     fps: float = 30.0
     seed: int = 0
     image_size: int = 256
     fov_deg: float = 180.0
+    shape_steps: int = 400
+    stage1_steps: int = 800
+    stage2_steps: int = 300
+    train: bool = True
 
     def __post_init__(self) -> None:
         if self.sequences < 1:
@@ -47,6 +58,14 @@ class DemoConfig:
             raise ValueError(f"duration_s must be >= 2, got {self.duration_s}")
         if not self.fps > 0:
             raise ValueError(f"fps must be positive, got {self.fps}")
+        if self.train and self.sequences < 4:
+            raise ValueError(
+                f"sequences must be >= 4 to train (train, held-out and test subjects), "
+                f"got {self.sequences}"
+            )
+        for name in ("shape_steps", "stage1_steps", "stage2_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
 
 def _first_window(labels: list[str], fps: float, window_s: float) -> int:
@@ -69,14 +88,17 @@ def run_demo(
     camera = FisheyeCamera.from_fov(config.image_size, config.image_size, config.fov_deg)
     summary: dict[str, Any] = {"egopose": __version__, "config": config.__dict__, "sequences": []}
     log(f"egopose demo: {config.sequences} procedural sequences of {config.duration_s:g} s")
-    log("(motion -> BVH -> rig -> head camera -> motion history image -> synthetic dataset;")
-    log(" training and evaluation are not built yet)")
+    log("(motion -> BVH -> rig -> head camera -> MHI -> synthetic dataset -> train -> eval)")
     first: tuple[Any, ...] | None = None
-    for k in range(config.sequences):
-        seed = config.seed + k
-        motion = generate_sequence(seed, config.duration_s, config.fps)
-        path = out_dir / "motion" / f"procedural_{seed:04d}.bvh"
-        write_bvh(motion, path)
+    seeds = [config.seed + k for k in range(config.sequences)]
+    motions = [generate_sequence(seed, config.duration_s, config.fps) for seed in seeds]
+    paths = write_motion_folder(
+        motions,
+        out_dir / "motion",
+        [f"procedural_{seed:04d}.bvh" for seed in seeds],
+        [f"procedural:{seed}" for seed in seeds],
+    )
+    for seed, motion, path in zip(seeds, motions, paths, strict=True):
         # Read back through the same path a user's BVH takes.
         body = load_body_poses(path, target_fps=config.fps)
         traj = head_camera(body)
@@ -150,9 +172,59 @@ def run_demo(
     save_figure(fig, out_dir / "self_view.png")
     summary["dataset"] = _synthesise(out_dir, config, log)
     summary["figures"] = ["mhi.png", "self_view.png", "sample.png", "dataset/stats.png"]
+    if config.train:
+        results = _train_and_evaluate(out_dir, config, log)
+        summary["results"] = {
+            name: {k: m[k]["mean"] for k in ("keypoints_cm", "head_f_deg", "head_u_deg")}
+            for name, m in results["methods"].items()
+        }
+        summary["figures"] += [f"eval/{p.name}" for p in sorted((out_dir / "eval").glob("*.png"))]
     write_json_atomic(out_dir / "summary.json", summary)
-    log(f"wrote {out_dir}: summary.json, mhi.png, self_view.png, sample.png, motion/, dataset/")
+    log(f"wrote {out_dir}: summary.json, results.json, motion/, dataset/, runs/, eval/; figures:")
+    for name in summary["figures"]:
+        log(f"  {out_dir / name}")
     return summary
+
+
+def _egopose(args: list[str], log: Callable[[str], Any]) -> None:
+    """Run an ``egopose`` command as a user would (a subprocess of this interpreter)."""
+    log("$ egopose " + " ".join(args))
+    subprocess.run([sys.executable, "-m", "egopose.cli", *args], check=True)
+
+
+def _train_and_evaluate(
+    out_dir: Path, config: DemoConfig, log: Callable[[str], Any]
+) -> dict[str, Any]:
+    """Train shape net → stage 1 → stage 2 on the demo dataset, then evaluate on its test split.
+
+    A rerun resumes finished runs (``egopose train`` resumes a run folder), so an interrupted
+    demo continues where it stopped.
+    """
+    data, runs = str(out_dir / "dataset"), out_dir / "runs"
+    common = ["--data", data, "--preset", "cpu"]
+    _egopose(
+        ["train", "shape", *common, "--out", str(runs / "shape"),
+         "--max-steps", str(config.shape_steps)],
+        log,
+    )  # fmt: skip
+    _egopose(
+        ["train", "stage1", *common, "--out", str(runs / "stage1"),
+         "--shape-run", str(runs / "shape"), "--max-steps", str(config.stage1_steps)],
+        log,
+    )  # fmt: skip
+    _egopose(
+        ["train", "stage2", *common, "--out", str(runs / "stage2"),
+         "--stage1-run", str(runs / "stage1"), "--max-steps", str(config.stage2_steps)],
+        log,
+    )  # fmt: skip
+    _egopose(
+        ["eval", "--data", data, "--runs", str(runs / "stage2"), str(runs / "stage1"),
+         "--out", str(out_dir / "eval")],
+        log,
+    )  # fmt: skip
+    results = json.loads((out_dir / "eval" / "results.json").read_text(encoding="utf-8"))
+    write_json_atomic(out_dir / "results.json", results)
+    return results
 
 
 def _synthesise(out_dir: Path, config: DemoConfig, log: Callable[[str], Any]) -> dict[str, Any]:

@@ -15,11 +15,28 @@ def register(app: typer.Typer) -> None:
 
 def demo(
     out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder."),
-    sequences: int = typer.Option(3, "--sequences", min=1, help="Procedural sequences."),
-    duration_s: float = typer.Option(20.0, "--duration-s", min=2.0, help="Seconds each."),
+    sequences: int = typer.Option(8, "--sequences", min=1, help="Procedural sequences."),
+    duration_s: float = typer.Option(30.0, "--duration-s", min=2.0, help="Seconds each."),
     seed: int = typer.Option(0, "--seed", help="Seed of the first sequence."),
+    shape_steps: int = typer.Option(400, "--shape-steps", min=1, help="Shape-net steps."),
+    stage1_steps: int = typer.Option(800, "--stage1-steps", min=1, help="Stage-1 steps."),
+    stage2_steps: int = typer.Option(300, "--stage2-steps", min=1, help="Stage-2 steps."),
+    train: bool = typer.Option(True, "--train/--no-train", help="Train and evaluate."),
 ) -> None:
-    """Run the pipeline end to end on the project's own procedural motion (no data needed)."""
+    """Run the whole pipeline on the project's own procedural motion (no data needed): motion,
+    synthetic dataset, training, evaluation, and the table against AllStand / AllSit."""
     from egopose.demo import DemoConfig, run_demo
 
-    run_demo(out, DemoConfig(sequences=sequences, duration_s=duration_s, seed=seed), log=typer.echo)
+    try:
+        config = DemoConfig(
+            sequences=sequences,
+            duration_s=duration_s,
+            seed=seed,
+            shape_steps=shape_steps,
+            stage1_steps=stage1_steps,
+            stage2_steps=stage2_steps,
+            train=train,
+        )
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    run_demo(out, config, log=typer.echo)

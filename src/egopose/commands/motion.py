@@ -8,7 +8,6 @@ and the measured stance foot slide.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import typer
@@ -43,11 +42,12 @@ def generate(
     ),
     fps: float = typer.Option(30.0, "--fps", help="Frame rate."),
 ) -> None:
-    """Write COUNT procedural BVH files and a manifest.json into OUT."""
+    """Write COUNT procedural BVH files, a MANIFEST.tsv (subject per file) and a manifest.json."""
     import numpy as np
 
+    from egopose.atomic import write_json_atomic
     from egopose.motion import ACTIONS, foot_slide, generate_sequence
-    from egopose.skeleton.bvh import write_bvh
+    from egopose.motion.folder import write_motion_folder
 
     if count < 1:
         _fail(f"--count must be >= 1, got {count}")
@@ -63,11 +63,11 @@ def generate(
             _fail(f"unknown actions {unknown}; known: {', '.join(ACTIONS)}")
     out.mkdir(parents=True, exist_ok=True)
     seeds = [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(seed).spawn(count)]
+    motions = [generate_sequence(s, duration_s, fps, pool) for s in seeds]
+    names = [f"procedural_{k:04d}.bvh" for k in range(count)]
+    write_motion_folder(motions, out, names, [f"procedural:{s}" for s in seeds])
     entries = []
-    for k, s in enumerate(seeds):
-        motion = generate_sequence(s, duration_s, fps, pool)
-        name = f"procedural_{k:04d}.bvh"
-        write_bvh(motion, out / name)
+    for name, s, motion in zip(names, seeds, motions, strict=True):
         meta = motion.meta
         entries.append(
             {
@@ -94,5 +94,5 @@ def generate(
         "units": "BVH in centimetres, ZYX Euler channels, +y up, body faces +z",
         "files": entries,
     }
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    write_json_atomic(out / "manifest.json", manifest)
     typer.echo(f"{out / 'manifest.json'}: {count} file(s)")
