@@ -6,7 +6,18 @@ import importlib
 
 import typer
 
-_MODULES = ("bvh", "show", "motion", "demo", "synth", "train", "eval", "calibrate")
+_MODULES = (
+    "bvh",
+    "show",
+    "motion",
+    "demo",
+    "synth",
+    "train",
+    "eval",
+    "calibrate",
+    "export_onnx",
+    "bench",
+)
 
 
 def register_all(app: typer.Typer) -> None:

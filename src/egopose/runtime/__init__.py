@@ -1,4 +1,5 @@
-"""Runtime: device trajectories and calibration (docs/trajectories.md).
+"""Runtime: the streaming estimator, ONNX export and latency (docs/runtime.md), device
+trajectories and calibration (docs/trajectories.md).
 
 Readers convert TUM, Project Aria MPS, COLMAP and EuRoC / ORB-SLAM3 trajectories into a
 :class:`Trajectory` in our conventions (docs/conventions.md); :func:`calibrate_squat` recovers up,
@@ -16,6 +17,15 @@ from egopose.runtime.calibration import (
     calibrate_squat,
     floor_from_standing,
 )
+from egopose.runtime.latency import measure_latency
+from egopose.runtime.onnx_export import export_run
+from egopose.runtime.streaming import (
+    EgoPose,
+    StreamConfig,
+    StreamingEstimator,
+    load_run_networks,
+    reposition_to_world,
+)
 from egopose.runtime.trajectory import (
     FORMATS,
     Trajectory,
@@ -28,6 +38,13 @@ from egopose.runtime.trajectory import (
 )
 
 __all__ = [
+    "EgoPose",
+    "StreamConfig",
+    "StreamingEstimator",
+    "export_run",
+    "load_run_networks",
+    "measure_latency",
+    "reposition_to_world",
     "FORMATS",
     "SQUAT_DROP_RATIO",
     "SQUAT_DROP_RATIO_STD",

@@ -1,0 +1,88 @@
+"""ONNX export: every network of a run exported, onnxruntime within 1e-4 of torch on random
+inputs and along the streaming path, and a folder from other weights refused."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from egopose.runtime.onnx_export import (
+    EXPORT_MANIFEST,
+    OnnxNetworks,
+    compare_with_torch,
+    export_networks,
+)
+from egopose.runtime.streaming import StreamConfig, StreamingEstimator, TorchNetworks
+
+from .test_streaming import make_nets, stream
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::FutureWarning")
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread() -> object:
+    """One intra-op thread: on a shared 2-core machine, OpenMP barriers of 2 threads that
+    another process preempts make small ops 100x slower (the numbers do not depend on it)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module", params=[("full", True), ("stage1_rnn", False)], ids=str)
+def exported(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    variant, stage2 = request.param
+    nets = make_nets(variant, stage2, seed=3)
+    nets.weights_sha256 = {"shape_net": "a" * 64, "stage1": "b" * 64}
+    if stage2:
+        nets.weights_sha256["stage2"] = "c" * 64
+    out = tmp_path_factory.mktemp(f"onnx_{variant}") / "onnx"
+    manifest = export_networks(nets, out)
+    return nets, out, manifest
+
+
+def test_export_writes_every_network(exported: tuple) -> None:
+    nets, out, manifest = exported
+    want = {"shape_net", "stage1"} | ({"stage2"} if nets.stage2 is not None else set())
+    assert set(manifest["graphs"]) == want
+    for g in manifest["graphs"].values():
+        assert (out / g["file"]).stat().st_size > 1000
+    assert json.loads((out / EXPORT_MANIFEST).read_text()) == manifest
+    if nets.is_rnn:
+        assert manifest["graphs"]["stage1"]["outputs"][-1] == "hidden_out"
+    with pytest.raises(FileExistsError, match="not empty"):
+        export_networks(nets, out)
+
+
+def test_onnxruntime_matches_torch_on_random_inputs(exported: tuple) -> None:
+    nets, out, _ = exported
+    onnx = OnnxNetworks(out, expected_sha256=nets.weights_sha256)
+    for seed in (0, 1):
+        diffs = compare_with_torch(nets, onnx, batch=3, seed=seed)
+        assert set(diffs) == set(onnx.sessions)
+        assert max(diffs.values()) < 1e-4, diffs
+
+
+def test_streaming_onnx_backend_matches_torch(exported: tuple) -> None:
+    nets, out, _ = exported
+    images, Ts, ts = stream(14, seed=2)
+    cfg = StreamConfig()
+    a = StreamingEstimator(nets, TorchNetworks(nets), cfg).run(images, Ts, ts)
+    b = StreamingEstimator(nets, OnnxNetworks(out), cfg).run(images, Ts, ts)
+    for name in ("keypoints_body_m", "f_body", "u_body", "keypoints_world_m"):
+        x = np.stack([getattr(p, name) for p in a])
+        y = np.stack([getattr(p, name) for p in b])
+        np.testing.assert_allclose(y, x, atol=1e-4)
+    assert [p.status for p in a] == [p.status for p in b]
+
+
+def test_folder_from_other_weights_is_refused(exported: tuple) -> None:
+    nets, out, _ = exported
+    with pytest.raises(ValueError, match="stage1 graph was exported from other weights"):
+        OnnxNetworks(out, expected_sha256={"stage1": "d" * 64})
+    with pytest.raises(ValueError, match="no export manifest"):
+        OnnxNetworks(Path(out).parent / "missing")
