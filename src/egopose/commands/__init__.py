@@ -22,10 +22,4 @@ _MODULES = (
 
 def register_all(app: typer.Typer) -> None:
     for name in _MODULES:
-        try:
-            module = importlib.import_module(f"egopose.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"egopose.commands.{name}":
-                continue  # a group still being written is simply not mounted yet
-            raise
-        module.register(app)
+        importlib.import_module(f"egopose.commands.{name}").register(app)
