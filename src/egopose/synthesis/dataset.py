@@ -741,14 +741,7 @@ def synthesize_sequence(
     meta = {
         "format": storage.FORMAT_NAME,
         "format_version": storage.FORMAT_VERSION,
-        "id": src.id,
-        "subject": src.subject,
-        "group": src.group,
-        "phase_frames": src.phase_frames,
-        "speed": src.speed,
-        "kind": src.kind,
-        "source": src.source,
-        "sha256": src.sha256,
+        **_identity(src),
         "rig": body.meta.get("rig", src.rig),
         "num_frames": N,
         "fps": float(body.fps),
@@ -781,7 +774,8 @@ class _Task:
     config_hash: str
 
 
-def _record(src: SequenceSource, frames: int, path: Path, config_hash: str) -> dict[str, Any]:
+def _identity(src: SequenceSource) -> dict[str, Any]:
+    """What names a sequence and its source, in the manifest record and the sequence's meta."""
     return {
         "id": src.id,
         "subject": src.subject,
@@ -791,6 +785,12 @@ def _record(src: SequenceSource, frames: int, path: Path, config_hash: str) -> d
         "kind": src.kind,
         "source": src.source,
         "sha256": src.sha256,
+    }
+
+
+def _record(src: SequenceSource, frames: int, path: Path, config_hash: str) -> dict[str, Any]:
+    return {
+        **_identity(src),
         "frames": int(frames),
         "file": f"sequences/{path.name}",
         "config_hash": config_hash,
