@@ -21,3 +21,19 @@ def data_root() -> Path:
     if not (root / "cmu_mocap").is_dir():
         pytest.skip(f"shared mocap not found at {root} (set EGOPOSE_DATA)")
     return root
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny procedural synthetic dataset (4 subjects, 24 frames each, 64 px), built once per
+    session and shared read-only by the training, baseline and evaluation tests."""
+    from egopose.synthesis.dataset import SynthConfig, build_dataset
+
+    root = tmp_path_factory.mktemp("tiny_dataset") / "ds"
+    build_dataset(
+        ["procedural:4"],
+        root,
+        SynthConfig(image_size=64, max_frames_per_sequence=24, seed=1),
+        progress=False,
+    )
+    return root

@@ -15,7 +15,6 @@ from typer.testing import CliRunner
 from egopose.baselines import BASELINE_STAGES, SPECS, BaselineTask, load_baseline
 from egopose.cli import app
 from egopose.data import SyntheticDataset
-from egopose.synthesis.dataset import SynthConfig, build_dataset
 from egopose.training import augment
 from egopose.training.checkpoint import CheckpointError, load_run
 from egopose.training.stages import open_training_data
@@ -24,15 +23,8 @@ runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("baselines") / "ds"
-    build_dataset(
-        ["procedural:4"],
-        root,
-        SynthConfig(image_size=64, max_frames_per_sequence=24, seed=1),
-        progress=False,
-    )
-    return root
+def ds(tiny_dataset: Path) -> Path:
+    return tiny_dataset
 
 
 def _train(ds: Path, stage: str, out: Path, steps: int = 3) -> object:

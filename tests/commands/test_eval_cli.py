@@ -16,7 +16,6 @@ from egopose.data import SyntheticDataset
 from egopose.evaluation.metrics import METRICS, VISIBILITY_CLASSES, mpjpe_cm
 from egopose.evaluation.predictors import RunPredictor
 from egopose.skeleton.keypoints import KEYPOINTS
-from egopose.synthesis.dataset import SynthConfig, build_dataset
 
 runner = CliRunner()
 
@@ -29,15 +28,9 @@ def _train(ds: Path, stage: str, out: Path, *extra: str) -> None:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def runs(tmp_path_factory: pytest.TempPathFactory, tiny_dataset: Path) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("eval_cli")
-    ds = root / "ds"
-    build_dataset(
-        ["procedural:4"],
-        ds,
-        SynthConfig(image_size=64, max_frames_per_sequence=24, seed=1),
-        progress=False,
-    )
+    ds = tiny_dataset
     out = {"ds": ds, "shape": root / "shape", "s1": root / "s1", "s2": root / "s2"}
     _train(ds, "shape", out["shape"])
     _train(ds, "stage1", out["s1"], "--shape-run", str(out["shape"]))

@@ -17,22 +17,14 @@ import torch
 from typer.testing import CliRunner
 
 from egopose.cli import app
-from egopose.synthesis.dataset import SynthConfig, build_dataset
 from egopose.training.checkpoint import load_run
 
 runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def ds(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("train_cli") / "ds"
-    build_dataset(
-        ["procedural:4"],
-        root,
-        SynthConfig(image_size=64, max_frames_per_sequence=24, seed=1),
-        progress=False,
-    )
-    return root
+def ds(tiny_dataset: Path) -> Path:
+    return tiny_dataset
 
 
 def train(ds: Path, stage: str, out: Path, *extra: str, steps: int = 3) -> object:
