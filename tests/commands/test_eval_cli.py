@@ -146,3 +146,30 @@ def test_eval_split_all_scores_every_frame(runs: dict[str, Path], tmp_path: Path
     assert results["split"] == "all" and results["n_frames"] == 7
     assert results["dataset"]["frames_in_split"] == len(everything)
     assert list(results["methods"]) == ["AllStand"]
+
+
+def test_split_views_and_the_trained_on_test_warning(runs: dict[str, Path], tmp_path: Path) -> None:
+    ds = runs["ds"]
+    # A run trained on the by-subject split's train side has seen some paper-test sequences.
+    by_subject = tmp_path / "by_subject"
+    _train(ds, "stage1", by_subject, "--variant", "motion_only", "--split-method", "by-subject",
+           "--sources", "procedural")  # fmt: skip
+    info = json.loads((by_subject / "config.json").read_text())["dataset"]
+    train_side = SyntheticDataset(ds, "train", fields=(), split_method="by-subject")
+    assert info["train_sequences"] == sorted(r["id"] for r in train_side.records)
+    assert info["split"]["method"] == "by-subject"
+    base = ["eval", "--data", str(ds), "--runs", str(by_subject), "--baselines", "AllStand"]
+    base += ["--no-progress", "--figure-frames", "0"]
+    # Scoring every sequence scores the ones it was trained on: a warning says how many.
+    r = runner.invoke(app, [*base, "--out", str(tmp_path / "all"), "--split", "all"])
+    assert r.exit_code == 0, r.output
+    n_all = len(SyntheticDataset(ds, "all", fields=()).sequence_ids)
+    assert f"was trained on {len(info['train_sequences'])} of the {n_all} scored" in r.output
+    # Scored on its own split's test side, nothing it was trained on is scored.
+    args = [*base, "--out", str(tmp_path / "own"), "--split-method", "by-subject"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert "was trained on" not in r.output
+    res = json.loads((tmp_path / "own" / "results.json").read_text())
+    test_side = SyntheticDataset(ds, "test", fields=(), split_method="by-subject")
+    assert res["n_frames"] == len(test_side)

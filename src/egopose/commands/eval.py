@@ -46,6 +46,15 @@ def eval_command(
     ),
     out: Path = typer.Option(..., "--out", help="Output folder (results.json, results.md, PNGs)."),
     split: str = typer.Option("test", "--split", help="test, or all (every sequence)."),
+    split_method: str | None = typer.Option(
+        None, "--split-method", help="Remake the dataset's split: paper or by-subject."
+    ),
+    train_only: list[str] | None = typer.Option(
+        None, "--train-only", help="Source (e.g. bandai_namco_1) kept on the train side only."
+    ),
+    sources: list[str] | None = typer.Option(
+        None, "--sources", help="Score only these sources (e.g. cmu_mocap); repeatable."
+    ),
     max_frames: int | None = typer.Option(
         None, "--max-frames", help="Score at most N frames, evenly spaced over the split."
     ),
@@ -94,7 +103,12 @@ def eval_command(
     if not parsed and not wanted:
         raise typer.BadParameter("nothing to score: give --runs and/or --baselines")
     try:
-        dataset = SyntheticDataset([str(r) for r in data], split, fields=())
+        view = {
+            "split_method": split_method,
+            "train_only": list(train_only) if train_only else None,
+            "sources": list(sources) if sources else None,
+        }
+        dataset = SyntheticDataset([str(r) for r in data], split, fields=(), **view)
         if len(dataset) == 0:
             raise ValueError(f"the {split} side of {', '.join(map(str, data))} has no frames")
         masks: dict = {}  # shape-net masks, shared by runs on the same shape run
@@ -107,9 +121,18 @@ def eval_command(
             for name, path in parsed
         ]
         if wanted:
-            train = SyntheticDataset([str(r) for r in data], "train", fields=())
+            train = SyntheticDataset([str(r) for r in data], "train", fields=(), **view)
             makers = {"AllStand": all_stand, "AllSit": all_sit}
             predictors += [makers[b](train) for b in wanted]
+        scored = {rec["id"] for rec in dataset.records}
+        for _, path in parsed:
+            seen = scored & set(read_run_config(path).get("dataset", {}).get("train_sequences", []))
+            if seen:
+                typer.echo(
+                    f"warning: {path} was trained on {len(seen)} of the {len(scored)} scored "
+                    f"sequences (e.g. {sorted(seen)[0]}): its numbers are not held-out numbers",
+                    err=True,
+                )
         predictors = [predictors[k] for k in paper_order([p.name for p in predictors])]
         indices = evenly_spaced(len(dataset), max_frames)
         results, gt, predictions = evaluate(dataset, indices, predictors, progress=progress)

@@ -30,6 +30,12 @@ def synth(
     ),
     out: Path = typer.Option(..., "--out", help="Dataset folder (created; reruns resume)."),
     split: str = typer.Option("paper", "--split", help="paper (random 3:1) or by-subject."),
+    train_only: list[str] | None = typer.Option(
+        None,
+        "--train-only",
+        help="A source (folder name, e.g. bandai_namco_1) used as extra training data only: "
+        "always on the train side; the split is made over the others. Repeatable.",
+    ),
     fps: float = typer.Option(30.0, "--fps", help="Frame rate to resample to."),
     image_size: int = typer.Option(256, "--image-size", help="Square image side in pixels."),
     workers: int = typer.Option(1, "--workers", help="Processes (spawn); output is the same."),
@@ -103,6 +109,7 @@ def synth(
             out,
             config,
             split=split,
+            train_only=list(train_only or ()),
             shard=shard_ij,
             workers=workers,
             strict=strict,

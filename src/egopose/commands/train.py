@@ -42,6 +42,15 @@ def train_command(
     val_subjects: list[str] | None = typer.Option(
         None, "--val-subjects", help="Train-split subjects to hold out for validation (repeatable)."
     ),
+    split_method: str | None = typer.Option(
+        None, "--split-method", help="Remake the dataset's split: paper or by-subject."
+    ),
+    train_only: list[str] | None = typer.Option(
+        None, "--train-only", help="Source (e.g. bandai_namco_1) kept on the train side only."
+    ),
+    sources: list[str] | None = typer.Option(
+        None, "--sources", help="Train only on these sources (e.g. cmu_mocap); repeatable."
+    ),
     shape_run: Path | None = typer.Option(
         None, "--shape-run", help="Trained shape run whose predicted masks stage 1 uses."
     ),
@@ -100,15 +109,25 @@ def train_command(
         ctx = init_distributed(device)
         torch.manual_seed(cfg.seed)  # the initial weights
         subjects = list(val_subjects) if val_subjects else None
+        view = {
+            "split_method": split_method,
+            "train_only": list(train_only) if train_only else None,
+            "sources": list(sources) if sources else None,
+        }
         if stage == "shape":
             model_cfg = ModelConfig.preset(preset, use_coord_maps=coord_maps)
             tdata = open_training_data(
-                data, fields=("mask", "rgb"), window=None, val_subjects=subjects, seed=cfg.seed
+                data,
+                fields=("mask", "rgb"),
+                window=None,
+                val_subjects=subjects,
+                seed=cfg.seed,
+                **view,
             )
             task = ShapeTask(model_cfg, tdata, val_max_frames=cfg.val_max_frames)
         elif stage in BASELINE_STAGES:
             tdata = open_training_data(
-                data, fields=(), window=None, val_subjects=subjects, seed=cfg.seed
+                data, fields=(), window=None, val_subjects=subjects, seed=cfg.seed, **view
             )
             model_cfg = SPECS[stage].config()
             task = BaselineTask(stage, model_cfg, tdata, val_max_frames=cfg.val_max_frames)
@@ -121,6 +140,7 @@ def train_command(
                 window=model_cfg.mhi_window,
                 val_subjects=subjects,
                 seed=cfg.seed,
+                **view,
             )
             task = Stage1Task(
                 model_cfg,
@@ -129,6 +149,7 @@ def train_command(
                 shape_run=shape_run,
                 val_max_frames=cfg.val_max_frames,
                 clip_frames=clip_frames,
+                progress=progress and ctx.is_main,
             )
         else:
             assert stage1_run is not None
@@ -136,10 +157,14 @@ def train_command(
             window = int(s1["model"]["mhi_window"])
             fields = ("mask",) if gt_mask else ("rgb",)
             tdata = open_training_data(
-                data, fields=fields, window=window, val_subjects=subjects, seed=cfg.seed
+                data, fields=fields, window=window, val_subjects=subjects, seed=cfg.seed, **view
             )
             task = Stage2Task(
-                tdata, stage1_run=stage1_run, gt_mask=gt_mask, val_max_frames=cfg.val_max_frames
+                tdata,
+                stage1_run=stage1_run,
+                gt_mask=gt_mask,
+                val_max_frames=cfg.val_max_frames,
+                progress=progress and ctx.is_main,
             )
         result = train(task, cfg, out, ctx=ctx, progress=progress)
     except (CheckpointError, ValueError) as exc:

@@ -32,7 +32,8 @@ import numpy as np
 
 from egopose.features import mhi_windows
 from egopose.synthesis import storage
-from egopose.synthesis.splits import Split
+from egopose.synthesis.sources import ids_of_sources
+from egopose.synthesis.splits import SPLIT_METHODS, Split, make_split
 
 __all__ = [
     "FIELDS",
@@ -236,6 +237,35 @@ def load_manifest(
     return merged, ordered
 
 
+def _resplit(
+    manifest: dict[str, Any],
+    records: list[dict[str, Any]],
+    method: str | None,
+    train_only: Sequence[str],
+) -> Split:
+    """The stored split, or one remade with ``method`` and extra train-only sources."""
+    stored = Split.from_dict(manifest["split"])
+    if method is None and not train_only:
+        return stored
+    if method is not None and method not in SPLIT_METHODS:
+        raise ValueError(f"split method {method!r}: want one of {', '.join(SPLIT_METHODS)}")
+    try:
+        pinned = set(stored.train_only) | set(
+            ids_of_sources(list(train_only), manifest["sources"], records)
+        )
+        return make_split(
+            method or stored.method,
+            [rec["id"] for rec in records],
+            subjects={rec["id"]: rec["subject"] for rec in records},
+            frames={rec["id"]: int(rec["frames"]) for rec in records},
+            groups={rec["id"]: rec.get("group") or rec["id"] for rec in records},
+            seed=stored.seed,
+            train_only=sorted(pinned),
+        )
+    except ValueError as exc:
+        raise DatasetError(f"cannot remake the split: {exc}") from None
+
+
 class SyntheticDataset:
     """The frames of one side of a synthetic dataset's split.
 
@@ -246,6 +276,13 @@ class SyntheticDataset:
         window: when set, every sample carries its ``(13, window)`` motion history window.
         cache_sequences: sequences kept inflated (LRU).
         allow_partial: accept a shard set with missing shard manifests.
+        split_method: remake the split at read time with this method (``"paper"`` or
+            ``"by-subject"``, the dataset's seed, its train-only sequences kept on the train
+            side; frames balanced on the rendered counts) instead of the stored one.
+        train_only: source names (``bandai_namco_1``) to pin to the train side; remakes the split
+            (with ``split_method``, else the stored method) over the other sources.
+        sources: keep only the sequences of these sources (after the split is fixed: each keeps
+            its side), e.g. ``["cmu_mocap"]`` to train on the CMU part of a mixed pool.
 
     Example:
         >>> ds = SyntheticDataset("data/synth", split="train", fields=("mask",), window=30)
@@ -262,6 +299,9 @@ class SyntheticDataset:
         window: int | None = None,
         cache_sequences: int = 4,
         allow_partial: bool = False,
+        split_method: str | None = None,
+        train_only: Sequence[str] | None = None,
+        sources: Sequence[str] | None = None,
     ) -> None:
         if split not in SPLIT_SIDES:
             raise ValueError(f"split {split!r}: want one of {', '.join(SPLIT_SIDES)}")
@@ -277,7 +317,17 @@ class SyntheticDataset:
             [Path(root)] if isinstance(root, str | os.PathLike) else [Path(r) for r in root]
         )
         self.manifest, ordered = load_manifest(root, allow_partial=allow_partial)
-        self.split = Split.from_dict(self.manifest["split"])
+        self.split = _resplit(
+            self.manifest, [rec for _, rec in ordered], split_method, train_only or ()
+        )
+        if sources is not None:
+            try:
+                recs = [rec for _, rec in ordered]
+                mine = set(ids_of_sources(list(sources), self.manifest["sources"], recs))
+            except ValueError as exc:
+                raise DatasetError(f"{self.roots[0]}: --sources: {exc}") from None
+            ordered = [(r, rec) for r, rec in ordered if rec["id"] in mine]
+        self.sources = None if sources is None else tuple(sources)
         side = set(self.split.train if split == "train" else ()) | set(
             self.split.test if split == "test" else ()
         )

@@ -66,6 +66,7 @@ from egopose.synthesis.sources import (
     SourceSpecError,
     discover_sources,
     expand_variants,
+    ids_of_sources,
     parse_source_spec,
     seed_sequence,
 )
@@ -878,6 +879,7 @@ def build_dataset(
     config: SynthConfig | None = None,
     *,
     split: str = "paper",
+    train_only: Sequence[str] = (),
     shard: tuple[int, int] = (0, 1),
     workers: int = 1,
     strict: bool = False,
@@ -891,6 +893,9 @@ def build_dataset(
         out_dir: the dataset folder (created).
         config: the content config (default :class:`SynthConfig()`).
         split: ``"paper"`` or ``"by-subject"``.
+        train_only: sources (:func:`~egopose.synthesis.sources.source_name`, e.g.
+            ``bandai_namco_1``) whose sequences are extra training data only: always on the train
+            side, and the split is made over the other sources.
         shard: ``(I, N)``: build only sequences whose discovery index ``% N == I``.
         workers: processes (spawn); 1 builds in-process.
         strict: fail on the first skipped file instead of recording it.
@@ -936,6 +941,10 @@ def build_dataset(
         )
     backend = default_backend() if backend is None else backend
     try:
+        pinned = ids_of_sources(list(train_only), specs, [dataclasses.asdict(s) for s in sequences])
+    except ValueError as exc:
+        raise SynthError(f"--train-only: {exc}") from None
+    try:
         the_split = make_split(
             split,
             [s.id for s in sequences],
@@ -946,6 +955,7 @@ def build_dataset(
                 for s in sequences
             },
             seed=config.seed,
+            train_only=pinned,
         )
     except ValueError as exc:
         raise SynthError(str(exc)) from None

@@ -62,9 +62,11 @@ __all__ = [
     "discover_sources",
     "expand_variants",
     "file_sha256",
+    "ids_of_sources",
     "parse_source_spec",
     "phase_offsets",
     "seed_sequence",
+    "source_name",
     "variant_id",
 ]
 
@@ -175,6 +177,47 @@ def parse_source_spec(text: str) -> SourceSpec:
     if count < 1:
         raise SourceSpecError(f"--source {text!r}: N must be >= 1, got {count}")
     return SourceSpec("procedural", count=count)
+
+
+def source_name(spec: str | SourceSpec) -> str:
+    """The short name of a ``--source``: the folder name of ``bvh:DIR``, ``procedural`` for
+    ``procedural:N`` (what ``--train-only`` and ``--sources`` take).
+
+    Example:
+        >>> source_name("bvh:/data/cmu_mocap"), source_name("procedural:8")
+        ('cmu_mocap', 'procedural')
+    """
+    kind, _, rest = str(spec).partition(":")
+    return Path(rest).name if kind == "bvh" else kind
+
+
+def ids_of_sources(
+    names: Sequence[str], sources: Sequence[str | SourceSpec], records: Sequence[dict]
+) -> list[str]:
+    """Ids of the ``records`` (manifest records or :class:`SequenceSource` dicts with ``id``,
+    ``kind`` and ``source``) that come from the sources named ``names``
+    (:func:`source_name`, or the spec text itself).
+
+    Raises:
+        ValueError: a name that matches none of ``sources`` (the message lists the known ones).
+    """
+    specs = [str(s) for s in sources]
+    known = {source_name(s): s for s in specs} | {s: s for s in specs}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        have = ", ".join(sorted({source_name(s) for s in specs}))
+        raise ValueError(f"unknown source {unknown[0]!r}: the sources are {have}")
+    wanted = {known[n] for n in names}
+    out = []
+    for rec in records:
+        for spec in wanted:
+            kind, _, rest = spec.partition(":")
+            if rec["kind"] != kind:
+                continue
+            if kind == "procedural" or Path(rec["source"]).is_relative_to(Path(rest)):
+                out.append(rec["id"])
+                break
+    return out
 
 
 def seed_sequence(seed: int, purpose: str, key: str) -> np.random.SeedSequence:

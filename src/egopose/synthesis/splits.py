@@ -19,6 +19,10 @@ The variants of a group share its subject, so ``by-subject`` keeps groups togeth
 (a group spanning two subjects is an error). Frames are the discovery estimates (header frame
 counts at the target rate, variants included), so the split never depends on which sequences
 happen to render.
+
+Train-only sequences (``train_only``, e.g. a second studio's clips used as extra training data
+only) go to the train side whatever the method, and the split is made over the others: the test
+side of a pool with extra data is then exactly the test side of the pool without it.
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ class Split:
     train: tuple[str, ...]
     test: tuple[str, ...]
     frames: dict[str, int] = field(default_factory=dict)
+    train_only: tuple[str, ...] = ()
 
     def side_of(self, seq_id: str) -> str:
         if seq_id in self.train:
@@ -61,6 +66,7 @@ class Split:
             "train": list(self.train),
             "test": list(self.test),
             "frames": dict(self.frames),
+            **({"train_only": list(self.train_only)} if self.train_only else {}),
         }
 
     @classmethod
@@ -71,6 +77,7 @@ class Split:
             train=tuple(data["train"]),
             test=tuple(data["test"]),
             frames={k: int(v) for k, v in dict(data.get("frames", {})).items()},
+            train_only=tuple(data.get("train_only", ())),
         )
 
 
@@ -151,6 +158,7 @@ def make_split(
     frames: Mapping[str, int],
     seed: int,
     groups: Mapping[str, str] | None = None,
+    train_only: Sequence[str] = (),
 ) -> Split:
     """Split sequence ``ids`` into train and test, keeping each group on one side.
 
@@ -163,6 +171,8 @@ def make_split(
         seed: the split's seed.
         groups: group of every id (the source a variant comes from); ``None`` or a missing id
             makes the id its own group.
+        train_only: ids that always go to the train side; the split is made over the rest
+            (ids not in ``ids`` are ignored).
 
     Raises:
         ValueError: an unknown method, repeated ids, or (``by-subject``) a group whose
@@ -177,6 +187,11 @@ def make_split(
         raise ValueError(f"split method {method!r} is not one of {', '.join(SPLIT_METHODS)}")
     if len(set(ids)) != len(ids):
         raise ValueError("sequence ids are not unique")
+    extra = set(train_only) & set(ids)
+    if extra and len(extra) == len(ids):
+        raise ValueError("every sequence is train-only: nothing is left to split")
+    pinned = sorted(extra)
+    ids = [i for i in ids if i not in extra]
     group_of = {i: (groups or {}).get(i, i) for i in ids}
     if method == "paper":
         train, test = _paper(ids, group_of, seed)
@@ -190,8 +205,9 @@ def make_split(
                     f"{subjects[i]!r}"
                 )
         train, test = _by_subject(ids, subjects, frames, seed)
+    train = sorted([*train, *pinned])
     counted = {
         "train": int(sum(frames.get(i, 0) for i in train)),
         "test": int(sum(frames.get(i, 0) for i in test)),
     }
-    return Split(method, int(seed), tuple(train), tuple(test), counted)
+    return Split(method, int(seed), tuple(train), tuple(test), counted, tuple(pinned))

@@ -70,31 +70,35 @@ def holdout_subjects(
     """
     if dataset.side != "train":
         raise ValueError(f"validation is held out of the train side, got side {dataset.side!r}")
+    # Train-only sequences (extra data from another source) are never validated on: the
+    # held-out subjects come from the sources the test side is made of.
+    pinned = set(dataset.split.train_only)
     subjects = {r["id"]: r["subject"] for r in dataset.records}
     frames = {r["id"]: int(r["frames"]) for r in dataset.records}
-    known = sorted(set(subjects.values()))
+    candidates = {i: s for i, s in subjects.items() if i not in pinned}
+    known = sorted(set(candidates.values()))
     if val_subjects:
         unknown = sorted(set(val_subjects) - set(known))
         if unknown:
             raise ValueError(
-                f"validation subjects {unknown} are not in the train split; "
-                f"its subjects are {', '.join(known)}"
+                f"validation subjects {unknown} are not in the train split (train-only sources "
+                f"excluded); its subjects are {', '.join(known)}"
             )
         chosen = sorted(set(val_subjects))
     else:
         if len(known) < 2:
             raise ValueError(
-                f"the train split has {len(known)} subject(s) ({', '.join(known)}); "
-                "holding out a validation subject needs at least two"
+                f"the train split has {len(known)} subject(s) ({', '.join(known)}) outside "
+                "train-only sources; holding out a validation subject needs at least two"
             )
         split = make_split(
-            "by-subject", list(subjects), subjects=subjects, frames=frames, seed=seed
+            "by-subject", list(candidates), subjects=candidates, frames=frames, seed=seed
         )
-        chosen = sorted({subjects[i] for i in split.test})
+        chosen = sorted({candidates[i] for i in split.test})
     if set(chosen) >= set(known):
         raise ValueError(f"holding out {chosen} leaves no training subject")
-    train_ids = [i for i in subjects if subjects[i] not in chosen]
-    val_ids = [i for i in subjects if subjects[i] in chosen]
+    train_ids = [i for i in subjects if i in pinned or subjects[i] not in chosen]
+    val_ids = [i for i in candidates if candidates[i] in chosen]
     return train_ids, val_ids, chosen
 
 
@@ -255,8 +259,19 @@ class FramePool:
             out[k] = storage.decode_jpeg(self.rgb_jpeg[a:b])
         return out
 
-    def batch(self, indices: np.ndarray, mirror: np.ndarray | None = None) -> FrameBatch:
-        """Frames ``indices`` (any shape; flattened), mirrored where ``mirror`` is True."""
+    def rgb_frames(self, indices: np.ndarray) -> np.ndarray:
+        """``(N, H, W, 3)`` uint8 composites of pool frames ``indices`` (never mirrored)."""
+        return self._rgb(np.asarray(indices, dtype=np.int64).reshape(-1))
+
+    def batch(
+        self, indices: np.ndarray, mirror: np.ndarray | None = None, *, rgb: bool = True
+    ) -> FrameBatch:
+        """Frames ``indices`` (any shape; flattened), mirrored where ``mirror`` is True.
+
+        ``rgb=False`` leaves the composites out (``FrameBatch.rgb`` is ``None``), for tasks whose
+        image inputs were computed from them beforehand.
+        """
+        want_rgb = rgb
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         flip = np.zeros(len(idx), bool) if mirror is None else np.asarray(mirror, bool).reshape(-1)
         if flip.shape != idx.shape:
@@ -267,7 +282,7 @@ class FramePool:
         hand_uv, hand_vis = self.hand_uv[idx], self.hand_visible[idx]
         motion = None if self.motion is None else self.motion[idx]
         mask = None if self.mask_bits is None else self._masks(idx)
-        rgb = None if self.rgb_jpeg is None else self._rgb(idx)
+        rgb = None if self.rgb_jpeg is None or not want_rgb else self._rgb(idx)
         if flip.any():
             kp, f, u = kp.copy(), f.copy(), u.copy()
             kp[flip] = augment.mirror_keypoints(kp[flip])

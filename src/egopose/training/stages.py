@@ -26,7 +26,7 @@ element); stage 2 is not defined on top of it (the paper ablates it at stage 1).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -92,9 +92,24 @@ def open_training_data(
     window: int | None,
     val_subjects: list[str] | None,
     seed: int,
+    split_method: str | None = None,
+    train_only: list[str] | None = None,
+    sources: list[str] | None = None,
 ) -> TrainingData:
-    """Open the train side of ``roots``, hold out validation subjects, load both pools."""
-    dataset = SyntheticDataset([str(r) for r in roots], "train", fields=())
+    """Open the train side of ``roots``, hold out validation subjects, load both pools.
+
+    ``split_method``, ``train_only`` and ``sources`` choose the dataset view
+    (:class:`~egopose.data.SyntheticDataset`); the run records them and the ids of the train side,
+    so evaluation can check that it never scores a sequence the run was trained on.
+    """
+    dataset = SyntheticDataset(
+        [str(r) for r in roots],
+        "train",
+        fields=(),
+        split_method=split_method,
+        train_only=train_only,
+        sources=sources,
+    )
     train_ids, val_ids, held_out = holdout_subjects(dataset, val_subjects, seed)
     train = FramePool(dataset, train_ids, fields=fields, window=window, name="train")
     val = FramePool(dataset, val_ids, fields=fields, window=window, name="val")
@@ -107,6 +122,13 @@ def open_training_data(
         "train_frames": len(train),
         "val_frames": len(val),
         "head_to_camera_m": list(train.head_to_camera_m()),
+        "split": {
+            "method": dataset.split.method,
+            "seed": dataset.split.seed,
+            "train_only_sequences": len(dataset.split.train_only),
+            "sources": None if sources is None else list(sources),
+        },
+        "train_sequences": sorted(r["id"] for r in dataset.records),
     }
     return TrainingData(train=train, val=val, info=info)
 
@@ -282,6 +304,7 @@ class _Stage1Inputs:
         self.mask_source = mask_source
         self.shape_net = shape_net
         self._masks = _Memo()
+        self._pool_masks: dict[str, np.ndarray] = {}
         res = (
             shape_net.cfg.image_size
             if mask_source == "shape_net" and shape_net is not None
@@ -291,12 +314,87 @@ class _Stage1Inputs:
         self.mask_camera = camera.scaled(res, res) if res != camera.width else camera
         self.weights = LossWeights(truncation_px=20.0 * res / REFERENCE_IMAGE_PX)
 
+    def precompute(
+        self,
+        pools: Sequence[FramePool],
+        *,
+        cache_dir: Path | None = None,
+        cache_key: str = "",
+        progress: bool = False,
+    ) -> None:
+        """Predict the shape net's mask of every frame of ``pools`` once, before training.
+
+        The mask of a mirrored training frame is then the mirrored mask of the frame (an exact
+        pixel flip about the centred principal point), so the frozen net runs once per frame,
+        not once per draw. With ``cache_dir`` the packed masks are kept there as
+        ``<pool>-<key>.npy`` (key: ``cache_key``, the net's input size and the pool's sequences
+        and frame count), written atomically, and reused by later runs on the same shape run
+        and data (the ablation variants). A no-op without a shape net.
+        """
+        import hashlib
+        import json
+
+        from tqdm import tqdm
+
+        from egopose.atomic import atomic_open
+
+        if self.mask_source != "shape_net" or self.shape_net is None:
+            return
+        n = self.mask_px
+        nbytes = (n * n + 7) // 8
+        for pool in pools:
+            if pool.name in self._pool_masks or len(pool) == 0 or "rgb" not in pool.fields:
+                continue
+            ident = json.dumps([cache_key, n, pool.sequence_ids, len(pool)])
+            digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
+            path = None if cache_dir is None else Path(cache_dir) / f"{pool.name}-{digest}.npy"
+            if path is not None and path.is_file():
+                bits = np.load(path, allow_pickle=False)
+                if bits.shape == (len(pool), nbytes) and bits.dtype == np.uint8:
+                    self._pool_masks[pool.name] = bits
+                    continue
+            bits = np.empty((len(pool), nbytes), np.uint8)
+            chunk = 128
+            with (
+                torch.no_grad(),
+                tqdm(
+                    total=len(pool),
+                    unit="frame",
+                    desc=f"masks ({pool.name})",
+                    disable=not progress,
+                    dynamic_ncols=True,
+                ) as bar,
+            ):
+                for a in range(0, len(pool), chunk):
+                    idx = np.arange(a, min(a + chunk, len(pool)))
+                    rgb = torch.from_numpy(pool.rgb_frames(idx)).permute(0, 3, 1, 2)
+                    rgb = resize_rgb(rgb.to(torch.float32).div_(255.0), n)
+                    pred = self.shape_net.predict_mask(rgb).numpy()
+                    bits[idx] = np.packbits(pred.reshape(len(idx), -1), axis=1)
+                    bar.update(len(idx))
+            if path is not None:
+                with atomic_open(path, "wb") as fh:
+                    np.save(fh, bits, allow_pickle=False)
+            self._pool_masks[pool.name] = bits
+
+    @property
+    def needs_rgb(self) -> bool:
+        """Whether batches must carry the composites (masks not all precomputed)."""
+        return self.mask_source == "shape_net" and not self._pool_masks
+
     def masks(self, batch: FrameBatch) -> torch.Tensor | None:
         if self.mask_source is None:
             return None
         if self.mask_source == "gt":
             assert batch.mask is not None
             return batch.mask
+        if batch.pool in self._pool_masks:
+            n = self.mask_px
+            bits = self._pool_masks[batch.pool][batch.indices]
+            flat = np.unpackbits(bits, axis=1, count=n * n).reshape(-1, n, n).astype(bool)
+            if batch.mirrored.any():
+                flat[batch.mirrored] = flat[batch.mirrored][..., ::-1]
+            return torch.from_numpy(np.ascontiguousarray(flat))
         assert self.shape_net is not None and batch.rgb is not None
         rgb = resize_rgb(batch.rgb, self.shape_net.cfg.image_size)
 
@@ -368,6 +466,14 @@ def _to(batch: _PoseBatch, device: torch.device) -> _PoseBatch:
     return _PoseBatch(mv(batch.mhi), mv(batch.shape_input), mv(batch.mask), target, batch.clip)
 
 
+def _precompute(inputs: _Stage1Inputs, data: TrainingData, shape_run: Path, progress: bool) -> None:
+    """Shape-net masks of the train and validation pools, cached in ``shape_run/mask_cache``."""
+    key = f"{load_run(shape_run)[0]['weights_sha256']}:{data.info['manifest_hash']}"
+    inputs.precompute(
+        [data.train, data.val], cache_dir=shape_run / "mask_cache", cache_key=key, progress=progress
+    )
+
+
 def _mask_source(cfg: ModelConfig, gt_mask: bool, shape_run: Path | None) -> str | None:
     if gt_mask and shape_run is not None:
         raise ValueError("give either --gt-mask or --shape-run, not both")
@@ -395,6 +501,8 @@ class Stage1Task:
         shape_run: Path | None,
         val_max_frames: int,
         clip_frames: int = 16,
+        precompute_masks: bool = True,
+        progress: bool = False,
     ) -> None:
         self.cfg = model_cfg
         self.data = data
@@ -407,6 +515,8 @@ class Stage1Task:
             mask_source=source,
             shape_net=shape_net,
         )
+        if precompute_masks and shape_run is not None:
+            _precompute(self.inputs, data, Path(shape_run), progress)
         self.model = build_stage1(model_cfg)
         self.clip = clip_frames if model_cfg.variant == "stage1_rnn" else 1
         self.train_starts = data.train.clip_starts(self.clip)
@@ -428,7 +538,9 @@ class Stage1Task:
         return (starts[:, None] + np.arange(self.clip)[None, :]).reshape(-1)
 
     def _batch(self, pool: FramePool, starts: np.ndarray, mirror: np.ndarray) -> _PoseBatch:
-        frames = pool.batch(self._frames(starts), np.repeat(mirror, self.clip))
+        frames = pool.batch(
+            self._frames(starts), np.repeat(mirror, self.clip), rgb=self.inputs.needs_rgb
+        )
         return self.inputs.build(frames, self.clip, pool.width)
 
     def train_batch(self, indices: np.ndarray, mirror: np.ndarray, device: torch.device) -> Any:
@@ -490,6 +602,8 @@ class Stage2Task:
         gt_mask: bool,
         val_max_frames: int,
         model_overrides: dict[str, Any] | None = None,
+        precompute_masks: bool = True,
+        progress: bool = False,
     ) -> None:
         self.data = data
         stage1, s1_config = load_stage1(stage1_run)
@@ -523,6 +637,8 @@ class Stage2Task:
             mask_source=source,
             shape_net=shape_net,
         )
+        if precompute_masks and shape_net is not None:
+            _precompute(self.inputs, data, Path(shape_ref["path"]), progress)
         self._stage1_out = _Memo()
         self.model = Stage2(self.cfg)
         self.num_train = len(data.train)
@@ -537,7 +653,7 @@ class Stage2Task:
         }
 
     def _batch(self, pool: FramePool, indices: np.ndarray, mirror: np.ndarray) -> _Stage2Batch:
-        frames = pool.batch(indices, mirror)
+        frames = pool.batch(indices, mirror, rgb=self.inputs.needs_rgb)
         pb = self.inputs.build(frames, 1, pool.width)
 
         assert pb.mask is not None

@@ -1,0 +1,137 @@
+"""Train-only sources and read-time split views (paper protocol: a second studio as extra
+training data only, the by-subject split of the same pool, a one-source training view)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "synthesis"))
+
+from synth_fake_backend import fake_backend  # noqa: E402
+
+from egopose.data import DatasetError, SyntheticDataset  # noqa: E402
+from egopose.motion import generate_sequence  # noqa: E402
+from egopose.motion.folder import write_motion_folder  # noqa: E402
+from egopose.synthesis.dataset import SynthConfig, SynthError, build_dataset  # noqa: E402
+from egopose.synthesis.sources import ids_of_sources, source_name  # noqa: E402
+from egopose.synthesis.splits import make_split  # noqa: E402
+from egopose.training.data import holdout_subjects  # noqa: E402
+
+CONFIG = SynthConfig(image_size=32, max_frames_per_sequence=6, batch_frames=6, seed=3)
+
+
+@pytest.fixture(scope="module")
+def pools(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("views")
+    studio = root / "studio"
+    seeds = [100, 101, 102]
+    write_motion_folder(
+        [generate_sequence(s, 3.0, 30.0) for s in seeds],
+        studio,
+        [f"take_{s}.bvh" for s in seeds],
+        ["actor_a", "actor_a", "actor_b"],
+    )
+    sources = ["procedural:8", f"bvh:{studio}"]
+    out = {"studio": studio}
+    for name, kw in {
+        "mixed": {},
+        "pinned": {"train_only": ["studio"]},
+        "alone": {},
+    }.items():
+        build_dataset(
+            ["procedural:8"] if name == "alone" else sources,
+            root / name,
+            CONFIG,
+            backend=fake_backend(),
+            progress=False,
+            **kw,
+        )
+        out[name] = root / name
+    return out
+
+
+def _ids(ds: SyntheticDataset) -> set[str]:
+    return {r["id"] for r in ds.records}
+
+
+def test_make_split_pins_train_only_ids_and_splits_the_rest_as_without_them() -> None:
+    ids = [f"s{i}" for i in range(12)]
+    extra = [f"x{i}" for i in range(5)]
+    alone = make_split("paper", ids, subjects={}, frames={}, seed=4)
+    mixed = make_split("paper", ids + extra, subjects={}, frames={}, seed=4, train_only=extra)
+    assert mixed.test == alone.test
+    assert set(mixed.train) == set(alone.train) | set(extra)
+    assert mixed.train_only == tuple(extra)
+    assert type(mixed).from_dict(mixed.to_dict()) == mixed
+    with pytest.raises(ValueError, match="train-only"):
+        make_split("paper", extra, subjects={}, frames={}, seed=0, train_only=extra)
+
+
+def test_source_names_and_ids() -> None:
+    assert source_name("bvh:/data/bandai_namco_1") == "bandai_namco_1"
+    assert source_name("procedural:3") == "procedural"
+    recs = [
+        {"id": "a", "kind": "bvh", "source": "/d/cmu/01/x.bvh"},
+        {"id": "b", "kind": "bvh", "source": "/d/bandai/y.bvh"},
+        {"id": "c", "kind": "procedural", "source": "procedural:0"},
+    ]
+    specs = ["bvh:/d/cmu", "bvh:/d/bandai", "procedural:1"]
+    assert ids_of_sources(["bandai"], specs, recs) == ["b"]
+    assert ids_of_sources(["cmu", "procedural"], specs, recs) == ["a", "c"]
+    with pytest.raises(ValueError, match="unknown source 'nope'.*bandai, cmu, procedural"):
+        ids_of_sources(["nope"], specs, recs)
+
+
+def test_train_only_source_at_build_time(pools: dict[str, Path]) -> None:
+    pinned = SyntheticDataset(pools["pinned"], "train", fields=())
+    test = SyntheticDataset(pools["pinned"], "test", fields=())
+    alone = SyntheticDataset(pools["alone"], "test", fields=())
+    studio = {i for i in _ids(pinned) if i.startswith("studio-")}
+    assert len(studio) == 3 and set(pinned.split.train_only) == studio
+    assert not any(i.startswith("studio-") for i in _ids(test))
+    # The test side is exactly the test side of the pool without the extra source.
+    assert _ids(test) == _ids(alone) and len(test) == len(alone) > 0
+    with pytest.raises(SynthError, match="--train-only: unknown source 'nope'"):
+        build_dataset(
+            ["procedural:2"], pools["alone"].parent / "bad", CONFIG,
+            backend=fake_backend(), progress=False, train_only=["nope"],
+        )  # fmt: skip
+
+
+def test_read_time_views(pools: dict[str, Path]) -> None:
+    # Pinning at read time gives the same split as pinning at build time.
+    view = SyntheticDataset(pools["mixed"], "test", fields=(), train_only=["studio"])
+    built = SyntheticDataset(pools["pinned"], "test", fields=())
+    assert view.split.test == built.split.test and view.split.train == built.split.train
+    # A source filter keeps each sequence's side.
+    train = SyntheticDataset(pools["pinned"], "train", fields=())
+    proc = SyntheticDataset(pools["pinned"], "train", fields=(), sources=["procedural"])
+    assert _ids(proc) == {i for i in _ids(train) if i.startswith("procedural-")}
+    assert len(proc) == sum(int(r["frames"]) for r in proc.records)
+    # by-subject at read time: disjoint subjects, train-only studio still on the train side.
+    tr = SyntheticDataset(pools["pinned"], "train", fields=(), split_method="by-subject")
+    te = SyntheticDataset(pools["pinned"], "test", fields=(), split_method="by-subject")
+    subj_tr = {r["subject"] for r in tr.records}
+    subj_te = {r["subject"] for r in te.records}
+    assert subj_te and not subj_tr & subj_te
+    assert {i for i in _ids(tr) if i.startswith("studio-")} == set(built.split.train_only)
+    assert _ids(tr) | _ids(te) == _ids(SyntheticDataset(pools["pinned"], "all", fields=()))
+    with pytest.raises(DatasetError, match="--sources: unknown source 'cmu'"):
+        SyntheticDataset(pools["pinned"], "train", fields=(), sources=["cmu"])
+    with pytest.raises(ValueError, match="split method 'random'"):
+        SyntheticDataset(pools["pinned"], "train", fields=(), split_method="random")
+
+
+def test_validation_never_holds_out_train_only_sequences(pools: dict[str, Path]) -> None:
+    ds = SyntheticDataset(pools["pinned"], "train", fields=())
+    for seed in range(6):
+        train_ids, val_ids, chosen = holdout_subjects(ds, None, seed)
+        assert val_ids and not set(val_ids) & set(ds.split.train_only)
+        assert set(ds.split.train_only) <= set(train_ids)
+        assert not any(c.endswith(("actor_a", "actor_b")) for c in chosen)
+    with pytest.raises(ValueError, match="not in the train split"):
+        subject = next(r["subject"] for r in ds.records if r["id"].startswith("studio-"))
+        holdout_subjects(ds, [subject], 0)
