@@ -17,6 +17,7 @@ _MODULES = (
     "calibrate",
     "export_onnx",
     "bench",
+    "infer",
 )
 
 

@@ -74,26 +74,7 @@ def calibrate(
     start_s, end_s = segment
     if not end_s > start_s:
         _fail(f"--segment END must be after START, got {start_s} {end_s}")
-    kwargs: dict[str, object] = {}
-    if up_axis is not None:
-        if format == "aria":
-            _fail("--up-axis does not apply to aria (its world is gravity-aligned)")
-        if up_axis not in ("y", "z"):
-            _fail(f"--up-axis must be y or z, got {up_axis!r}")
-        kwargs["up_axis"] = up_axis
-    if timestamp_unit is not None:
-        if format not in ("tum", "colmap"):
-            _fail("--timestamp-unit applies to tum and colmap only")
-        if timestamp_unit not in ("s", "ms", "us", "ns"):
-            _fail(f"--timestamp-unit must be s, ms, us or ns, got {timestamp_unit!r}")
-        kwargs["timestamp_unit"] = timestamp_unit
-    if format == "colmap":
-        if (timestamp_regex is None) == (fps is None):
-            _fail("colmap needs exactly one of --timestamp-regex and --fps")
-        kwargs["timestamp_regex"] = timestamp_regex
-        kwargs["fps"] = fps
-    elif timestamp_regex is not None or fps is not None:
-        _fail("--timestamp-regex and --fps apply to colmap only")
+    kwargs = reader_kwargs(format, up_axis, timestamp_unit, timestamp_regex, fps)
     try:
         traj = read_trajectory(trajectory, format, **kwargs)
         if floor_only:
@@ -122,6 +103,40 @@ def calibrate(
     typer.echo(f"standing_cam_height_m: {cal.standing_cam_height_m:.4f}")
     typer.echo(f"floor_point_world: {fmt(cal.floor_point_world, precision=6)}")
     if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(cal.to_json() + "\n")
+        from egopose.atomic import atomic_open
+
+        with atomic_open(out) as fh:
+            fh.write(cal.to_json() + "\n")
         typer.echo(f"wrote {out}")
+
+
+def reader_kwargs(
+    format: str,
+    up_axis: str | None,
+    timestamp_unit: str | None,
+    timestamp_regex: str | None,
+    fps: float | None,
+) -> dict[str, object]:
+    """The trajectory reader's options from the command line (shared with ``egopose infer``);
+    a wrong combination exits with a message naming the option."""
+    kwargs: dict[str, object] = {}
+    if up_axis is not None:
+        if format == "aria":
+            _fail("--up-axis does not apply to aria (its world is gravity-aligned)")
+        if up_axis not in ("y", "z"):
+            _fail(f"--up-axis must be y or z, got {up_axis!r}")
+        kwargs["up_axis"] = up_axis
+    if timestamp_unit is not None:
+        if format not in ("tum", "colmap"):
+            _fail("--timestamp-unit applies to tum and colmap only")
+        if timestamp_unit not in ("s", "ms", "us", "ns"):
+            _fail(f"--timestamp-unit must be s, ms, us or ns, got {timestamp_unit!r}")
+        kwargs["timestamp_unit"] = timestamp_unit
+    if format == "colmap":
+        if (timestamp_regex is None) == (fps is None):
+            _fail("colmap needs exactly one of --timestamp-regex and --fps")
+        kwargs["timestamp_regex"] = timestamp_regex
+        kwargs["fps"] = fps
+    elif timestamp_regex is not None or fps is not None:
+        _fail("--timestamp-regex and --fps apply to colmap only")
+    return kwargs

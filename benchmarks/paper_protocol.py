@@ -1,0 +1,255 @@
+"""The paper's benchmark protocol on the shared mocap (issue: evaluation, section 4).
+
+1. Synthesise the shared pool: the CMU sequences with the ``paper`` split (3:1 random
+   sequences) and the Bandai Namco clips as **extra training data only**
+   (``egopose synth --train-only bandai_namco_1``: always on the train side, so the test side
+   is exactly the CMU test split of a CMU-only pool).
+2. Train every method at the ``cpu`` preset on the train side: the shape net, Stage1 (full
+   variant), FullModel (stage 2), the ablations Stage1RNN, ShapeOnly, MotionOnly, NoHeight and
+   HandMap, and the baselines xr-egopose, pd-egopose and HeadOnly. Validation is on whole CMU
+   subjects held out of the train side (never a train-only source, never the test split).
+3. FullModel again on the CMU train side alone (``--sources cmu_mocap``): what the extra data
+   does.
+4. FullModel, MotionOnly and ShapeOnly on the ``by-subject`` split of the same pool
+   (``--split-method by-subject``: CMU subjects disjoint between train and test, Bandai still
+   train-only), against AllStand / AllSit.
+5. ``egopose eval`` on the CMU test split (and on the by-subject test side); the tables, the
+   target checks of the issue, the per-job wall times, to ``benchmarks/results/paper_protocol.json``
+   and ``WORK/protocol.md``.
+
+Every step is an ``egopose`` command run as a user would type it (printed before it runs).
+Resumable: finished jobs are recorded in ``WORK/protocol_state.json`` and skipped on a rerun;
+an interrupted ``egopose train`` continues from its last checkpoint and ``egopose synth`` reuses
+the sequences it already wrote.
+
+Run (about 60 min on the 2-core CPU; the synthesis is 11 min of it)::
+
+    .venv/bin/python benchmarks/paper_protocol.py --data ../shared/data --work out/paper_protocol
+
+Choices: the ``stage1_rnn`` variant trains on 16 clips of 16 frames per step (256 frames, as
+the other stage-1 runs' 64 frames cost about the same then); everything else is the preset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from egopose.atomic import write_json_atomic
+from egopose.evaluation.table import format_table
+
+PAPER_TABLE_1 = {  # the paper's Table 1 (synthetic data), keypoint error in cm, mean
+    "Stage1": 12.58, "Stage1RNN": 12.23, "FullModel": 11.76, "ShapeOnly": 16.52,
+    "MotionOnly": 16.12, "NoHeight": 14.31, "HandMap": 13.40, "xr-egopose": 15.94,
+    "pd-egopose": 18.72, "AllStand": 23.23, "AllSit": 31.79,
+}  # fmt: skip
+
+
+def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> list[dict]:
+    """Every job of the protocol, in order: ``name`` and the ``egopose`` arguments."""
+    common = ["--data", str(ds), "--preset", "cpu"]
+    if args.max_steps:  # a smoke run of the whole pipeline, not the protocol
+        common += ["--max-steps", str(args.max_steps), "--val-every", str(args.max_steps),
+                   "--val-frames", "16"]  # fmt: skip
+    if not args.progress:
+        common.append("--no-progress")
+    cmu = ["--sources", "cmu_mocap"]
+    bys = ["--split-method", "by-subject"]
+
+    def train(name: str, stage: str, out: Path, *extra: str) -> dict:
+        return {"name": name, "args": ["train", stage, *common, "--out", str(out), *extra]}
+
+    def stage1(name: str, out: Path, shape: Path, *extra: str) -> dict:
+        return train(name, "stage1", out, "--shape-run", str(shape), *extra)
+
+    r = runs
+    jobs = [
+        train("shape", "shape", r / "shape"),
+        stage1("stage1", r / "stage1", r / "shape"),
+        train("stage2", "stage2", r / "stage2", "--stage1-run", str(r / "stage1")),
+        stage1("shape_only", r / "shape_only", r / "shape", "--variant", "shape_only"),
+        stage1("motion_only", r / "motion_only", r / "shape", "--variant", "motion_only"),
+        stage1("no_height", r / "no_height", r / "shape", "--variant", "no_height"),
+        stage1("hand_map", r / "hand_map", r / "shape", "--variant", "hand_map"),
+        stage1("stage1_rnn", r / "stage1_rnn", r / "shape", "--variant", "stage1_rnn",
+               "--batch-size", "4" if args.max_steps else "16", "--clip-frames", "16"),
+        train("xr_egopose", "xr_egopose", r / "xr_egopose"),
+        train("pd_egopose", "pd_egopose", r / "pd_egopose"),
+        train("head_only", "head_only", r / "head_only"),
+        # FullModel on the CMU train side alone.
+        train("cmu_shape", "shape", r / "cmu" / "shape", *cmu),
+        stage1("cmu_stage1", r / "cmu" / "stage1", r / "cmu" / "shape", *cmu),
+        train("cmu_stage2", "stage2", r / "cmu" / "stage2", *cmu,
+              "--stage1-run", str(r / "cmu" / "stage1")),
+        # The by-subject split of the same pool.
+        train("bys_shape", "shape", r / "bys" / "shape", *bys),
+        stage1("bys_stage1", r / "bys" / "stage1", r / "bys" / "shape", *bys),
+        train("bys_stage2", "stage2", r / "bys" / "stage2", *bys,
+              "--stage1-run", str(r / "bys" / "stage1")),
+        stage1("bys_motion_only", r / "bys" / "motion_only", r / "bys" / "shape", *bys,
+               "--variant", "motion_only"),
+        stage1("bys_shape_only", r / "bys" / "shape_only", r / "bys" / "shape", *bys,
+               "--variant", "shape_only"),
+    ]  # fmt: skip
+    ev = ["--data", str(ds), "--figure-frames", "6"]
+    if args.max_frames:
+        ev += ["--max-frames", str(args.max_frames)]
+    if not args.progress:
+        ev.append("--no-progress")
+    named = {
+        "FullModel": r / "stage2", "Stage1": r / "stage1", "Stage1RNN": r / "stage1_rnn",
+        "ShapeOnly": r / "shape_only", "MotionOnly": r / "motion_only",
+        "NoHeight": r / "no_height", "HandMap": r / "hand_map",
+        "xr-egopose": r / "xr_egopose", "pd-egopose": r / "pd_egopose",
+        "HeadOnly": r / "head_only", "FullModel-CMUonly": r / "cmu" / "stage2",
+    }  # fmt: skip
+    jobs.append(
+        {
+            "name": "eval_paper",
+            "args": ["eval", *ev, "--out", str(eval_dir / "paper"), "--runs",
+                     *[f"{k}={v}" for k, v in named.items()]],
+        }
+    )  # fmt: skip
+    by_subject = {
+        "FullModel": r / "bys" / "stage2",
+        "MotionOnly": r / "bys" / "motion_only",
+        "ShapeOnly": r / "bys" / "shape_only",
+    }
+    jobs.append(
+        {
+            "name": "eval_by_subject",
+            "args": ["eval", *ev, *bys, "--out", str(eval_dir / "by_subject"), "--runs",
+                     *[f"{k}={v}" for k, v in by_subject.items()]],
+        }
+    )  # fmt: skip
+    return jobs
+
+
+def _targets(paper: dict[str, Any]) -> dict[str, Any]:
+    """The issue's targets on the paper-split run, each with the numbers it compares."""
+    m = {k: v["keypoints_cm"]["mean"] for k, v in paper["methods"].items()}
+    full = m["FullModel"]
+    head = paper["methods"]["FullModel"]
+    out: dict[str, Any] = {
+        "fullmodel_over_allstand": {
+            "value": round(full / m["AllStand"], 3), "target": "<= 0.5 (paper 0.51)",
+            "met": full <= 0.5 * m["AllStand"],
+        },
+        "fullmodel_beats": {
+            k: {"FullModel": round(full, 2), k: round(m[k], 2), "met": full < m[k]}
+            for k in ("Stage1", "MotionOnly", "ShapeOnly") if k in m
+        },
+        "head_deg": {
+            "f": round(head["head_f_deg"]["mean"], 2), "u": round(head["head_u_deg"]["mean"], 2),
+            "target": "<= 15", "met": max(head["head_f_deg"]["mean"], head["head_u_deg"]["mean"])
+            <= 15.0,
+        },
+    }  # fmt: skip
+    if "FullModel-CMUonly" in m:
+        out["extra_data_cm"] = {
+            "FullModel (CMU + Bandai)": round(full, 2),
+            "FullModel (CMU alone)": round(m["FullModel-CMUonly"], 2),
+            "gain": round(m["FullModel-CMUonly"] - full, 2),
+        }
+    return out
+
+
+def _run(job: dict, log) -> float:
+    cmd = [sys.executable, "-m", "egopose.cli", *job["args"]]
+    log("$ egopose " + " ".join(job["args"]))
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=Path("../shared/data"))
+    ap.add_argument("--work", type=Path, default=Path("out/paper_protocol"))
+    ap.add_argument("--workers", type=int, default=2, help="egopose synth --workers")
+    ap.add_argument("--max-frames", type=int, default=0, help="score at most N test frames")
+    ap.add_argument("--max-steps", type=int, default=0, help="smoke run: N steps per training")
+    ap.add_argument("--only", nargs="*", default=None, help="run only these job names")
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/paper_protocol.json"))
+    args = ap.parse_args()
+
+    def log(text: str) -> None:
+        print(text, flush=True)
+
+    for name in ("cmu_mocap", "bandai_namco_1"):
+        if not (args.data / name).is_dir():
+            sys.exit(f"error: {args.data / name} is not a folder (pass --data DIR)")
+    work = args.work
+    ds, runs, eval_dir = work / "dataset", work / "runs", work / "eval"
+    state_path = work / "protocol_state.json"
+    state: dict[str, Any] = (
+        json.loads(state_path.read_text(encoding="utf-8")) if state_path.is_file() else {}
+    )
+    synth = {
+        "name": "synth",
+        "args": ["synth", "--source", f"bvh:{(args.data / 'cmu_mocap').resolve()}",
+                 "--source", f"bvh:{(args.data / 'bandai_namco_1').resolve()}",
+                 "--train-only", "bandai_namco_1", "--split", "paper", "--out", str(ds),
+                 "--workers", str(args.workers),
+                 *([] if args.progress else ["--no-progress"])],
+    }  # fmt: skip
+    jobs = [synth, *_jobs(ds, runs, eval_dir, args)]
+    if args.only is not None:
+        unknown = sorted(set(args.only) - {j["name"] for j in jobs})
+        if unknown:
+            sys.exit(f"error: unknown jobs {unknown}; jobs are {[j['name'] for j in jobs]}")
+        jobs = [j for j in jobs if j["name"] in args.only]
+    for job in jobs:
+        done = state.get(job["name"])
+        if done and done.get("args") == job["args"]:
+            log(f"[done] {job['name']} ({done['seconds']:.0f} s)")
+            continue
+        seconds = _run(job, log)
+        state[job["name"]] = {"args": job["args"], "seconds": round(seconds, 1)}
+        write_json_atomic(state_path, state)
+        log(f"[{job['name']}] {seconds:.0f} s")
+
+    results: dict[str, Any] = {}
+    for key in ("paper", "by_subject"):
+        path = eval_dir / key / "results.json"
+        if path.is_file():
+            results[key] = json.loads(path.read_text(encoding="utf-8"))
+    seconds = {k: v["seconds"] for k, v in state.items()}
+    report: dict[str, Any] = {
+        "data": str(args.data.resolve()),
+        "work": str(work.resolve()),
+        "seconds": seconds,
+        "total_minutes": round(sum(seconds.values()) / 60.0, 1),
+        "paper_table_1_keypoints_cm": PAPER_TABLE_1,
+        "results": results,
+    }
+    if "paper" in results:
+        report["targets"] = _targets(results["paper"])
+    write_json_atomic(args.out, report)
+
+    lines = ["# Paper protocol", ""]
+    for key, title in (("paper", "CMU test split (paper split; Bandai train-only)"),
+                       ("by_subject", "by-subject split (CMU subjects disjoint)")):  # fmt: skip
+        if key in results:
+            r = results[key]
+            lines += [f"## {title}: {r['n_frames']} frames", "", "```",
+                      format_table(r, extra_rows=True), "```", ""]  # fmt: skip
+    if "targets" in report:
+        lines += ["## Targets", "", "```", json.dumps(report["targets"], indent=2), "```", ""]
+    lines += ["## Wall time per job (s)", "", "```"]
+    lines += [f"{k:18s} {v:8.1f}" for k, v in seconds.items()]
+    lines += [f"{'total':18s} {sum(seconds.values()):8.1f}", "```", ""]
+    text = "\n".join(lines)
+    (work / "protocol.md").write_text(text, encoding="utf-8")
+    print(text)
+    print(f"wrote {args.out} and {work / 'protocol.md'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,403 @@
+"""From a fisheye video and a camera trajectory to ego poses (``egopose infer``, paper 4.2).
+
+Geometry conventions: docs/conventions.md; the behaviour of each step: docs/runtime.md
+("From a fisheye video to poses").
+
+1. **World.** The trajectory is brought into our world (metres, +y up, floor at ``y = 0``) by a
+   calibration (``egopose calibrate``: stand-then-squat for monocular SLAM, ``--floor-only`` for
+   metric gravity-aligned VIO), whose height and standing camera height also set the motion
+   history image's normalisation. Without one the trajectory must already be metric and
+   gravity-aligned with the floor at ``y = 0`` (an error says so otherwise).
+2. **Time.** Trajectory time = video time + ``time_offset_s``. The estimator runs at the rate the
+   run was trained at (the motion history image is defined per 1/30 s): ticks every ``1/fps``
+   from the first video frame inside the trajectory's span; each tick takes the video frame
+   nearest to it (a one-frame look-ahead) and the trajectory pose *interpolated at the tick*
+   (slerp + linear). A tick with no video frame within 0.75 of a tick period (dropped frames) is
+   skipped, and the estimator's gap rule restarts its window after long gaps. Frames outside the
+   trajectory's span are counted and left out; no overlap at all is an error naming both spans.
+3. **Lens.** Each frame is remapped into the run's training camera (:class:`LensRemap`).
+4. **Estimate.** :class:`~egopose.runtime.streaming.StreamingEstimator` (torch or onnxruntime),
+   global repositioning included.
+5. **Outputs** (written atomically, in ``out_dir``): ``poses.jsonl`` (one object per tick, NaN as
+   ``null``), ``poses.npz`` (the same as arrays), ``overlay.mp4`` (the remapped frame with the
+   predicted mask and the projected skeleton, and a panel with the body-local skeleton),
+   ``trajectory.png`` (the camera path with the world skeletons, the paper's Fig. 11),
+   ``preview/`` (a few overlay frames as PNG) and ``summary.json`` (spans, counts per status,
+   per-frame latency).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egopose.atomic import atomic_open, write_json_atomic
+from egopose.camera import FisheyeCamera
+from egopose.runtime.calibration import Calibration
+from egopose.runtime.streaming import STATUSES, EgoPose, StreamConfig, StreamingEstimator
+from egopose.runtime.trajectory import Trajectory
+from egopose.runtime.video import LensRemap, VideoWriter, iter_video, video_info
+
+__all__ = ["InferConfig", "InferError", "infer_video", "schedule_ticks"]
+
+
+class InferError(ValueError):
+    """Inputs that do not fit together (no time overlap, wrong video size, unusable world)."""
+
+
+@dataclass(frozen=True)
+class InferConfig:
+    """Settings of :func:`infer_video`.
+
+    Attributes:
+        time_offset_s: trajectory time of video time 0.
+        fps: the estimator's rate (``None``: the training data's, from the run).
+        backend: ``"torch"`` or ``"onnx"``.
+        device: ``"cpu"`` or ``"cuda"``.
+        max_frames: stop after this many ticks (``None``: the whole overlap).
+        overlay: write ``overlay.mp4``.
+        preview_frames: overlay frames also saved as PNG (evenly spaced over the ticks).
+        trajectory_every_s: spacing of the skeletons in ``trajectory.png``.
+    """
+
+    time_offset_s: float = 0.0
+    fps: float | None = None
+    backend: str = "torch"
+    device: str = "cpu"
+    max_frames: int | None = None
+    overlay: bool = True
+    preview_frames: int = 6
+    trajectory_every_s: float = 1.0
+
+
+def schedule_ticks(
+    frames: Iterator[tuple[int, float, Any]],
+    *,
+    fps: float,
+    start_s: float,
+    end_s: float,
+) -> Iterator[tuple[float, int, float, Any]]:
+    """``(tick_s, frame_index, frame_time_s, frame)``: ticks every ``1/fps`` from the first
+    frame time ``>= start_s`` up to ``min(end_s, last frame time)`` (all in the frames' clock),
+    each with the nearest frame; ticks without a frame within ``0.75/fps`` are skipped (module
+    docstring, step 2)."""
+    period = 1.0 / fps
+    tol = 0.75 * period
+    prev: tuple[int, float, Any] | None = None
+    tick: float | None = None
+    k = 0
+    for cur in frames:
+        t = cur[1]
+        if t < start_s - 1e-9:
+            continue
+        if tick is None:
+            tick = t
+            t0 = t
+        # Emit every tick that lies before the current frame, with the nearer of prev/cur.
+        while tick is not None and tick <= end_s + 1e-9 and tick < t:
+            best = cur
+            if prev is not None and abs(prev[1] - tick) <= abs(t - tick):
+                best = prev
+            if abs(best[1] - tick) <= tol:
+                yield tick, best[0], best[1], best[2]
+            k += 1
+            tick = t0 + k * period
+        prev = cur
+        if tick is not None and tick > end_s + 1e-9:
+            return
+    # Ticks stop at the last frame's time: none is made up past the end of the video.
+    if prev is not None and tick is not None and tick <= min(end_s, prev[1]) + 1e-9:
+        yield tick, prev[0], prev[1], prev[2]
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float):
+        return None if not math.isfinite(x) else round(x, 6)
+    if isinstance(x, np.floating):
+        return _jsonable(float(x))
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _world_of(
+    trajectory: Trajectory, calibration: Calibration | None
+) -> tuple[Trajectory, StreamConfig]:
+    if calibration is not None:
+        return calibration.apply(trajectory), StreamConfig(
+            height_m=float(calibration.height_m),
+            standing_cam_height_m=float(calibration.standing_cam_height_m),
+        )
+    if not (trajectory.metric and trajectory.gravity_aligned):
+        raise InferError(
+            f"{trajectory.source}: the trajectory is not metric and gravity-aligned "
+            f"(metric={trajectory.metric}, gravity_aligned={trajectory.gravity_aligned}); "
+            "calibrate it first: egopose calibrate TRAJECTORY --segment START END --out CAL.json "
+            "(stand, then squat), then pass --calibration CAL.json"
+        )
+    return trajectory, StreamConfig()
+
+
+def infer_video(
+    video: str | Path,
+    trajectory: Trajectory,
+    camera: FisheyeCamera,
+    run_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    calibration: Calibration | None = None,
+    config: InferConfig = InferConfig(),
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Estimate the wearer's pose in every tick of ``video`` (module docstring).
+
+    Args:
+        video: the fisheye video file.
+        trajectory: the camera trajectory (``T_world_cam`` of the video's camera).
+        camera: the video camera's intrinsics (:func:`egopose.runtime.video.read_camera_json`).
+        run_dir: a trained stage-2 (or stage-1) run.
+        out_dir: where the outputs go (created).
+        calibration: brings ``trajectory`` into our world (module docstring, step 1).
+        config: the settings.
+        progress: show a progress bar.
+
+    Returns:
+        The summary (also written as ``summary.json``).
+
+    Raises:
+        InferError: the video does not match ``camera``, the trajectory is not usable as a
+            world, or video and trajectory do not overlap in time.
+    """
+    from tqdm import tqdm
+
+    from egopose.viz.infer import overlay_frame, skeleton_uv, trajectory_figure
+    from egopose.viz.io import save_figure
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    info = video_info(video)
+    if (info["width"], info["height"]) != (camera.width, camera.height):
+        raise InferError(
+            f"{video} is {info['width']}x{info['height']} but the camera calibration is "
+            f"{camera.width}x{camera.height}"
+        )
+    world, stream_cfg = _world_of(trajectory, calibration)
+    est0 = StreamingEstimator.from_run(run_dir, config.backend, device=config.device)
+    fps = float(config.fps or est0.config.fps)
+    stream_cfg = StreamConfig(
+        fps=fps,
+        height_m=stream_cfg.height_m,
+        standing_cam_height_m=stream_cfg.standing_cam_height_m,
+    )
+    est = StreamingEstimator(est0.nets, est0.backend, stream_cfg)
+    remap = LensRemap.between(camera, est.camera)
+
+    t_traj = world.timestamps_s
+    start_v = float(t_traj[0]) - config.time_offset_s
+    end_v = float(t_traj[-1]) - config.time_offset_s
+    span_v = (0.0, info["frames"] / info["fps"]) if info["fps"] > 0 else (0.0, math.nan)
+    total = info["frames"] if info["frames"] > 0 else None
+
+    rows: list[dict[str, Any]] = []
+    poses: list[EgoPose] = []
+    ticks: list[tuple[float, int, float]] = []
+    Ts_used: list[np.ndarray] = []
+    decoded = [0, math.inf, -math.inf, 0]  # frames, first and last time, before the span
+
+    def counted() -> Iterator[tuple[int, float, Any]]:
+        for item in iter_video(video):
+            decoded[0] += 1
+            decoded[1] = min(decoded[1], item[1])
+            decoded[2] = max(decoded[2], item[1])
+            decoded[3] += int(item[1] < start_v - 1e-9)
+            bar.update(1)
+            yield item
+
+    writer = None
+    preview_dir = out / "preview"
+    try:
+        with tqdm(total=total, unit="frame", desc="infer", disable=not progress) as bar:
+            schedule = schedule_ticks(counted(), fps=fps, start_s=start_v, end_s=end_v)
+            for tick_v, index, t_frame, rgb in schedule:
+                if config.max_frames is not None and len(ticks) >= config.max_frames:
+                    break
+                t = tick_v + config.time_offset_s
+                T = world.interpolate([min(max(t, t_traj[0]), t_traj[-1])]).Ts_world_cam[0]
+                image = remap(rgb)
+                pose = est.step(image, T, t)
+                poses.append(pose)
+                ticks.append((t, index, t_frame))
+                Ts_used.append(T)
+                rows.append(
+                    {
+                        "tick": len(rows),
+                        "timestamp_s": t,
+                        "video_frame": index,
+                        "video_time_s": t_frame,
+                        "status": pose.status,
+                        "valid": pose.valid,
+                        "keypoints_body_m": pose.keypoints_body_m,
+                        "f_body": pose.f_body,
+                        "u_body": pose.u_body,
+                        "keypoints_world_m": pose.keypoints_world_m,
+                        "T_world_body": pose.T_world_body,
+                        "T_world_cam": T,
+                        "in_view": pose.in_view,
+                        "latency_ms": 1000.0 * est.last_timings_s.get("total", math.nan),
+                    }
+                )
+                if config.overlay:
+                    uv, ok = skeleton_uv(pose.keypoints_world_m, T, est.camera)
+                    frame = overlay_frame(
+                        image,
+                        mask=pose.mask,
+                        uv=uv,
+                        uv_valid=ok,
+                        keypoints_body_m=pose.keypoints_body_m,
+                        f_body=pose.f_body,
+                        u_body=pose.u_body,
+                        status=pose.status,
+                        text=f"t={t:.2f}s frame {index}",
+                    )
+                    if writer is None:
+                        h, w = frame.shape[:2]
+                        writer = VideoWriter(out / "overlay.mp4", fps, (w, h))
+                    writer.write(frame)
+                    _keep_preview(rows, frame, preview_dir, config, total, fps, info)
+        if not ticks:
+            raise InferError(
+                f"{video} (frames at [{_fmt(decoded[1])}, {_fmt(decoded[2])}] s video time, "
+                f"{decoded[0]} decoded) and the trajectory "
+                f"[{float(t_traj[0])!r}, {float(t_traj[-1])!r}] s (= "
+                f"[{start_v:.3f}, {end_v:.3f}] s video time with --time-offset "
+                f"{config.time_offset_s:g}) do not overlap"
+            )
+        if writer is not None:
+            writer.close()
+            writer = None
+    finally:
+        if writer is not None:
+            writer.abort()
+
+    arrays = _arrays(poses, ticks, Ts_used)
+    arrays["latency_ms"] = np.array([r["latency_ms"] for r in rows], np.float64)
+    with atomic_open(out / "poses.jsonl") as fh:
+        for row in rows:
+            fh.write(json.dumps(_jsonable(row)) + "\n")
+    with atomic_open(out / "poses.npz", "wb") as fh:
+        np.savez(fh, **arrays)
+    fig = trajectory_figure(
+        arrays["T_world_cam"][:, :3, 3],
+        arrays["keypoints_world_m"],
+        arrays["valid"],
+        arrays["timestamps_s"],
+        every_s=config.trajectory_every_s,
+        title=f"Global trajectory: {Path(video).name}",
+    )
+    save_figure(fig, out / "trajectory.png")
+
+    latency = arrays["latency_ms"][np.isfinite(arrays["latency_ms"])]
+    summary = {
+        "video": str(video),
+        "video_info": info,
+        "video_span_s": [span_v[0], span_v[1]],
+        "decoded_frames": decoded[0],
+        "trajectory": {
+            "source": trajectory.source,
+            "frames": trajectory.num_frames,
+            "span_s": [float(t_traj[0]), float(t_traj[-1])],
+            "calibrated": calibration is not None,
+        },
+        "time_offset_s": config.time_offset_s,
+        "fps": fps,
+        "ticks": len(ticks),
+        "video_frames_before_trajectory": decoded[3],
+        "video_ends_after_trajectory": bool(span_v[1] - 1.0 / max(info["fps"], 1e-9) > end_v),
+        "status_counts": {s: int(np.sum(arrays["status"] == s)) for s in STATUSES},
+        "camera": camera.to_dict(),
+        "training_camera": est.camera.to_dict(),
+        "remap": {"prescale": remap.prescale, "coverage": round(remap.coverage, 4)},
+        "stream_config": asdict(stream_cfg),
+        "run": str(Path(run_dir).resolve()),
+        "backend": config.backend,
+        "device": config.device,
+        "latency_ms": {
+            "median": float(np.median(latency)) if latency.size else None,
+            "p99": float(np.percentile(latency, 99)) if latency.size else None,
+        },
+        "outputs": sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()),
+    }
+    summary["outputs"] = sorted({*summary["outputs"], "summary.json"})
+    write_json_atomic(out / "summary.json", _jsonable(summary))
+    return summary
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.3f}" if math.isfinite(x) else "none"
+
+
+def _keep_preview(
+    rows: list[dict[str, Any]],
+    frame: np.ndarray,
+    folder: Path,
+    config: InferConfig,
+    total: int | None,
+    fps: float,
+    info: dict[str, Any],
+) -> None:
+    """Save the overlay of evenly spaced ticks (spacing from the expected tick count)."""
+    import cv2
+
+    if config.preview_frames <= 0:
+        return
+    expected = config.max_frames or (
+        int(total * fps / info["fps"]) if total and info["fps"] > 0 else 300
+    )
+    step = max(1, expected // config.preview_frames)
+    k = len(rows) - 1
+    if k % step == step // 2 and k // step < config.preview_frames:
+        folder.mkdir(parents=True, exist_ok=True)
+        ok, png = cv2.imencode(".png", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+        if ok:
+            with atomic_open(folder / f"overlay_{k:05d}.png", "wb") as fh:
+                fh.write(png.tobytes())
+
+
+def _arrays(
+    poses: list[EgoPose], ticks: list[tuple[float, int, float]], Ts: list[np.ndarray]
+) -> dict[str, np.ndarray]:
+    n = len(poses)
+
+    def stack(name: str, shape: tuple[int, ...]) -> np.ndarray:
+        if n == 0:
+            return np.zeros((0, *shape))
+        return np.stack([np.asarray(getattr(p, name), np.float64) for p in poses])
+
+    return {
+        "timestamps_s": np.array([t[0] for t in ticks], np.float64),
+        "video_frame": np.array([t[1] for t in ticks], np.int64),
+        "video_time_s": np.array([t[2] for t in ticks], np.float64),
+        "status": np.array([p.status for p in poses], dtype="<U16"),
+        "valid": np.array([p.valid for p in poses], bool),
+        "keypoints_body_m": stack("keypoints_body_m", (17, 3)),
+        "f_body": stack("f_body", (3,)),
+        "u_body": stack("u_body", (3,)),
+        "keypoints_world_m": stack("keypoints_world_m", (17, 3)),
+        "T_world_body": stack("T_world_body", (4, 4)),
+        "in_view": np.array([p.in_view for p in poses], bool).reshape(n, -1),
+        "T_world_cam": np.stack(Ts) if Ts else np.zeros((0, 4, 4)),
+    }
