@@ -14,7 +14,13 @@ from egopose.demo import DemoConfig, run_demo
 
 def test_demo_end_to_end_with_tiny_training(tmp_path: Path) -> None:
     config = DemoConfig(
-        sequences=4, duration_s=8.0, seed=3, shape_steps=2, stage1_steps=2, stage2_steps=2
+        sequences=4,
+        duration_s=8.0,
+        seed=3,
+        shape_steps=2,
+        stage1_steps=2,
+        stage2_steps=2,
+        baseline_steps=2,
     )
     summary = run_demo(tmp_path, config, log=lambda _: None)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
@@ -35,7 +41,17 @@ def test_demo_end_to_end_with_tiny_training(tmp_path: Path) -> None:
     # Evaluation: results.json in the documented schema, with the paper's method names.
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results) == {"dataset", "split", "n_frames", "methods"}
-    assert {"FullModel", "Stage1", "AllStand", "AllSit"} <= set(results["methods"])
+    assert list(results["methods"]) == [
+        "Stage1",
+        "FullModel",
+        "ShapeOnly",
+        "MotionOnly",
+        "xr-egopose",
+        "pd-egopose",
+        "HeadOnly",
+        "AllStand",
+        "AllSit",
+    ]  # the paper's column order
     for method in results["methods"].values():
         assert np.isfinite(method["keypoints_cm"]["mean"]) and method["keypoints_cm"]["mean"] > 0
     for name in ("mhi.png", "self_view.png", "sample.png", "dataset/stats.png"):

@@ -4,10 +4,12 @@ End to end: procedural motion → BVH on disk (with a MANIFEST.tsv naming each f
 read back through the BVH reader and the rig mapping → height normalisation → the virtual head
 camera → the motion history image → the synthetic data engine (the wearer's body rendered in the
 fisheye view, shaded and composited on backgrounds, written as a dataset) → ``egopose train``
-shape net, stage 1 and stage 2 at a small step count of the ``cpu`` preset → ``egopose eval``
-against AllStand and AllSit on the dataset's test split → the table, ``results.json`` and the
-pictures a person would look at, plus a ``summary.json``. Training and evaluation run as the same
-``egopose`` commands a user would type, in subprocesses, and their commands are printed.
+shape net, stage 1, stage 2, the MotionOnly and ShapeOnly ablations and the baselines that
+need training (xr-egopose, pd-egopose, HeadOnly) at a small step count of the ``cpu`` preset →
+``egopose eval`` of all of them and AllStand / AllSit on the dataset's test split → the table,
+``results.json`` and the pictures a person would look at, plus a ``summary.json``. Training and
+evaluation run as the same ``egopose`` commands a user would type, in subprocesses, and their
+commands are printed.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ class DemoConfig:
     shape_steps: int = 400
     stage1_steps: int = 800
     stage2_steps: int = 300
+    baseline_steps: int = 300
     train: bool = True
 
     def __post_init__(self) -> None:
@@ -63,7 +66,7 @@ class DemoConfig:
                 f"sequences must be >= 4 to train (train, held-out and test subjects), "
                 f"got {self.sequences}"
             )
-        for name in ("shape_steps", "stage1_steps", "stage2_steps"):
+        for name in ("shape_steps", "stage1_steps", "stage2_steps", "baseline_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
@@ -217,9 +220,27 @@ def _train_and_evaluate(
          "--stage1-run", str(runs / "stage1"), "--max-steps", str(config.stage2_steps)],
         log,
     )  # fmt: skip
+    # Two ablations (what each input alone does) and the baselines that need training.
+    for variant in ("motion_only", "shape_only"):
+        _egopose(
+            ["train", "stage1", *common, "--out", str(runs / variant), "--variant", variant,
+             "--shape-run", str(runs / "shape"), "--max-steps", str(config.stage1_steps)],
+            log,
+        )  # fmt: skip
+    for baseline in ("xr_egopose", "pd_egopose", "head_only"):
+        _egopose(
+            ["train", baseline, *common, "--out", str(runs / baseline),
+             "--max-steps", str(config.baseline_steps)],
+            log,
+        )  # fmt: skip
+    named = {
+        "FullModel": "stage2", "Stage1": "stage1", "MotionOnly": "motion_only",
+        "ShapeOnly": "shape_only", "xr-egopose": "xr_egopose", "pd-egopose": "pd_egopose",
+        "HeadOnly": "head_only",
+    }  # fmt: skip
     _egopose(
-        ["eval", "--data", data, "--runs", str(runs / "stage2"), str(runs / "stage1"),
-         "--out", str(out_dir / "eval")],
+        ["eval", "--data", data, "--out", str(out_dir / "eval"), "--runs",
+         *[f"{name}={runs / folder}" for name, folder in named.items()]],
         log,
     )  # fmt: skip
     results = json.loads((out_dir / "eval" / "results.json").read_text(encoding="utf-8"))

@@ -21,10 +21,14 @@ def demo(
     shape_steps: int = typer.Option(400, "--shape-steps", min=1, help="Shape-net steps."),
     stage1_steps: int = typer.Option(800, "--stage1-steps", min=1, help="Stage-1 steps."),
     stage2_steps: int = typer.Option(300, "--stage2-steps", min=1, help="Stage-2 steps."),
+    baseline_steps: int = typer.Option(
+        300, "--baseline-steps", min=1, help="Steps of each trained baseline."
+    ),
     train: bool = typer.Option(True, "--train/--no-train", help="Train and evaluate."),
 ) -> None:
     """Run the whole pipeline on the project's own procedural motion (no data needed): motion,
-    synthetic dataset, training, evaluation, and the table against AllStand / AllSit."""
+    synthetic dataset, training (full model, two ablations, the trained baselines), evaluation, and
+    the paper's table against AllStand / AllSit."""
     from egopose.demo import DemoConfig, run_demo
 
     try:
@@ -35,6 +39,7 @@ def demo(
             shape_steps=shape_steps,
             stage1_steps=stage1_steps,
             stage2_steps=stage2_steps,
+            baseline_steps=baseline_steps,
             train=train,
         )
     except ValueError as exc:
