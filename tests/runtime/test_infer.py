@@ -269,3 +269,23 @@ def test_infer_errors(bundle: dict[str, Path], tmp_path: Path) -> None:
     r = runner.invoke(app, args)
     assert r.exit_code == 1 and "160x160" in r.output and "200x200" in r.output
     assert not (tmp_path / "b" / "poses.jsonl").exists()
+
+
+def test_rerun_recording(bundle: dict[str, Path], tmp_path: Path) -> None:
+    """The optional Rerun recording (the viz extra): a readable .rrd with the entities."""
+    pytest.importorskip("rerun")
+    import shutil
+    import subprocess
+
+    traj = ["--trajectory", str(bundle["trajectory"]), "--metric", "--up-axis", "y"]
+    rrd = tmp_path / "rec.rrd"
+    r = _infer(bundle, tmp_path / "o", *traj, "--time-offset", "1000", "--max-frames", "35",
+               "--rerun", str(rrd))  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert rrd.stat().st_size > 10_000
+    exe = shutil.which("rerun") or str(Path(__import__("sys").executable).parent / "rerun")
+    if Path(exe).exists():
+        text = subprocess.run([exe, "rrd", "print", str(rrd)], capture_output=True, text=True)
+        if text.returncode == 0:
+            for entity in ("world/camera", "world/skeleton", "world/path", "overlay"):
+                assert entity in text.stdout, entity

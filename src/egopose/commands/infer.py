@@ -55,6 +55,9 @@ def infer(
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
     max_frames: int | None = typer.Option(None, "--max-frames", help="Stop after N frames."),
     overlay: bool = typer.Option(True, "--overlay/--no-overlay", help="Write overlay.mp4."),
+    rerun: Path | None = typer.Option(
+        None, "--rerun", help="Also write a Rerun recording (.rrd; needs egopose[viz])."
+    ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Estimate the wearer's body and head pose in every frame of a fisheye video."""
@@ -112,6 +115,7 @@ def infer(
                 device=device,
                 max_frames=max_frames,
                 overlay=overlay,
+                rerun_path=None if rerun is None else str(rerun),
             ),
             progress=progress,
         )
@@ -122,6 +126,7 @@ def infer(
         TrajectoryError,
         VideoError,
         ValueError,
+        RuntimeError,
     ) as exc:
         _fail(str(exc))
         return

@@ -64,6 +64,8 @@ class InferConfig:
         overlay: write ``overlay.mp4``.
         preview_frames: overlay frames also saved as PNG (evenly spaced over the ticks).
         trajectory_every_s: spacing of the skeletons in ``trajectory.png``.
+        rerun_path: also write a Rerun recording here (needs the ``viz`` extra,
+            :mod:`egopose.viz.rerun_log`).
     """
 
     time_offset_s: float = 0.0
@@ -74,6 +76,7 @@ class InferConfig:
     overlay: bool = True
     preview_frames: int = 6
     trajectory_every_s: float = 1.0
+    rerun_path: str | None = None
 
 
 def schedule_ticks(
@@ -229,6 +232,11 @@ def infer_video(
 
     writer = None
     preview_dir = out / "preview"
+    recording = None
+    if config.rerun_path is not None:
+        from egopose.viz.rerun_log import RerunRecording
+
+        recording = RerunRecording(config.rerun_path)
     try:
         with tqdm(total=total, unit="frame", desc="infer", disable=not progress) as bar:
             schedule = schedule_ticks(counted(), fps=fps, start_s=start_v, end_s=end_v)
@@ -278,6 +286,15 @@ def infer_video(
                         writer = VideoWriter(out / "overlay.mp4", fps, (w, h))
                     writer.write(frame)
                     _keep_preview(rows, frame, preview_dir, config, total, fps, info)
+                if recording is not None:
+                    recording.log_frame(
+                        len(rows) - 1,
+                        t,
+                        T,
+                        pose.keypoints_world_m,
+                        pose.T_world_body[:3, :3] @ pose.f_body,
+                        frame if config.overlay else None,
+                    )
         if not ticks:
             raise InferError(
                 f"{video} (frames at [{_fmt(decoded[1])}, {_fmt(decoded[2])}] s video time, "
@@ -289,6 +306,8 @@ def infer_video(
         if writer is not None:
             writer.close()
             writer = None
+        if recording is not None:
+            recording.close()
     finally:
         if writer is not None:
             writer.abort()
