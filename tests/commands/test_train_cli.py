@@ -67,6 +67,27 @@ def test_shape_then_stage1_then_stage2(ds: Path, tmp_path: Path) -> None:
     (val,) = [m for m in lines if m["split"] == "val"]
     assert 0 < val["mpjpe_cm"] < 500 and "stage1_mpjpe_cm" in val and "train_mpjpe_cm" in val
     assert (tmp_path / "s2" / "metrics.png").stat().st_size > 1000
+    assert s2["kp1_noise_m"] == 0.0
+
+    # Stage 2 with the stage-1 keypoints jittered in training: recorded, and the jitter has the
+    # asked size and is a pure function of the batch (validation batches are never jittered).
+    r = train(ds, "stage2", tmp_path / "s2n", "--stage1-run", str(tmp_path / "s1"),
+              "--kp1-noise-cm", "5")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert load_run(tmp_path / "s2n", stage="stage2")[0]["kp1_noise_m"] == pytest.approx(0.05)
+    from egopose.training.stages import Stage2Task, open_training_data
+
+    data = open_training_data([ds], fields=("rgb",), window=30, val_subjects=None, seed=0)
+    cpu = torch.device("cpu")
+    plain = Stage2Task(data, stage1_run=tmp_path / "s1", gt_mask=False, val_max_frames=8)
+    noisy = Stage2Task(data, stage1_run=tmp_path / "s1", gt_mask=False, val_max_frames=8,
+                       kp1_noise_m=0.05)  # fmt: skip
+    idx = torch.arange(0, 40).numpy()
+    flip = idx % 2 == 0
+    d = noisy.train_batch(idx, flip, cpu).kp1 - plain.train_batch(idx, flip, cpu).kp1
+    assert float(d.std()) == pytest.approx(0.05, rel=0.15) and abs(float(d.mean())) < 0.01
+    again = noisy.train_batch(idx, flip, cpu).kp1 - plain.train_batch(idx, flip, cpu).kp1
+    torch.testing.assert_close(again, d)
 
 
 @pytest.mark.parametrize(

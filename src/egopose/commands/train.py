@@ -61,6 +61,9 @@ def train_command(
         True, "--coord-maps/--no-coord-maps", help="Shape net with/without coordinate maps."
     ),
     mirror: bool = typer.Option(True, "--mirror/--no-mirror", help="Left/right mirroring."),
+    kp1_noise_cm: float = typer.Option(
+        0.0, "--kp1-noise-cm", help="Stage 2: jitter stage-1 keypoints by N(0, s) cm in training."
+    ),
     clip_frames: int = typer.Option(16, "--clip-frames", help="Clip length for stage1_rnn."),
     device: str | None = typer.Option(None, "--device", help="cpu or cuda (default: auto)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
@@ -165,6 +168,7 @@ def train_command(
                 gt_mask=gt_mask,
                 val_max_frames=cfg.val_max_frames,
                 progress=progress and ctx.is_main,
+                kp1_noise_m=kp1_noise_cm / 100.0,
             )
         result = train(task, cfg, out, ctx=ctx, progress=progress)
     except (CheckpointError, ValueError) as exc:

@@ -25,6 +25,7 @@ element); stage 2 is not defined on top of it (the paper ablates it at stage 1).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -604,8 +605,12 @@ class Stage2Task:
         model_overrides: dict[str, Any] | None = None,
         precompute_masks: bool = True,
         progress: bool = False,
+        kp1_noise_m: float = 0.0,
     ) -> None:
+        if not (math.isfinite(kp1_noise_m) and kp1_noise_m >= 0):
+            raise ValueError(f"kp1_noise_m must be >= 0, got {kp1_noise_m}")
         self.data = data
+        self.kp1_noise_m = float(kp1_noise_m)
         stage1, s1_config = load_stage1(stage1_run)
         cfg1 = ModelConfig.from_dict(s1_config["model"])
         if cfg1.variant == "stage1_rnn":
@@ -650,6 +655,7 @@ class Stage2Task:
             "mask_source": source,
             "loss_weights": self.inputs.weights.to_dict(),
             "upstream": {"stage1_run": _run_ref(stage1_run), "shape_run": shape_ref},
+            "kp1_noise_m": self.kp1_noise_m,
         }
 
     def _batch(self, pool: FramePool, indices: np.ndarray, mirror: np.ndarray) -> _Stage2Batch:
@@ -714,7 +720,15 @@ class Stage2Task:
                             b.f1.to(device), b.u1.to(device), t)  # fmt: skip
 
     def train_batch(self, indices: np.ndarray, mirror: np.ndarray, device: torch.device) -> Any:
-        return self._device_batch(self.data.train, indices, mirror, device)
+        b = self._device_batch(self.data.train, indices, mirror, device)
+        if self.kp1_noise_m > 0:
+            # Stage 1 is more wrong on unseen wearers than on its own training frames; jittering
+            # its keypoints (a pure function of the batch's frames) trains the correction on
+            # errors of that size (docs/training.md, "Stage 2 and held-out error").
+            rng = np.random.default_rng([int(i) for i in np.asarray(indices).reshape(-1)[:8]])
+            noise = rng.normal(0.0, self.kp1_noise_m, size=tuple(b.kp1.shape))
+            b = dataclasses.replace(b, kp1=b.kp1 + torch.from_numpy(noise).to(b.kp1))
+        return b
 
     def loss(self, model: torch.nn.Module, batch: Any) -> tuple[torch.Tensor, dict[str, float]]:
         kp2 = model(batch.volume, batch.motion_feature, batch.kp1)
