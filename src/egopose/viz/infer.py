@@ -88,9 +88,13 @@ def _text_scale(height: int) -> tuple[float, int]:
 
 
 def _put_text(img: np.ndarray, text: str, org: tuple[int, int], rgb: _RGB, scale: float) -> None:
-    """Text with a dark outline, so it reads on any background."""
+    """Text with a dark outline, so it reads on any background. The outline is the same
+    1-px text shifted by one pixel each way (a thicker stroke would advance the glyphs further
+    and the outline would run ahead of the text)."""
     font = cv2.FONT_HERSHEY_SIMPLEX
-    cv2.putText(img, text, org, font, scale, (0, 0, 0), 3, cv2.LINE_AA)
+    x, y = org
+    for dx, dy in ((-1, -1), (-1, 1), (1, -1), (1, 1), (0, -1), (0, 1), (-1, 0), (1, 0)):
+        cv2.putText(img, text, (x + dx, y + dy), font, scale, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, text, org, font, scale, rgb, 1, cv2.LINE_AA)
 
 
