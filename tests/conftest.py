@@ -37,3 +37,22 @@ def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
         progress=False,
     )
     return root
+
+
+def train_tiny(ds: Path, stage: str, out: Path, *extra: str, steps: int = 2) -> None:
+    """``egopose train STAGE`` for a few steps at tiny batch sizes (the CLI, in-process)."""
+    from typer.testing import CliRunner
+
+    from egopose.cli import app
+
+    args = ["train", stage, "--data", str(ds), "--out", str(out), "--preset", "cpu"]
+    args += ["--max-steps", str(steps), "--batch-size", "4", "--val-every", str(steps)]
+    args += ["--val-frames", "4", "--no-progress", *extra]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+
+
+@pytest.fixture(scope="session")
+def tiny_trainer():
+    """:func:`train_tiny`, for tests and module fixtures."""
+    return train_tiny

@@ -20,27 +20,24 @@ from egopose.skeleton.keypoints import KEYPOINTS
 runner = CliRunner()
 
 
-def _train(ds: Path, stage: str, out: Path, *extra: str) -> None:
-    args = ["train", stage, "--data", str(ds), "--out", str(out), "--preset", "cpu"]
-    args += ["--max-steps", "2", "--batch-size", "4", "--val-every", "2", "--val-frames", "4"]
-    r = runner.invoke(app, [*args, "--no-progress", *extra])
-    assert r.exit_code == 0, r.output
-
-
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory, tiny_dataset: Path) -> dict[str, Path]:
+def runs(
+    tmp_path_factory: pytest.TempPathFactory, tiny_dataset: Path, tiny_trainer
+) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("eval_cli")
     ds = tiny_dataset
     out = {"ds": ds, "shape": root / "shape", "s1": root / "s1", "s2": root / "s2"}
-    _train(ds, "shape", out["shape"])
-    _train(ds, "stage1", out["s1"], "--shape-run", str(out["shape"]))
-    _train(ds, "stage2", out["s2"], "--stage1-run", str(out["s1"]))
+    tiny_trainer(ds, "shape", out["shape"])
+    tiny_trainer(ds, "stage1", out["s1"], "--shape-run", str(out["shape"]))
+    tiny_trainer(ds, "stage2", out["s2"], "--stage1-run", str(out["s1"]))
     out["rnn"] = root / "rnn"
-    _train(ds, "stage1", out["rnn"], "--gt-mask", "--variant", "stage1_rnn", "--clip-frames", "4")
+    tiny_trainer(
+        ds, "stage1", out["rnn"], "--gt-mask", "--variant", "stage1_rnn", "--clip-frames", "4"
+    )
     out["motion"] = root / "motion"
-    _train(ds, "stage1", out["motion"], "--variant", "motion_only")
+    tiny_trainer(ds, "stage1", out["motion"], "--variant", "motion_only")
     out["head_only"] = root / "head_only"
-    _train(ds, "head_only", out["head_only"])
+    tiny_trainer(ds, "head_only", out["head_only"])
     return out
 
 
@@ -148,12 +145,14 @@ def test_eval_split_all_scores_every_frame(runs: dict[str, Path], tmp_path: Path
     assert list(results["methods"]) == ["AllStand"]
 
 
-def test_split_views_and_the_trained_on_test_warning(runs: dict[str, Path], tmp_path: Path) -> None:
+def test_split_views_and_the_trained_on_test_warning(
+    runs: dict[str, Path], tmp_path: Path, tiny_trainer
+) -> None:
     ds = runs["ds"]
     # A run trained on the by-subject split's train side has seen some paper-test sequences.
     by_subject = tmp_path / "by_subject"
-    _train(ds, "stage1", by_subject, "--variant", "motion_only", "--split-method", "by-subject",
-           "--sources", "procedural")  # fmt: skip
+    view = ["--split-method", "by-subject", "--sources", "procedural"]
+    tiny_trainer(ds, "stage1", by_subject, "--variant", "motion_only", *view)
     info = json.loads((by_subject / "config.json").read_text())["dataset"]
     train_side = SyntheticDataset(ds, "train", fields=(), split_method="by-subject")
     assert info["train_sequences"] == sorted(r["id"] for r in train_side.records)

@@ -140,19 +140,14 @@ def test_ticks_resample_any_frame_rate_to_the_models() -> None:
 # -- end to end -------------------------------------------------------------------------------
 
 
-def _train(ds: Path, stage: str, out: Path, *extra: str) -> None:
-    args = ["train", stage, "--data", str(ds), "--out", str(out), "--preset", "cpu"]
-    args += ["--max-steps", "2", "--batch-size", "4", "--val-every", "2", "--val-frames", "4"]
-    r = runner.invoke(app, [*args, "--no-progress", *extra])
-    assert r.exit_code == 0, r.output
-
-
 @pytest.fixture(scope="module")
-def bundle(tmp_path_factory: pytest.TempPathFactory, tiny_dataset: Path) -> dict[str, Path]:
+def bundle(
+    tmp_path_factory: pytest.TempPathFactory, tiny_dataset: Path, tiny_trainer
+) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("infer")
-    _train(tiny_dataset, "shape", root / "shape")
-    _train(tiny_dataset, "stage1", root / "s1", "--shape-run", str(root / "shape"))
-    _train(tiny_dataset, "stage2", root / "s2", "--stage1-run", str(root / "s1"))
+    tiny_trainer(tiny_dataset, "shape", root / "shape")
+    tiny_trainer(tiny_dataset, "stage1", root / "s1", "--shape-run", str(root / "shape"))
+    tiny_trainer(tiny_dataset, "stage2", root / "s2", "--stage1-run", str(root / "s1"))
     v = render_self_video(root / "video", seed=7, max_frames=45, image_size=160, fov_deg=200.0)
     return {"run": root / "s2", "video": v.video, "camera": v.camera,
             "trajectory": v.trajectory, "gt": v.ground_truth, "root": root}  # fmt: skip

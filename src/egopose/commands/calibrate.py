@@ -16,6 +16,8 @@ from pathlib import Path
 
 import typer
 
+from egopose.commands.options import TimestampRegex, TimestampUnit, UpAxis
+
 
 def register(app: typer.Typer) -> None:
     """Mount ``calibrate`` on the root CLI."""
@@ -41,15 +43,9 @@ def calibrate(
         None, "--metric/--not-metric", help="Override whether the trajectory is in metres."
     ),
     up_method: str = typer.Option("fused", "--up-method", help="fused, camera or squat."),
-    up_axis: str | None = typer.Option(
-        None, "--up-axis", help="tum/colmap/euroc: the file's up axis (y or z) if known."
-    ),
-    timestamp_unit: str | None = typer.Option(
-        None, "--timestamp-unit", help="tum/colmap: unit of the timestamps (s, ms, us, ns)."
-    ),
-    timestamp_regex: str | None = typer.Option(
-        None, "--timestamp-regex", help="colmap: regex whose group 1 is the time in NAME."
-    ),
+    up_axis: UpAxis = None,
+    timestamp_unit: TimestampUnit = None,
+    timestamp_regex: TimestampRegex = None,
     fps: float | None = typer.Option(None, "--fps", help="colmap: times from the image order."),
     floor_only: bool = typer.Option(
         False, "--floor-only", help="Metric +y-up trajectory: only find the floor (standing)."

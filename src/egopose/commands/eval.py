@@ -11,6 +11,8 @@ from pathlib import Path
 
 import typer
 
+from egopose.commands.options import Sources, SplitMethod, TrainOnly, dataset_view
+
 __all__ = ["BASELINES", "eval_command", "register"]
 
 BASELINES = ("AllStand", "AllSit")
@@ -46,15 +48,9 @@ def eval_command(
     ),
     out: Path = typer.Option(..., "--out", help="Output folder (results.json, results.md, PNGs)."),
     split: str = typer.Option("test", "--split", help="test, or all (every sequence)."),
-    split_method: str | None = typer.Option(
-        None, "--split-method", help="Remake the dataset's split: paper or by-subject."
-    ),
-    train_only: list[str] | None = typer.Option(
-        None, "--train-only", help="Source (e.g. bandai_namco_1) kept on the train side only."
-    ),
-    sources: list[str] | None = typer.Option(
-        None, "--sources", help="Score only these sources (e.g. cmu_mocap); repeatable."
-    ),
+    split_method: SplitMethod = None,
+    train_only: TrainOnly = None,
+    sources: Sources = None,
     max_frames: int | None = typer.Option(
         None, "--max-frames", help="Score at most N frames, evenly spaced over the split."
     ),
@@ -103,11 +99,7 @@ def eval_command(
     if not parsed and not wanted:
         raise typer.BadParameter("nothing to score: give --runs and/or --baselines")
     try:
-        view = {
-            "split_method": split_method,
-            "train_only": list(train_only) if train_only else None,
-            "sources": list(sources) if sources else None,
-        }
+        view = dataset_view(split_method, train_only, sources)
         dataset = SyntheticDataset([str(r) for r in data], split, fields=(), **view)
         if len(dataset) == 0:
             raise ValueError(f"the {split} side of {', '.join(map(str, data))} has no frames")

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from egopose.commands.options import TimestampRegex, TimestampUnit, UpAxis
+
 __all__ = ["infer", "register", "render_video"]
 
 
@@ -36,15 +38,9 @@ def infer(
     metric: bool = typer.Option(
         False, "--metric/--not-metric", help="tum: the positions are metres (VIO, RGB-D)."
     ),
-    up_axis: str | None = typer.Option(
-        None, "--up-axis", help="tum/colmap/euroc: the file's up axis (y or z) if known."
-    ),
-    timestamp_unit: str | None = typer.Option(
-        None, "--timestamp-unit", help="tum/colmap: unit of the timestamps (s, ms, us, ns)."
-    ),
-    timestamp_regex: str | None = typer.Option(
-        None, "--timestamp-regex", help="colmap: regex whose group 1 is the time in NAME."
-    ),
+    up_axis: UpAxis = None,
+    timestamp_unit: TimestampUnit = None,
+    timestamp_regex: TimestampRegex = None,
     traj_fps: float | None = typer.Option(
         None, "--trajectory-fps", help="colmap: times from the image order at this rate."
     ),

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import typer
 
+from egopose.commands.options import Sources, SplitMethod, TrainOnly, dataset_view
+
 __all__ = ["register", "train_command"]
 
 
@@ -42,15 +44,9 @@ def train_command(
     val_subjects: list[str] | None = typer.Option(
         None, "--val-subjects", help="Train-split subjects to hold out for validation (repeatable)."
     ),
-    split_method: str | None = typer.Option(
-        None, "--split-method", help="Remake the dataset's split: paper or by-subject."
-    ),
-    train_only: list[str] | None = typer.Option(
-        None, "--train-only", help="Source (e.g. bandai_namco_1) kept on the train side only."
-    ),
-    sources: list[str] | None = typer.Option(
-        None, "--sources", help="Train only on these sources (e.g. cmu_mocap); repeatable."
-    ),
+    split_method: SplitMethod = None,
+    train_only: TrainOnly = None,
+    sources: Sources = None,
     shape_run: Path | None = typer.Option(
         None, "--shape-run", help="Trained shape run whose predicted masks stage 1 uses."
     ),
@@ -112,11 +108,7 @@ def train_command(
         ctx = init_distributed(device)
         torch.manual_seed(cfg.seed)  # the initial weights
         subjects = list(val_subjects) if val_subjects else None
-        view = {
-            "split_method": split_method,
-            "train_only": list(train_only) if train_only else None,
-            "sources": list(sources) if sources else None,
-        }
+        view = dataset_view(split_method, train_only, sources)
         if stage == "shape":
             model_cfg = ModelConfig.preset(preset, use_coord_maps=coord_maps)
             tdata = open_training_data(
