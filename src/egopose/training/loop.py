@@ -343,7 +343,7 @@ def train(
     bar = tqdm(
         total=cfg.max_steps,
         initial=start,
-        desc=f"train {cfg.stage}",
+        desc=f"train {task.run_config.get('stage', cfg.stage)}",
         disable=not (progress and ctx.is_main),
         dynamic_ncols=True,
     )
