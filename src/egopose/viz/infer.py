@@ -362,8 +362,9 @@ def trajectory_figure(
         heads = kps[frames, _HEAD]
         ax2.plot(heads[:, 0], heads[:, 2], "o", color="#444444", markersize=3, label="head")
     if N:
-        ends = [(0, "o", "#2ca02c", "start"), (-1, "s", "#d62728", "end")]
-        for idx, marker, color, word in ends[: 1 if N == 1 else 2]:
+        # Labels on opposite sides of their markers, so a short path keeps them apart.
+        ends = [(0, "o", "#2ca02c", "start", (5, 5)), (-1, "s", "#d62728", "end", (5, -12))]
+        for idx, marker, color, word, offset in ends[: 1 if N == 1 else 2]:
             c = cams[idx]
             ax3.plot([c[0]], [c[2]], [c[1]], marker, color=color, markersize=7)
             ax2.plot(c[0], c[2], marker, color=color, markersize=7, label=word)
@@ -371,7 +372,7 @@ def trajectory_figure(
                 f"{word} {times_s[idx]:.1f} s",
                 (c[0], c[2]),
                 fontsize=8,
-                xytext=(5, 5),
+                xytext=offset,
                 textcoords="offset points",
             )
 
