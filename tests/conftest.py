@@ -56,3 +56,16 @@ def train_tiny(ds: Path, stage: str, out: Path, *extra: str, steps: int = 2) -> 
 def tiny_trainer():
     """:func:`train_tiny`, for tests and module fixtures."""
     return train_tiny
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One intra-op thread for a module (``pytest.mark.usefixtures("one_torch_thread")``): on a
+    shared 2-core machine, OpenMP barriers of 2 threads that another process preempts make small
+    ops 100x slower (the numbers do not depend on it)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from egopose.runtime.onnx_export import (
     EXPORT_MANIFEST,
@@ -20,17 +19,10 @@ from egopose.runtime.streaming import StreamConfig, StreamingEstimator, TorchNet
 
 from .test_streaming import make_nets, stream
 
-pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::FutureWarning")
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread() -> object:
-    """One intra-op thread: on a shared 2-core machine, OpenMP barriers of 2 threads that
-    another process preempts make small ops 100x slower (the numbers do not depend on it)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = [
+    pytest.mark.filterwarnings("ignore::UserWarning", "ignore::FutureWarning"),
+    pytest.mark.usefixtures("one_torch_thread"),
+]
 
 
 @pytest.fixture(scope="module", params=[("full", True), ("stage1_rnn", False)], ids=str)

@@ -32,16 +32,7 @@ from egopose.training.stages import resize_rgb
 HEAD = 0
 OFFSET = (0.0, 0.04, 0.085)
 WINDOW = 6
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread() -> object:
-    """One intra-op thread: on a shared 2-core machine, OpenMP barriers of 2 threads that
-    another process preempts make small ops 100x slower (the numbers do not depend on it)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def make_nets(variant: str = "full", stage2: bool = True, seed: int = 0) -> RunNetworks:

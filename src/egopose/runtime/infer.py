@@ -31,7 +31,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +57,7 @@ class InferConfig:
 
     Attributes:
         time_offset_s: trajectory time of video time 0.
-        fps: the estimator's rate (``None``: the training data's, from the run).
+        fps: the estimator's rate (``None``: :class:`StreamConfig`'s 30 fps, the training data's).
         backend: ``"torch"`` or ``"onnx"``.
         device: ``"cpu"`` or ``"cuda"``.
         max_frames: stop after this many ticks (``None``: the whole overlap).
@@ -199,14 +199,12 @@ def infer_video(
             f"{camera.width}x{camera.height}"
         )
     world, stream_cfg = _world_of(trajectory, calibration)
-    est0 = StreamingEstimator.from_run(run_dir, config.backend, device=config.device)
-    fps = float(config.fps or est0.config.fps)
-    stream_cfg = StreamConfig(
-        fps=fps,
-        height_m=stream_cfg.height_m,
-        standing_cam_height_m=stream_cfg.standing_cam_height_m,
+    if config.fps is not None:
+        stream_cfg = replace(stream_cfg, fps=float(config.fps))
+    fps = stream_cfg.fps
+    est = StreamingEstimator.from_run(
+        run_dir, config.backend, device=config.device, config=stream_cfg
     )
-    est = StreamingEstimator(est0.nets, est0.backend, stream_cfg)
     remap = LensRemap.between(camera, est.camera)
 
     t_traj = world.timestamps_s
