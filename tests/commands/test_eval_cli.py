@@ -75,6 +75,12 @@ def test_eval_end_to_end(runs: dict[str, Path], tmp_path: Path) -> None:
             counts[c] for c in VISIBILITY_CLASSES
         ]
         assert 0 <= entry["head_f_deg"]["mean"] <= 180
+        # By subject: the frames add up and the subject means recombine to the overall mean.
+        subj = entry["by_subject"]
+        assert sum(v["n_frames"] for v in subj.values()) == len(ds)
+        assert set(subj) == {ds.records[s]["subject"] for s in range(ds.num_sequences)}
+        pooled = sum(v["n_frames"] * v["keypoints_cm"]["mean"] for v in subj.values()) / len(ds)
+        assert pooled == pytest.approx(entry["keypoints_cm"]["mean"])
     # The AllStand score recomputed from the train side's standing frames, independently.
     train = SyntheticDataset(str(runs["ds"]), "train", fields=())
     g = train.array("g")
@@ -84,7 +90,7 @@ def test_eval_end_to_end(runs: dict[str, Path], tmp_path: Path) -> None:
     got = results["methods"]["AllStand"]["keypoints_cm"]
     assert got["mean"] == pytest.approx(expect.mean()) and got["std"] == pytest.approx(expect.std())
     md = (out / "results.md").read_text()
-    assert "| Keypoints |" in md and "FullModel" in md
+    assert "| Keypoints |" in md and "FullModel" in md and "## By subject" in md
     for fig in ("per_keypoint.png", "visibility.png", "qualitative.png"):
         assert (out / fig).stat().st_size > 5000
 

@@ -40,9 +40,10 @@ def pools(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "mixed": {},
         "pinned": {"train_only": ["studio"]},
         "alone": {},
+        "extra": {"train_only": ["studio"]},
     }.items():
         build_dataset(
-            ["procedural:8"] if name == "alone" else sources,
+            {"alone": ["procedural:8"], "extra": [f"bvh:{studio}"]}.get(name, sources),
             root / name,
             CONFIG,
             backend=fake_backend(),
@@ -66,8 +67,9 @@ def test_make_split_pins_train_only_ids_and_splits_the_rest_as_without_them() ->
     assert set(mixed.train) == set(alone.train) | set(extra)
     assert mixed.train_only == tuple(extra)
     assert type(mixed).from_dict(mixed.to_dict()) == mixed
-    with pytest.raises(ValueError, match="train-only"):
-        make_split("paper", extra, subjects={}, frames={}, seed=0, train_only=extra)
+    for method in ("paper", "by-subject"):  # all extra data: every id on the train side
+        only = make_split(method, extra, subjects={}, frames={}, seed=0, train_only=extra)
+        assert only.train == tuple(extra) and only.test == () and only.train_only == tuple(extra)
 
 
 def test_source_names_and_ids() -> None:
@@ -135,3 +137,26 @@ def test_validation_never_holds_out_train_only_sequences(pools: dict[str, Path])
     with pytest.raises(ValueError, match="not in the train split"):
         subject = next(r["subject"] for r in ds.records if r["id"].startswith("studio-"))
         holdout_subjects(ds, [subject], 0)
+
+
+def test_an_extra_data_build_read_beside_a_pool(pools: dict[str, Path]) -> None:
+    """``--data POOL --data EXTRA``: each build keeps its sides; the extra build (all
+    train-only) adds to the train side only."""
+    alone = {side: SyntheticDataset(pools["alone"], side, fields=()) for side in ("train", "test")}
+    extra = SyntheticDataset(pools["extra"], "all", fields=())
+    assert extra.split.test == () and len(extra.split.train_only) == 3
+    both = [pools["alone"], pools["extra"]]
+    train = SyntheticDataset(both, "train", fields=())
+    test = SyntheticDataset(both, "test", fields=())
+    assert _ids(test) == _ids(alone["test"])
+    assert _ids(train) == _ids(alone["train"]) | _ids(extra)
+    assert set(train.split.train_only) == _ids(extra)
+    assert len(train) == len(alone["train"]) + len(extra)
+    assert train.split.frames["test"] == alone["test"].split.frames["test"]
+    for ds in (train, test):  # the sources of both builds, for --sources views
+        assert len(ds.manifest["sources"]) == 2
+    cmu_like = SyntheticDataset(both, "train", fields=(), sources=["procedural"])
+    assert _ids(cmu_like) == _ids(alone["train"])
+    # Builds that share sequences under other splits cannot be read together.
+    with pytest.raises(DatasetError, match="also in"):
+        SyntheticDataset([pools["alone"], pools["mixed"]], "train", fields=())

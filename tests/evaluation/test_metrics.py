@@ -121,3 +121,25 @@ def test_summarize_splits_by_visibility() -> None:
     assert by["more"]["keypoints_cm"] == {"mean": pytest.approx(2.5), "std": pytest.approx(0.5)}
     empty = summarize(e, np.array([2, 2, 2, 2]))["by_visibility"]["none"]
     assert empty["n_frames"] == 0 and empty["keypoints_cm"] == {"mean": None, "std": None}
+
+
+def test_summarize_by_subject() -> None:
+    gt = np.zeros((5, 17, 3))
+    offsets_m = np.array([0.01, 0.03, 0.02, 0.04, 0.06])
+    pred = gt + offsets_m[:, None, None] * np.array([0, 1.0, 0])
+    f = np.tile([0.0, 0.0, 1.0], (5, 1))
+    up = np.tile([0.0, 1.0, 0.0], (5, 1))
+    e = frame_errors(pred, f, up, gt, f, up)
+    subjects = np.array(["cmu:06", "cmu:01", "cmu:06", "cmu:01", "cmu:06"])
+    by = summarize(e, np.zeros(5, int), subjects)["by_subject"]
+    assert list(by) == ["cmu:01", "cmu:06"]  # sorted
+    assert by["cmu:01"]["n_frames"] == 2 and by["cmu:06"]["n_frames"] == 3
+    assert by["cmu:01"]["keypoints_cm"]["mean"] == pytest.approx(3.5)
+    assert by["cmu:06"]["keypoints_cm"] == {
+        "mean": pytest.approx(3.0),
+        "std": pytest.approx(np.std([1, 2, 6])),
+    }
+    assert by["cmu:06"]["head_f_deg"]["mean"] == pytest.approx(0.0, abs=1e-6)
+    assert "by_subject" not in summarize(e, np.zeros(5, int))
+    with pytest.raises(ValueError, match="subjects has shape"):
+        summarize(e, np.zeros(5, int), subjects[:3])

@@ -188,6 +188,46 @@ def _check_shards(loaded: list[tuple[Path, dict[str, Any]]], allow_partial: bool
         )
 
 
+def _merge_builds(builds: list[list[tuple[Path, dict[str, Any]]]]) -> dict[str, Any]:
+    """The split and sources of several dataset builds read together (``--data A --data B``).
+
+    Each build keeps its own sides; the builds must share the split method and seed and hold
+    disjoint sequences (an extra-training-data build beside a benchmark pool).
+    """
+    (root0, m0) = builds[0][0]
+    s0 = m0["split"]
+    train: list[str] = []
+    test: list[str] = []
+    pinned: list[str] = []
+    frames = {"train": 0, "test": 0}
+    sources: list[str] = []
+    owner: dict[str, Path] = {}
+    for members in builds:
+        root, m = members[0]
+        split = m["split"]
+        if (split.get("method"), split.get("seed")) != (s0.get("method"), s0.get("seed")):
+            raise DatasetError(
+                f"{root}: split {split.get('method')!r} seed {split.get('seed')} differs from "
+                f"{s0.get('method')!r} seed {s0.get('seed')} of {root0}"
+            )
+        for sid in [*split["train"], *split["test"]]:
+            if sid in owner:
+                raise DatasetError(
+                    f"{root}: sequence {sid!r} is also in {owner[sid]}, with another split "
+                    "(read the shards of one build, or builds of disjoint sources)"
+                )
+            owner[sid] = root
+        train += split["train"]
+        test += split["test"]
+        pinned += split.get("train_only", [])
+        for side in frames:
+            frames[side] += int(split.get("frames", {}).get(side, 0))
+        sources += [src for src in m.get("sources", []) if src not in sources]
+    split = {"method": s0["method"], "seed": s0["seed"], "train": train, "test": test,
+             "frames": frames, **({"train_only": pinned} if pinned else {})}  # fmt: skip
+    return {"split": split, "sources": sources}
+
+
 def load_manifest(
     roots: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], *, allow_partial: bool = False
 ) -> tuple[dict[str, Any], list[tuple[Path, dict[str, Any]]]]:
@@ -199,7 +239,8 @@ def load_manifest(
         lists it.
 
     Raises:
-        DatasetError: no manifest, missing shards, different configs or splits.
+        DatasetError: no manifest, missing shards, different configs, or builds whose splits
+            cannot be read together (another method or seed, a sequence in two builds).
     """
     root_list = [roots] if isinstance(roots, str | os.PathLike) else list(roots)
     if not root_list:
@@ -214,9 +255,13 @@ def load_manifest(
     for root, m in loaded[1:]:
         if m.get("config_hash") != first.get("config_hash"):
             raise DatasetError(f"{root}: built with a different config than {loaded[0][0]}")
-        if m.get("split") != first.get("split"):
-            raise DatasetError(f"{root}: has a different split than {loaded[0][0]}")
-    _check_shards(loaded, allow_partial)
+    builds: dict[str, list[tuple[Path, dict[str, Any]]]] = {}
+    for root, m in loaded:  # the shards of one build share its split
+        builds.setdefault(json.dumps(m.get("split"), sort_keys=True), []).append((root, m))
+    for members in builds.values():
+        _check_shards(members, allow_partial)
+    if len(builds) > 1:
+        first = {**first, **_merge_builds([members for members in builds.values()])}
     records: dict[str, tuple[Path, dict[str, Any]]] = {}
     skipped: dict[str, dict[str, Any]] = {}
     for root, m in loaded:

@@ -222,17 +222,21 @@ def _table(errors: FrameErrors, rows: np.ndarray) -> dict[str, Any]:
     return out
 
 
-def summarize(errors: FrameErrors, visibility: np.ndarray) -> dict[str, Any]:
+def summarize(
+    errors: FrameErrors, visibility: np.ndarray, subjects: np.ndarray | None = None
+) -> dict[str, Any]:
     """The named table of one method: every metric's mean and std, overall and by visibility.
 
     Args:
         errors: :func:`frame_errors` of the method.
         visibility: ``(N,)`` class indices (:func:`visibility_classes`).
+        subjects: optional ``(N,)`` subject of every frame; adds ``"by_subject"``.
 
     Returns:
         ``{metric: {"mean", "std"}, "per_keypoint_cm": {keypoint: {"mean", "std"}},
         "by_visibility": {class: {"n_frames": int, <the same metrics>}}}`` (JSON-ready; ``None``
-        marks an empty class).
+        marks an empty class), and with ``subjects`` ``"by_subject": {subject: {"n_frames": int,
+        <metric>: {"mean", "std"}}}`` in sorted subject order.
     """
     vis = np.asarray(visibility)
     if vis.shape != (len(errors),):
@@ -242,6 +246,15 @@ def summarize(errors: FrameErrors, visibility: np.ndarray) -> dict[str, Any]:
         c: {"n_frames": int((vis == k).sum()), **_table(errors, np.flatnonzero(vis == k))}
         for k, c in enumerate(VISIBILITY_CLASSES)
     }
+    if subjects is not None:
+        subj = np.asarray(subjects).astype(str)
+        if subj.shape != (len(errors),):
+            raise ValueError(f"subjects has shape {subj.shape}, want ({len(errors)},)")
+        out["by_subject"] = {}
+        for name in sorted(set(subj.tolist())):
+            rows = np.flatnonzero(subj == name)
+            metrics = {m: mean_std(getattr(errors, m)[rows]) for m in METRICS}
+            out["by_subject"][name] = {"n_frames": int(len(rows)), **metrics}
     return out
 
 

@@ -146,6 +146,8 @@ class GroundTruth:
         part_visible: ``(N, P)`` whether each part label shows in the frame.
         part_names: the ``P`` label names (``"background"`` first).
         visibility: ``(N,)`` class index (:func:`egopose.evaluation.metrics.visibility_classes`).
+        subjects: ``(N,)`` the subject of each frame's sequence (``"cmu:01"``); empty strings
+            when not given.
     """
 
     keypoints: np.ndarray
@@ -154,6 +156,7 @@ class GroundTruth:
     part_visible: np.ndarray
     part_names: tuple[str, ...]
     visibility: np.ndarray
+    subjects: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=str))
 
 
 def ground_truth(dataset: SyntheticDataset, indices: Any) -> GroundTruth:
@@ -166,9 +169,11 @@ def ground_truth(dataset: SyntheticDataset, indices: Any) -> GroundTruth:
     f, u = np.zeros((n, 3)), np.zeros((n, 3))
     names: tuple[str, ...] = ()
     part_visible: np.ndarray | None = None
+    subjects = np.full(n, "", dtype=object)
     starts = np.asarray(dataset._starts)
     for s, pos in _by_sequence(dataset, idx).items():
         seq = dataset.sequence(s)
+        subjects[pos] = str(dataset.records[s].get("subject", ""))
         local = idx[pos] - starts[s]
         kp[pos] = seq["keypoints_body_m"][local]
         f[pos] = seq["f_body"][local]
@@ -190,7 +195,7 @@ def ground_truth(dataset: SyntheticDataset, indices: Any) -> GroundTruth:
         vis = np.zeros(0, np.int64)
     else:
         vis = visibility_classes(part_visible, names)
-    return GroundTruth(kp, f, u, part_visible, names, vis)
+    return GroundTruth(kp, f, u, part_visible, names, vis, subjects.astype(str))
 
 
 # ------------------------------------------------------------------------------------------

@@ -128,7 +128,7 @@ def evaluate(
         if len(pred) != len(idx):
             raise ValueError(f"{p.name}: {len(pred)} predictions for {len(idx)} frames")
         errors = frame_errors(pred.keypoints, pred.f, pred.u, gt.keypoints, gt.f, gt.u)
-        entry = summarize(errors, gt.visibility)
+        entry = summarize(errors, gt.visibility, gt.subjects if len(gt.subjects) else None)
         source = getattr(p, "source", None)
         entry["source"] = source() if callable(source) else {"kind": type(p).__name__}
         methods[p.name] = entry
@@ -159,8 +159,12 @@ def format_table(results: Mapping[str, Any], *, extra_rows: bool = False) -> str
     """The paper's Table 1 as plain text: rows Keypoints (cm), Head V1 and V2 (degrees), each
     ``mean (std)`` over frames; one column per method (with ``extra_rows``: PA-MPJPE, upper and
     lower body too)."""
-    header = ["", *results["methods"]]
     body = _rows(results, PAPER_ROWS + (_EXTRA_ROWS if extra_rows else ()))
+    return _plain(["", *results["methods"]], body)
+
+
+def _plain(header: list[str], body: list[list[str]]) -> str:
+    """Columns padded to their widest cell: labels left, numbers right."""
     widths = [max(len(r[c]) for r in [header, *body]) for c in range(len(header))]
     lines = ["  ".join(h.rjust(w) if c else h.ljust(w) for c, (h, w) in enumerate(zip(r, widths,
              strict=True))) for r in [header, *body]]  # fmt: skip
@@ -173,6 +177,26 @@ def _md(header: list[str], rows: list[list[str]]) -> list[str]:
         "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|",
         *("| " + " | ".join(r) + " |" for r in rows),
     ]
+
+
+def subject_rows(results: Mapping[str, Any], metric: str = "keypoints_cm") -> list[list[str]]:
+    """Rows ``[subject (frames), cell per method]`` of ``metric`` by subject (empty without
+    ``by_subject`` entries: a ``results.json`` from before they were written)."""
+    methods = results["methods"]
+    if not methods or any("by_subject" not in e for e in methods.values()):
+        return []
+    first = next(iter(methods.values()))["by_subject"]
+    return [
+        [f"{name} ({first[name]['n_frames']})"]
+        + [_cell(methods[m]["by_subject"].get(name, {}).get(metric, {})) for m in methods]
+        for name in first
+    ]
+
+
+def format_subject_table(results: Mapping[str, Any], metric: str = "keypoints_cm") -> str:
+    """A plain-text table of ``metric`` by subject (rows) and method (columns)."""
+    rows = subject_rows(results, metric)
+    return _plain(["", *results["methods"]], rows) if rows else ""
 
 
 def results_markdown(results: Mapping[str, Any], figures: Sequence[str] = ()) -> str:
@@ -202,7 +226,18 @@ def results_markdown(results: Mapping[str, Any], figures: Sequence[str] = ()) ->
             [f"{c} ({n})"]
             + [_cell(methods[m]["by_visibility"][c]["keypoints_cm"]) for m in methods]
         )
-    out += [*_md(["", *methods], vis_rows), "", "## Methods", ""]
+    out += [*_md(["", *methods], vis_rows), ""]
+    subj = subject_rows(results)
+    if subj:
+        out += [
+            "## By subject",
+            "",
+            "Keypoint error (cm) on the frames of each subject (frames in brackets).",
+            "",
+            *_md(["", *methods], subj),
+            "",
+        ]
+    out += ["## Methods", ""]
     for m, entry in methods.items():
         src = entry.get("source", {})
         out.append(f"- **{m}**: " + ", ".join(f"{k} `{v}`" for k, v in src.items()))

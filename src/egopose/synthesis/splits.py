@@ -172,7 +172,8 @@ def make_split(
         groups: group of every id (the source a variant comes from); ``None`` or a missing id
             makes the id its own group.
         train_only: ids that always go to the train side; the split is made over the rest
-            (ids not in ``ids`` are ignored).
+            (ids not in ``ids`` are ignored). When every id is train-only the test side is
+            empty: a dataset of extra training data, read beside another (``--data A --data B``).
 
     Raises:
         ValueError: an unknown method, repeated ids, or (``by-subject``) a group whose
@@ -188,12 +189,12 @@ def make_split(
     if len(set(ids)) != len(ids):
         raise ValueError("sequence ids are not unique")
     extra = set(train_only) & set(ids)
-    if extra and len(extra) == len(ids):
-        raise ValueError("every sequence is train-only: nothing is left to split")
     pinned = sorted(extra)
     ids = [i for i in ids if i not in extra]
     group_of = {i: (groups or {}).get(i, i) for i in ids}
-    if method == "paper":
+    if not ids:  # all train-only
+        train, test = [], []
+    elif method == "paper":
         train, test = _paper(ids, group_of, seed)
     else:
         subject_of_group: dict[str, str] = {}
