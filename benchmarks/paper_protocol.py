@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from egopose.atomic import write_json_atomic
-from egopose.evaluation.table import format_table
+from egopose.evaluation.table import format_subject_table, format_table
 
 PAPER_TABLE_1 = {  # the paper's Table 1 (synthetic data), keypoint error in cm, mean
     "Stage1": 12.58, "Stage1RNN": 12.23, "FullModel": 11.76, "ShapeOnly": 16.52,
@@ -240,6 +240,11 @@ def main() -> None:
             r = results[key]
             lines += [f"## {title}: {r['n_frames']} frames", "", "```",
                       format_table(r, extra_rows=True), "```", ""]  # fmt: skip
+            for metric, label in (("keypoints_cm", "keypoint error (cm)"),
+                                  ("head_f_deg", "head V1 (degrees)")):  # fmt: skip
+                table = format_subject_table(r, metric)
+                if table:
+                    lines += [f"By subject, {label}:", "", "```", table, "```", ""]
     if "targets" in report:
         lines += ["## Targets", "", "```", json.dumps(report["targets"], indent=2), "```", ""]
     lines += ["## Wall time per job (s)", "", "```"]
