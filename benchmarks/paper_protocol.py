@@ -22,7 +22,8 @@ Resumable: finished jobs are recorded in ``WORK/protocol_state.json`` and skippe
 an interrupted ``egopose train`` continues from its last checkpoint and ``egopose synth`` reuses
 the sequences it already wrote.
 
-Run (about 60 min on the 2-core CPU; the synthesis is 11 min of it)::
+Run (80 min on the idle 2-core CPU, measured from an empty work folder; the synthesis is 9 of
+them; results and tables: docs/paper_protocol.md)::
 
     .venv/bin/python benchmarks/paper_protocol.py --data ../shared/data --work out/paper_protocol
 
@@ -40,14 +41,39 @@ import time
 from pathlib import Path
 from typing import Any
 
-from egopose.atomic import write_json_atomic
-from egopose.evaluation.table import format_subject_table, format_table
+from egopose.atomic import atomic_open, write_json_atomic
+from egopose.evaluation.table import PAPER_ROWS, format_subject_table, format_table
 
-PAPER_TABLE_1 = {  # the paper's Table 1 (synthetic data), keypoint error in cm, mean
-    "Stage1": 12.58, "Stage1RNN": 12.23, "FullModel": 11.76, "ShapeOnly": 16.52,
-    "MotionOnly": 16.12, "NoHeight": 14.31, "HandMap": 13.40, "xr-egopose": 15.94,
-    "pd-egopose": 18.72, "AllStand": 23.23, "AllSit": 31.79,
+# The paper's Table 1 (synthetic data; ../shared/paper, table "tab:syn"): per method, mean and
+# std of the keypoint error (cm), head V1 (f) and head V2 (u) (degrees); None where it has "--".
+_Cell = tuple[float, float] | None
+PAPER_TABLE_1: dict[str, tuple[_Cell, _Cell, _Cell]] = {
+    "Stage1":     ((12.53, 21.00), (11.26, 14.71), (13.04, 13.57)),
+    "Stage1RNN":  ((12.52, 19.13), (11.72, 13.96), (14.00, 13.61)),
+    "FullModel":  ((11.76, 16.25), (11.26, 14.71), (13.04, 13.57)),
+    "ShapeOnly":  ((13.89, 16.27), (13.03, 17.25), (14.19, 17.39)),
+    "MotionOnly": ((14.55, 16.28), (15.36, 13.14), (16.51, 13.13)),
+    "NoHeight":   ((14.52, 33.36), (13.01, 16.34), (14.83, 18.51)),
+    "HandMap":    ((26.10, 18.78), (16.26, 16.99), (16.38, 14.12)),
+    "xr-egopose": ((13.26, 16.60), None, None),
+    "pd-egopose": ((14.46, 15.32), None, None),
+    "AllStand":   ((23.23, 19.00), (67.84, 25.04), (83.17, 33.15)),
+    "AllSit":     ((29.81, 20.78), (76.04, 15.56), (84.70, 26.80)),
 }  # fmt: skip
+
+
+def _paper_results() -> dict[str, Any]:
+    """The paper's Table 1 as a ``results.json``-like document (``methods`` only)."""
+    keys = [key for _, key in PAPER_ROWS]
+    return {
+        "methods": {
+            m: {
+                k: {"mean": c[0], "std": c[1]} if c else {"mean": None}
+                for k, c in zip(keys, cells, strict=True)
+            }
+            for m, cells in PAPER_TABLE_1.items()
+        }
+    }
 
 
 def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> list[dict]:
@@ -226,7 +252,7 @@ def main() -> None:
         "work": str(work.resolve()),
         "seconds": seconds,
         "total_minutes": round(sum(seconds.values()) / 60.0, 1),
-        "paper_table_1_keypoints_cm": PAPER_TABLE_1,
+        "paper_table_1": _paper_results()["methods"],
         "results": results,
     }
     if "paper" in results:
@@ -245,13 +271,16 @@ def main() -> None:
                 table = format_subject_table(r, metric)
                 if table:
                     lines += [f"By subject, {label}:", "", "```", table, "```", ""]
+    lines += ["## The paper's Table 1 (synthetic data), for reference", "", "```",
+              format_table(_paper_results()), "```", ""]  # fmt: skip
     if "targets" in report:
         lines += ["## Targets", "", "```", json.dumps(report["targets"], indent=2), "```", ""]
     lines += ["## Wall time per job (s)", "", "```"]
     lines += [f"{k:18s} {v:8.1f}" for k, v in seconds.items()]
     lines += [f"{'total':18s} {sum(seconds.values()):8.1f}", "```", ""]
     text = "\n".join(lines)
-    (work / "protocol.md").write_text(text, encoding="utf-8")
+    with atomic_open(work / "protocol.md") as fh:
+        fh.write(text)
     print(text)
     print(f"wrote {args.out} and {work / 'protocol.md'}")
 
