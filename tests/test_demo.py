@@ -21,6 +21,7 @@ def test_demo_end_to_end_with_tiny_training(tmp_path: Path) -> None:
         stage1_steps=2,
         stage2_steps=2,
         baseline_steps=2,
+        baseline_batch_size=4,
     )
     summary = run_demo(tmp_path, config, log=lambda _: None)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
@@ -52,6 +53,9 @@ def test_demo_end_to_end_with_tiny_training(tmp_path: Path) -> None:
         "AllStand",
         "AllSit",
     ]  # the paper's column order
+    for baseline in ("xr_egopose", "pd_egopose", "head_only"):
+        run_config = json.loads((tmp_path / "runs" / baseline / "config.json").read_text())
+        assert run_config["train"]["batch_size"] == 4 and run_config["step"] == 2
     for method in results["methods"].values():
         assert np.isfinite(method["keypoints_cm"]["mean"]) and method["keypoints_cm"]["mean"] > 0
     for name in ("mhi.png", "self_view.png", "sample.png", "dataset/stats.png"):
@@ -62,3 +66,5 @@ def test_demo_end_to_end_with_tiny_training(tmp_path: Path) -> None:
 def test_demo_config_refuses_too_few_sequences_to_train() -> None:
     with pytest.raises(ValueError, match="sequences must be >= 4"):
         DemoConfig(sequences=2)
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        DemoConfig(workers=0)

@@ -52,6 +52,8 @@ class DemoConfig:
     stage1_steps: int = 800
     stage2_steps: int = 300
     baseline_steps: int = 300
+    baseline_batch_size: int = 32
+    workers: int = 2
     train: bool = True
 
     def __post_init__(self) -> None:
@@ -66,7 +68,8 @@ class DemoConfig:
                 f"sequences must be >= 4 to train (train, held-out and test subjects), "
                 f"got {self.sequences}"
             )
-        for name in ("shape_steps", "stage1_steps", "stage2_steps", "baseline_steps"):
+        for name in ("shape_steps", "stage1_steps", "stage2_steps", "baseline_steps",
+                     "baseline_batch_size", "workers"):  # fmt: skip
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
@@ -230,7 +233,8 @@ def _train_and_evaluate(
     for baseline in ("xr_egopose", "pd_egopose", "head_only"):
         _egopose(
             ["train", baseline, *common, "--out", str(runs / baseline),
-             "--max-steps", str(config.baseline_steps)],
+             "--max-steps", str(config.baseline_steps),
+             "--batch-size", str(config.baseline_batch_size)],
             log,
         )  # fmt: skip
     named = {
@@ -265,6 +269,7 @@ def _synthesise(out_dir: Path, config: DemoConfig, log: Callable[[str], Any]) ->
         out_dir / "dataset",
         SynthConfig(fps=config.fps, image_size=config.image_size, fov_deg=config.fov_deg),
         split="paper",
+        workers=config.workers,
     )
     log(
         f"synthesised {report.frames} frames of {report.sequences} sequences in "

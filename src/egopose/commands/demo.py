@@ -24,6 +24,10 @@ def demo(
     baseline_steps: int = typer.Option(
         300, "--baseline-steps", min=1, help="Steps of each trained baseline."
     ),
+    baseline_batch_size: int = typer.Option(
+        32, "--baseline-batch-size", min=1, help="Batch size of the trained baselines."
+    ),
+    workers: int = typer.Option(2, "--workers", min=1, help="Processes rendering the dataset."),
     train: bool = typer.Option(True, "--train/--no-train", help="Train and evaluate."),
 ) -> None:
     """Run the whole pipeline on the project's own procedural motion (no data needed): motion,
@@ -40,6 +44,8 @@ def demo(
             stage1_steps=stage1_steps,
             stage2_steps=stage2_steps,
             baseline_steps=baseline_steps,
+            baseline_batch_size=baseline_batch_size,
+            workers=workers,
             train=train,
         )
     except ValueError as exc:
