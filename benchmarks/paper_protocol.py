@@ -247,12 +247,13 @@ def main() -> None:
         if path.is_file():
             results[key] = json.loads(path.read_text(encoding="utf-8"))
     seconds = {k: v["seconds"] for k, v in state.items()}
+    paper_table = _paper_results()
     report: dict[str, Any] = {
         "data": str(args.data.resolve()),
         "work": str(work.resolve()),
         "seconds": seconds,
         "total_minutes": round(sum(seconds.values()) / 60.0, 1),
-        "paper_table_1": _paper_results()["methods"],
+        "paper_table_1": paper_table["methods"],
         "results": results,
     }
     if "paper" in results:
@@ -272,7 +273,7 @@ def main() -> None:
                 if table:
                     lines += [f"By subject, {label}:", "", "```", table, "```", ""]
     lines += ["## The paper's Table 1 (synthetic data), for reference", "", "```",
-              format_table(_paper_results()), "```", ""]  # fmt: skip
+              format_table(paper_table), "```", ""]  # fmt: skip
     if "targets" in report:
         lines += ["## Targets", "", "```", json.dumps(report["targets"], indent=2), "```", ""]
     lines += ["## Wall time per job (s)", "", "```"]
