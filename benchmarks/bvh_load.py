@@ -2,8 +2,9 @@
 
 For every CMU file and Bandai Namco clip: parse, map the rig, forward kinematics, resample to
 30 fps, height-normalise and build :class:`~egopose.skeleton.types.BodyPoses`
-(:func:`egopose.skeleton.body.load_body_poses`). Prints a table per source (files, frames in and
-out, seconds, output frames per second, the subjects' original standing heights) and writes JSON.
+(:func:`egopose.motion.bvh_loading.load_body_poses`). Prints a table per source (files, frames in
+and out, seconds, output frames per second, the subjects' original standing heights) and writes
+JSON.
 
     .venv/bin/python benchmarks/bvh_load.py [--data DIR] [--out FILE.json] [--fps 30]
 """
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from egopose.skeleton.body import load_body_poses
+from egopose.motion.bvh_loading import load_body_poses
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SOURCES = {"cmu": "cmu_mocap", "bandai": "bandai_namco_1"}

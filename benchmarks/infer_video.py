@@ -40,8 +40,8 @@ def main() -> None:
     ap.add_argument("--run", type=Path, required=True)
     ap.add_argument("--work", type=Path, default=Path("out/infer_video"))
     ap.add_argument("--seed", type=int, default=2026)
-    ap.add_argument("--index", type=int, default=0)
-    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--sequence-index", type=int, default=0)
+    ap.add_argument("--max-frames", type=int, default=300)
     ap.add_argument("--backend", default="torch")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/infer_video.json"))
     args = ap.parse_args()
@@ -51,7 +51,7 @@ def main() -> None:
     t0 = time.perf_counter()
     subprocess.run(
         [*egopose, "render-video", "--out", str(bundle), "--seed", str(args.seed),
-         "--index", str(args.index), "--frames", str(args.frames)],
+         "--sequence-index", str(args.sequence_index), "--max-frames", str(args.max_frames)],
         check=True,
     )  # fmt: skip
     render_s = time.perf_counter() - t0
@@ -60,7 +60,7 @@ def main() -> None:
     subprocess.run(
         [*egopose, "infer", "--video", str(bundle / "video.mkv"),
          "--trajectory", str(bundle / "trajectory.txt"), "--metric", "--up-axis", "y",
-         "--camera", str(bundle / "camera.json"), "--time-offset", "1000",
+         "--camera", str(bundle / "camera.json"), "--time-offset-s", "1000",
          "--run", str(args.run), "--out", str(out), "--backend", args.backend],
         check=True,
     )  # fmt: skip

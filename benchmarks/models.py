@@ -44,10 +44,9 @@ from egopose.models import (
     mask_to_shape_input,
 )
 from egopose.models.config import PRESETS
-from egopose.skeleton.keypoints import keypoint_index
+from egopose.skeleton.keypoints import HEAD
 
 RESULTS = Path(__file__).resolve().parent / "results" / "models.json"
-_HEAD = keypoint_index("head")
 
 
 def _params(*modules: nn.Module) -> int:
@@ -91,7 +90,7 @@ def _cases(preset: str) -> list[tuple[str, tuple[nn.Module, ...], Callable[[], A
     def frame() -> torch.Tensor:
         mask = shape_net.predict_mask(rgb)
         out = stage1(mhi, mask_to_shape_input(mask, s))
-        R_body_cam, p_body_cam = camera_pose_from_head(out.keypoints[:, _HEAD], out.f, out.u)
+        R_body_cam, p_body_cam = camera_pose_from_head(out.keypoints[:, HEAD], out.f, out.u)
         vol = pose_volume(
             mask, R_body_cam, p_body_cam, camera, size=cfg.volume_size, extent_m=cfg.volume_extent_m
         )

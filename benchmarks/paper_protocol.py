@@ -81,7 +81,7 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
     common = ["--data", str(ds), "--preset", "cpu"]
     if args.max_steps:  # a smoke run of the whole pipeline, not the protocol
         common += ["--max-steps", str(args.max_steps), "--val-every", str(args.max_steps),
-                   "--val-frames", "16"]  # fmt: skip
+                   "--val-max-frames", "16"]  # fmt: skip
     if not args.progress:
         common.append("--no-progress")
     cmu = ["--sources", "cmu_mocap"]
@@ -221,7 +221,7 @@ def main() -> None:
         "name": "synth",
         "args": ["synth", "--source", f"bvh:{(args.data / 'cmu_mocap').resolve()}",
                  "--source", f"bvh:{(args.data / 'bandai_namco_1').resolve()}",
-                 "--train-only", "bandai_namco_1", "--split", "paper", "--out", str(ds),
+                 "--train-only", "bandai_namco_1", "--split-method", "paper", "--out", str(ds),
                  "--workers", str(args.workers),
                  *([] if args.progress else ["--no-progress"])],
     }  # fmt: skip

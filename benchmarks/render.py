@@ -24,7 +24,9 @@ import torch
 from egopose.camera import FisheyeCamera, head_camera
 from egopose.motion.procedural import generate_script, generate_sequence
 from egopose.skeleton.body import body_poses
-from egopose.synthesis.body_model import PART_NAMES, body_shape_bank, build_primitives
+from egopose.synthesis.body_model import build_primitives
+from egopose.synthesis.body_shape import body_shape_bank
+from egopose.synthesis.primitives import PART_NAMES
 from egopose.synthesis.render import render_self_view
 
 RESULTS = Path(__file__).resolve().parent / "results" / "render.json"

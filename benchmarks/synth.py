@@ -32,7 +32,10 @@ from typing import Any
 import numpy as np
 
 from egopose.data import SyntheticDataset
-from egopose.synthesis import dataset as synth
+from egopose.synthesis import sequence as synth_sequence
+from egopose.synthesis.backend import default_backend
+from egopose.synthesis.config import SynthConfig
+from egopose.synthesis.dataset import build_dataset
 from egopose.synthesis.sources import discover_sources, parse_source_spec
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -68,7 +71,7 @@ def bench_synthesis(args: argparse.Namespace, work: Path) -> tuple[dict[str, Any
     subset = work / "cmu_subset"
     files = _subset(cmu, args.per_subject, subset)
     acc: dict[str, list[float]] = defaultdict(list)
-    base = synth.default_backend()
+    base = default_backend()
     backend = dataclasses.replace(
         base,
         **{
@@ -83,20 +86,20 @@ def bench_synthesis(args: argparse.Namespace, work: Path) -> tuple[dict[str, Any
             )
         },
     )
-    load = synth._load_body
-    synth._load_body = _timed(load, "load_body", acc)  # type: ignore[assignment]
-    config = synth.SynthConfig(
+    load = synth_sequence._load_body
+    synth_sequence._load_body = _timed(load, "load_body", acc)  # type: ignore[assignment]
+    config = SynthConfig(
         image_size=args.image_size, max_frames_per_sequence=args.max_frames, seed=0
     )
     out = work / "ds"
     torch.set_num_threads(1)
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        report = synth.build_dataset(
+        report = build_dataset(
             [f"bvh:{subset}"], out, config, workers=1, progress=False, backend=backend
         )
     finally:
-        synth._load_body = load  # type: ignore[assignment]
+        synth_sequence._load_body = load  # type: ignore[assignment]
     wall_s = time.perf_counter() - t0
     cpu_s = time.process_time() - c0
     frames = report.frames

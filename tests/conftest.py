@@ -27,7 +27,8 @@ def data_root() -> Path:
 def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny procedural synthetic dataset (4 subjects, 24 frames each, 64 px), built once per
     session and shared read-only by the training, baseline and evaluation tests."""
-    from egopose.synthesis.dataset import SynthConfig, build_dataset
+    from egopose.synthesis.config import SynthConfig
+    from egopose.synthesis.dataset import build_dataset
 
     root = tmp_path_factory.mktemp("tiny_dataset") / "ds"
     build_dataset(
@@ -47,7 +48,7 @@ def train_tiny(ds: Path, stage: str, out: Path, *extra: str, steps: int = 2) -> 
 
     args = ["train", stage, "--data", str(ds), "--out", str(out), "--preset", "cpu"]
     args += ["--max-steps", str(steps), "--batch-size", "4", "--val-every", str(steps)]
-    args += ["--val-frames", "4", "--no-progress", *extra]
+    args += ["--val-max-frames", "4", "--no-progress", *extra]
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
 

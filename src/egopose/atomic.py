@@ -1,18 +1,26 @@
-"""Atomic file writes: a file is written next to its target and renamed into place, so a reader
-(or a resumed job) never sees a half-written file and an interrupted write leaves the old one.
+"""Atomic file writes and the one JSON writer.
+
+A file is written next to its target and renamed into place, so a reader (or a resumed job) never
+sees a half-written file and an interrupted write leaves the old one. Every JSON file egopose
+writes goes through :func:`to_jsonable`: numpy arrays and scalars, tensors and dataclasses become
+plain JSON values, and a non-finite float (NaN, ±inf) becomes ``null`` (JSON has no NaN).
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_open", "write_json_atomic"]
+import numpy as np
+
+__all__ = ["atomic_open", "json_dumps", "to_jsonable", "write_json_atomic"]
 
 
 def _file_mode() -> int:
@@ -41,8 +49,51 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[An
         raise
 
 
-def write_json_atomic(path: str | os.PathLike[str], data: Mapping[str, Any] | list[Any]) -> None:
-    """Write ``data`` as indented JSON, atomically."""
+def to_jsonable(x: Any, *, ndigits: int | None = None) -> Any:
+    """``x`` as plain JSON values: dataclasses and mappings become objects (keys as strings), lists,
+    tuples, numpy arrays and tensors become lists, numpy scalars become Python numbers, and a
+    non-finite float becomes ``None`` (``null``). Floats are rounded to ``ndigits`` when given.
+
+    >>> to_jsonable({"a": np.float32(0.5), "b": [float("nan"), np.arange(2)]})
+    {'a': 0.5, 'b': [None, [0, 1]]}
+    """
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {
+            f.name: to_jsonable(getattr(x, f.name), ndigits=ndigits) for f in dataclasses.fields(x)
+        }
+    if isinstance(x, Mapping):
+        return {str(k): to_jsonable(v, ndigits=ndigits) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [to_jsonable(v, ndigits=ndigits) for v in x]
+    if hasattr(x, "detach") and hasattr(x, "cpu"):  # a torch tensor, without importing torch
+        x = x.detach().cpu().numpy()
+    if isinstance(x, np.ndarray):
+        return to_jsonable(x.tolist(), ndigits=ndigits)
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            return None
+        return round(x, ndigits) if ndigits is not None else x
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def json_dumps(
+    data: Any, *, indent: int | None = None, ndigits: int | None = None, sort_keys: bool = False
+) -> str:
+    """``data`` as JSON text through :func:`to_jsonable` (NaN and inf as ``null``); never emits
+    the non-standard ``NaN`` token."""
+    return json.dumps(
+        to_jsonable(data, ndigits=ndigits), indent=indent, allow_nan=False, sort_keys=sort_keys
+    )
+
+
+def write_json_atomic(
+    path: str | os.PathLike[str], data: Any, *, ndigits: int | None = None
+) -> None:
+    """Write ``data`` as indented JSON (through :func:`to_jsonable`), atomically."""
+    text = json_dumps(data, indent=1, ndigits=ndigits)
     with atomic_open(path, "w") as fh:
-        json.dump(data, fh, indent=1)
-        fh.write("\n")
+        fh.write(text + "\n")

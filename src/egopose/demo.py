@@ -7,9 +7,15 @@ fisheye view, shaded and composited on backgrounds, written as a dataset) → ``
 shape net, stage 1, stage 2, the MotionOnly and ShapeOnly ablations and the baselines that
 need training (xr-egopose, pd-egopose, HeadOnly) at a small step count of the ``cpu`` preset →
 ``egopose eval`` of all of them and AllStand / AllSit on the dataset's test split → the table,
-``results.json`` and the pictures a person would look at, plus a ``summary.json``. Training and
-evaluation run as the same ``egopose`` commands a user would type, in subprocesses, and their
-commands are printed.
+``results.json`` and the pictures a person would look at, plus a ``summary.json``. The motion, the
+figures and the dataset are made in this process, by the same library calls ``egopose motion``,
+``egopose show`` and ``egopose synth`` make; training and evaluation run as the ``egopose train``
+and ``egopose eval`` commands a user would type, in subprocesses, and those commands are printed.
+
+With the defaults it takes about 13 minutes on a 2-core CPU (13:29 measured);
+``--no-train`` stops after the dataset. ``egopose demo``
+is mounted by :mod:`egopose.cli` from :func:`register` here (``commands`` may not import ``demo``:
+docs/architecture.md); :class:`DemoConfig` validates every value once.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import typer
 
 from egopose import __version__
 from egopose.atomic import write_json_atomic
@@ -30,17 +37,18 @@ from egopose.camera import FisheyeCamera, head_camera
 from egopose.features import motion_history_image
 from egopose.geometry import invert_transform, transform_points
 from egopose.motion import foot_slide, generate_sequence
+from egopose.motion.bvh_loading import load_body_poses
 from egopose.motion.folder import write_motion_folder
-from egopose.skeleton import KEYPOINTS, load_body_poses
+from egopose.skeleton import KEYPOINTS
 
-__all__ = ["DemoConfig", "run_demo"]
+__all__ = ["DemoConfig", "demo_command", "register", "run_demo"]
 
 _LOWERED = ("sit", "squat", "kneel_one", "kneel_both", "pick_up")
 
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """What the demo generates. Defaults run in a few seconds on a 2-core CPU."""
+    """What the demo generates. The defaults take about 13 minutes on a 2-core CPU."""
 
     sequences: int = 8
     duration_s: float = 30.0
@@ -255,7 +263,8 @@ def _train_and_evaluate(
 def _synthesise(out_dir: Path, config: DemoConfig, log: Callable[[str], Any]) -> dict[str, Any]:
     """Render the demo's motion into a synthetic dataset and draw one sample and the statistics."""
     from egopose.data import SyntheticDataset, dataset_statistics
-    from egopose.synthesis.dataset import SynthConfig, build_dataset
+    from egopose.synthesis.config import SynthConfig
+    from egopose.synthesis.dataset import build_dataset
     from egopose.viz import save_figure
     from egopose.viz.sample import (
         G_SEATED_MAX,
@@ -290,3 +299,46 @@ def _synthesise(out_dir: Path, config: DemoConfig, log: Callable[[str], Any]) ->
         "any_body_part_visible": stats.get("any_part_visible"),
         "sample_index": index,
     }
+
+
+def register(app: typer.Typer) -> None:
+    """Mount ``egopose demo`` on the root CLI."""
+    app.command("demo")(demo_command)
+
+
+def demo_command(
+    out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder."),
+    sequences: int = typer.Option(8, "--sequences", help="Procedural sequences."),
+    duration_s: float = typer.Option(30.0, "--duration-s", help="Seconds each."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first sequence."),
+    shape_steps: int = typer.Option(400, "--shape-steps", help="Shape-net steps."),
+    stage1_steps: int = typer.Option(800, "--stage1-steps", help="Stage-1 steps."),
+    stage2_steps: int = typer.Option(300, "--stage2-steps", help="Stage-2 steps."),
+    baseline_steps: int = typer.Option(
+        300, "--baseline-steps", help="Steps of each trained baseline."
+    ),
+    baseline_batch_size: int = typer.Option(
+        32, "--baseline-batch-size", help="Batch size of the trained baselines."
+    ),
+    workers: int = typer.Option(2, "--workers", help="Processes rendering the dataset."),
+    train: bool = typer.Option(True, "--train/--no-train", help="Train and evaluate."),
+) -> None:
+    """Run the whole pipeline on the project's own procedural motion (no data needed): motion,
+    synthetic dataset, training (full model, two ablations, the trained baselines), evaluation, and
+    the paper's table against AllStand / AllSit (about 13 minutes on a 2-core CPU)."""
+    try:
+        config = DemoConfig(
+            sequences=sequences,
+            duration_s=duration_s,
+            seed=seed,
+            shape_steps=shape_steps,
+            stage1_steps=stage1_steps,
+            stage2_steps=stage2_steps,
+            baseline_steps=baseline_steps,
+            baseline_batch_size=baseline_batch_size,
+            workers=workers,
+            train=train,
+        )
+    except ValueError as exc:  # the root command reports it as a bad argument (exit 2)
+        raise typer.BadParameter(str(exc)) from exc
+    run_demo(out, config, log=typer.echo)

@@ -54,9 +54,9 @@ from torch import Tensor
 from egopose.camera.fisheye import FisheyeCamera
 from egopose.features.pose_volume import HEAD_TO_CAMERA_M, camera_pose_from_head
 from egopose.skeleton.keypoints import (
+    HEAD,
     NUM_KEYPOINTS,
     bone_indices,
-    keypoint_index,
     symmetric_bone_index_pairs,
 )
 
@@ -74,7 +74,6 @@ __all__ = [
     "total_loss",
 ]
 
-_HEAD = keypoint_index("head")
 _BONES = torch.tensor(bone_indices(), dtype=torch.long)  # (num_bones, 2): parent, child
 _SYMMETRIC = torch.tensor(symmetric_bone_index_pairs(), dtype=torch.long)  # (pairs, 2)
 # Inside the square root of a bone length: keeps the gradient finite for a zero-length bone
@@ -265,7 +264,7 @@ def loss_consistency(
     if not (math.isfinite(truncation_px) and truncation_px > 0):
         raise ValueError(f"truncation_px must be positive and finite, got {truncation_px!r}")
     R_body_cam, p_body_cam = camera_pose_from_head(
-        kp_body[:, _HEAD], f_body, u_body, head_to_camera_m
+        kp_body[:, HEAD], f_body, u_body, head_to_camera_m
     )
     p_cam = (kp_body - p_body_cam[:, None, :]) @ R_body_cam  # row form of Rᵀ (k - p)
     uv, valid = camera.project(p_cam)

@@ -16,8 +16,8 @@ from egopose.baselines import BASELINE_STAGES, SPECS, BaselineTask, load_baselin
 from egopose.cli import app
 from egopose.data import SyntheticDataset
 from egopose.training import augment
-from egopose.training.checkpoint import CheckpointError, load_run
-from egopose.training.stages import open_training_data
+from egopose.runs import CheckpointError, load_run
+from egopose.training.data import open_training_data
 
 runner = CliRunner()
 
@@ -30,7 +30,7 @@ def ds(tiny_dataset: Path) -> Path:
 def _train(ds: Path, stage: str, out: Path, steps: int = 3) -> object:
     args = ["train", stage, "--data", str(ds), "--out", str(out), "--preset", "cpu"]
     args += ["--max-steps", str(steps), "--batch-size", "4", "--val-every", str(steps)]
-    return runner.invoke(app, [*args, "--val-frames", "1000", "--no-progress"])
+    return runner.invoke(app, [*args, "--val-max-frames", "1000", "--no-progress"])
 
 
 @pytest.mark.parametrize("stage", BASELINE_STAGES)
@@ -40,9 +40,9 @@ def test_train_then_predict(ds: Path, tmp_path: Path, stage: str) -> None:
     assert r.exit_code == 0, r.output
     assert f"{stage}: 3 steps" in r.output and "mpjpe_cm" in r.output
     cfg, weights = load_run(out, stage=stage)
-    assert cfg["method"] == SPECS[stage].name and cfg["step"] == 3
-    d = cfg["dataset"]
-    assert d["val_subjects"] and not set(d["val_subjects"]) & set(d["train_subjects"])
+    assert cfg.method == SPECS[stage].name and cfg.step == 3
+    d = cfg.require_dataset()
+    assert d.val_subjects and not set(d.val_subjects) & set(d.train_subjects)
     assert (out / "metrics.png").is_file() and weights
 
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
@@ -53,7 +53,7 @@ def test_train_then_predict(ds: Path, tmp_path: Path, stage: str) -> None:
     predictor = load_baseline(out)
     assert predictor.name == SPECS[stage].name
     train_side = SyntheticDataset(str(ds), "train", fields=())
-    held = {r["id"] for r in train_side.records if r["subject"] in d["val_subjects"]}
+    held = {r["id"] for r in train_side.records if r["subject"] in d.val_subjects}
     idx = np.concatenate([
         np.arange(train_side._starts[s], train_side._starts[s + 1])
         for s, r in enumerate(train_side.records) if r["id"] in held
@@ -101,7 +101,7 @@ def test_errors(ds: Path, tmp_path: Path) -> None:
         load_baseline(tmp_path / "missing")
     r = runner.invoke(app, ["train", "stage1", "--data", str(ds), "--out", str(tmp_path / "s"),
                             "--gt-mask", "--max-steps", "1", "--batch-size", "4",
-                            "--val-frames", "4", "--no-progress"])  # fmt: skip
+                            "--val-max-frames", "4", "--no-progress"])  # fmt: skip
     assert r.exit_code == 0, r.output
     with pytest.raises(CheckpointError, match="want one of"):
         load_baseline(tmp_path / "s")

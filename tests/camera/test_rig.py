@@ -227,7 +227,7 @@ def test_config_validation_names_the_field(field: str, value: float) -> None:
 
 
 def test_data_body_if_loader_ready(data_root) -> None:
-    loader = pytest.importorskip("egopose.skeleton.body")
+    loader = pytest.importorskip("egopose.motion.bvh_loading")
     path = data_root / "cmu_mocap" / "08" / "08_01.bvh"  # a short walk, head near level
     if not path.is_file():
         pytest.skip(f"{path} not found")

@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from egopose.cli import app
-from egopose.skeleton.rig import builtin_rig
+from egopose.skeleton.builtin_rigs import builtin_rig
 
 runner = CliRunner()
 
@@ -149,4 +149,4 @@ def test_malformed_file_is_one_line_with_file_and_line(tmp_path: Path) -> None:
     assert f"{path}:4:" in result.output
     assert "Traceback" not in result.output
     result = _inspect(str(tmp_path / "missing.bvh"))
-    assert result.exit_code == 1 and "missing.bvh" in result.output
+    assert result.exit_code == 2 and "missing.bvh: no such file" in result.output

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 
 from egopose.camera.rig import head_camera
 from egopose.cli import app
+from egopose.device import Calibration, Trajectory, calibrate_squat
 from egopose.motion import ActionSpec, generate_script
-from egopose.runtime import Calibration, Trajectory, calibrate_squat
 from egopose.skeleton.body import body_poses
 
 runner = CliRunner()
@@ -36,7 +36,7 @@ def _write_tum(path: Path, seed: int = 3, scale: float = 0.4) -> tuple[Trajector
 def test_calibrate_prints_and_saves(tmp_path: Path) -> None:
     traj, up_true = _write_tum(tmp_path / "cam.txt")
     out = tmp_path / "cal" / "calibration.json"
-    args = ["calibrate", str(tmp_path / "cam.txt"), "--format", "tum"]
+    args = ["calibrate", "--trajectory", str(tmp_path / "cam.txt"), "--format", "tum"]
     res = runner.invoke(app, [*args, "--segment", "100", "107", "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert "up_world:" in res.output and "height_m: 1.7000 (assumed)" in res.output
@@ -50,19 +50,14 @@ def test_calibrate_prints_and_saves(tmp_path: Path) -> None:
 
 def test_calibrate_reports_bad_input(tmp_path: Path) -> None:
     _write_tum(tmp_path / "cam.txt")
-    res = runner.invoke(
-        app, ["calibrate", str(tmp_path / "cam.txt"), "--format", "kitti", "--segment", "0", "1"]
-    )
-    assert res.exit_code == 1 and "--format must be one of" in res.output
-    res = runner.invoke(
-        app,
-        ["calibrate", str(tmp_path / "cam.txt"), "--format", "tum", "--segment", "104.5", "107"],
-    )
+    cam = ["calibrate", "--trajectory", str(tmp_path / "cam.txt")]
+    res = runner.invoke(app, [*cam, "--format", "kitti", "--segment", "0", "1"])
+    assert res.exit_code == 2 and "invalid value for '--format'" in res.output
+    res = runner.invoke(app, [*cam, "--format", "tum", "--segment", "104.5", "107"])
     assert res.exit_code == 1 and "does not start standing" in res.output
     (tmp_path / "bad.txt").write_text("0 0 0 0 0 0 0 1\n1 0 0\n")
-    res = runner.invoke(
-        app, ["calibrate", str(tmp_path / "bad.txt"), "--format", "tum", "--segment", "0", "1"]
-    )
+    bad = ["calibrate", "--trajectory", str(tmp_path / "bad.txt"), "--format", "tum"]
+    res = runner.invoke(app, [*bad, "--segment", "0", "1"])
     assert res.exit_code == 1 and "bad.txt:2: expected 8 values" in res.output
 
 
@@ -86,7 +81,7 @@ def test_floor_only_on_an_aria_trajectory(tmp_path: Path) -> None:
     res = runner.invoke(
         app,
         [
-            "calibrate", str(path), "--format", "aria", "--segment", "0", "1",
+            "calibrate", "--trajectory", str(path), "--format", "aria", "--segment", "0", "1",
             "--floor-only", "--height-m", "1.716", "--out", str(out),
         ],
     )  # fmt: skip

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from egopose.cli import app
 from egopose.data import SyntheticDataset
 from egopose.evaluation.metrics import METRICS, VISIBILITY_CLASSES, mpjpe_cm
-from egopose.evaluation.predictors import RunPredictor
+from egopose.evaluation.run_predictor import RunPredictor
 from egopose.skeleton.keypoints import KEYPOINTS
 
 runner = CliRunner()
@@ -134,14 +134,14 @@ def test_eval_argument_errors(runs: dict[str, Path], tmp_path: Path) -> None:
     assert r.exit_code != 0 and "AllFly" in r.output
     r = runner.invoke(app, [*base, "--runs", str(runs["s1"]), str(runs["s1"]), "--baselines", ""])
     assert r.exit_code == 1 and "appear twice" in r.output
-    r = runner.invoke(app, [*base, "--split", "train"])
-    assert r.exit_code != 0 and "test or all" in r.output
+    r = runner.invoke(app, [*base, "--subset", "train"])
+    assert r.exit_code == 2 and "'test', 'all'" in r.output
     assert not (tmp_path / "e" / "results.json").exists()
 
 
 def test_eval_split_all_scores_every_frame(runs: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "all"
-    args = ["eval", "--data", str(runs["ds"]), "--out", str(out), "--split", "all"]
+    args = ["eval", "--data", str(runs["ds"]), "--out", str(out), "--subset", "all"]
     r = runner.invoke(app, [*args, "--baselines", "AllStand", "--no-progress", "--max-frames", "7"])
     assert r.exit_code == 0, r.output
     results = json.loads((out / "results.json").read_text())
@@ -166,7 +166,7 @@ def test_split_views_and_the_trained_on_test_warning(
     base = ["eval", "--data", str(ds), "--runs", str(by_subject), "--baselines", "AllStand"]
     base += ["--no-progress", "--figure-frames", "0"]
     # Scoring every sequence scores the ones it was trained on: a warning says how many.
-    r = runner.invoke(app, [*base, "--out", str(tmp_path / "all"), "--split", "all"])
+    r = runner.invoke(app, [*base, "--out", str(tmp_path / "all"), "--subset", "all"])
     assert r.exit_code == 0, r.output
     n_all = len(SyntheticDataset(ds, "all", fields=()).sequence_ids)
     assert f"was trained on {len(info['train_sequences'])} of the {n_all} scored" in r.output

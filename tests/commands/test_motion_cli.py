@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from egopose.cli import app
 from egopose.motion import generate_sequence
-from egopose.skeleton.bvh import load_bvh
+from egopose.skeleton.bvh_reader import load_bvh
 
 runner = CliRunner()
 
@@ -42,7 +42,7 @@ def test_generate_writes_bvh_and_manifest(tmp_path):
     assert {s["action"] for s in entry["segments"]} <= {"wave", "squat", "idle"}
     assert entry["foot_slide"]["mean_mps"] < 0.01
     # The file is the motion of the recorded seed.
-    back = load_bvh(out / entry["file"], target_fps=None, units_to_m=0.01, drop_root_jumps=False)
+    back = load_bvh(out / entry["file"], units_to_m=0.01, drop_root_jumps=False)
     ref = generate_sequence(entry["seed"], 6.0, 30.0, ["wave", "squat"])
     assert np.abs(back.forward_kinematics()[1] - ref.forward_kinematics()[1]).max() < 1e-5
     assert manifest["files"][0]["height_m"] != manifest["files"][1]["height_m"]
@@ -50,5 +50,5 @@ def test_generate_writes_bvh_and_manifest(tmp_path):
 
 def test_generate_rejects_unknown_action(tmp_path):
     res = runner.invoke(app, ["motion", "generate", "--out", str(tmp_path), "--actions", "fly"])
-    assert res.exit_code == 1
+    assert res.exit_code == 2
     assert "unknown actions ['fly']" in res.output

@@ -13,7 +13,8 @@ from typer.testing import CliRunner
 from egopose.cli import app
 from egopose.runtime.latency import synthetic_stream
 from egopose.runtime.streaming import StreamingEstimator
-from egopose.synthesis.dataset import SynthConfig, build_dataset
+from egopose.synthesis.config import SynthConfig
+from egopose.synthesis.dataset import build_dataset
 
 runner = CliRunner()
 pytestmark = [
@@ -32,7 +33,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
         progress=False,
     )
     common = ["--data", str(root / "ds"), "--preset", "cpu", "--max-steps", "1"]
-    common += ["--batch-size", "4", "--val-every", "1", "--val-frames", "4", "--no-progress"]
+    common += ["--batch-size", "4", "--val-every", "1", "--val-max-frames", "4", "--no-progress"]
     for stage, out, extra in (
         ("shape", "shape", []),
         ("stage1", "s1", ["--shape-run", str(root / "shape")]),
@@ -45,7 +46,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_export_onnx_writes_and_verifies(runs: Path) -> None:
     out = runs / "onnx"
-    r = runner.invoke(app, ["export-onnx", str(runs / "s2"), "--out", str(out)])
+    r = runner.invoke(app, ["export-onnx", "--run", str(runs / "s2"), "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert r.output.count("max |onnxruntime - torch|") == 3
     diffs = [float(line.rsplit("=", 1)[1]) for line in r.output.splitlines() if "=" in line]
@@ -54,9 +55,9 @@ def test_export_onnx_writes_and_verifies(runs: Path) -> None:
     assert set(manifest["graphs"]) == {"shape_net", "stage1", "stage2"}
     s2 = json.loads((runs / "s2" / "config.json").read_text())
     assert manifest["graphs"]["stage2"]["weights_sha256"] == s2["weights_sha256"]
-    r = runner.invoke(app, ["export-onnx", str(runs / "s2"), "--out", str(out)])
+    r = runner.invoke(app, ["export-onnx", "--run", str(runs / "s2"), "--out", str(out)])
     assert r.exit_code == 1 and "not empty" in r.output
-    r = runner.invoke(app, ["export-onnx", str(runs / "shape"), "--out", str(runs / "x")])
+    r = runner.invoke(app, ["export-onnx", "--run", str(runs / "shape"), "--out", str(runs / "x")])
     assert r.exit_code == 1 and "streaming needs a stage1 or stage2 run" in r.output
 
 
@@ -85,7 +86,7 @@ def test_bench_latency_table_and_json(runs: Path) -> None:
     js = runs / "bench.json"
     args = ["bench", "latency", "--run", str(runs / "s2"), "--backend", "torch"]
     args += ["--backend", "onnx", "--onnx-dir", str(runs / "onnx")]
-    r = runner.invoke(app, [*args, "--frames", "6", "--warmup", "2", "--json", str(js)])
+    r = runner.invoke(app, [*args, "--frames", "6", "--warmup", "2", "--out", str(js)])
     assert r.exit_code == 0, r.output
     for stage in ("shape_net", "mhi", "stage1", "pose_volume", "stage2", "total"):
         assert any(line.startswith(stage) for line in r.output.splitlines()), stage
@@ -98,4 +99,4 @@ def test_bench_latency_table_and_json(runs: Path) -> None:
         parts = sum(s["mean_ms"] for k, s in st.items() if k != "total")
         assert parts <= st["total"]["mean_ms"] * 1.01
     r = runner.invoke(app, ["bench", "latency", "--run", str(runs / "s2"), "--backend", "tf"])
-    assert r.exit_code == 2 and "torch or onnx" in r.output
+    assert r.exit_code == 2 and "'torch', 'onnx'" in r.output

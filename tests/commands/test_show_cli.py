@@ -33,7 +33,7 @@ def tiny_bvh(tmp_path: Path) -> Path:
 
 def _loader_ready() -> bool:
     try:
-        from egopose.skeleton.body import load_body_poses  # noqa: F401
+        from egopose.motion.bvh_loading import load_body_poses  # noqa: F401
     except ImportError:
         return False
     return True
@@ -41,11 +41,12 @@ def _loader_ready() -> bool:
 
 def test_show_mhi_writes_a_readable_png(tiny_bvh: Path, tmp_path: Path) -> None:
     if not _loader_ready():
-        pytest.skip("egopose.skeleton.body.load_body_poses is not available yet")
+        pytest.skip("egopose.motion.bvh_loading.load_body_poses is not available yet")
     out = tmp_path / "figs" / "mhi.png"
     args = [
         "show",
         "mhi",
+        "--source",
         str(tiny_bvh),
         "--out",
         str(out),
@@ -70,10 +71,10 @@ def test_show_mhi_writes_a_readable_png(tiny_bvh: Path, tmp_path: Path) -> None:
 
 def test_show_mhi_start_past_the_end(tiny_bvh: Path, tmp_path: Path) -> None:
     if not _loader_ready():
-        pytest.skip("egopose.skeleton.body.load_body_poses is not available yet")
+        pytest.skip("egopose.motion.bvh_loading.load_body_poses is not available yet")
     out = tmp_path / "x.png"
     result = CliRunner().invoke(
-        app, ["show", "mhi", str(tiny_bvh), "--out", str(out), "--start-s", "9"]
+        app, ["show", "mhi", "--source", str(tiny_bvh), "--out", str(out), "--start-s", "9"]
     )
     assert result.exit_code == 2
     assert "--start-s" in result.output
@@ -82,18 +83,21 @@ def test_show_mhi_start_past_the_end(tiny_bvh: Path, tmp_path: Path) -> None:
 
 def test_show_mhi_missing_file(tmp_path: Path) -> None:
     out = tmp_path / "x.png"
-    result = CliRunner().invoke(app, ["show", "mhi", str(tmp_path / "nope.bvh"), "--out", str(out)])
+    result = CliRunner().invoke(
+        app, ["show", "mhi", "--source", str(tmp_path / "nope.bvh"), "--out", str(out)]
+    )
     assert result.exit_code == 2
     assert "no such file" in result.output
     assert not out.exists()
 
 
-def test_show_mhi_bad_procedural_seed(tmp_path: Path) -> None:
+def test_show_mhi_procedural_takes_a_seed_not_a_count(tmp_path: Path) -> None:
+    """``procedural:N`` is a count (synth); here the motion is ``procedural --seed S``."""
     result = CliRunner().invoke(
-        app, ["show", "mhi", "procedural:abc", "--out", str(tmp_path / "x.png")]
+        app, ["show", "mhi", "--source", "procedural:3", "--out", str(tmp_path / "x.png")]
     )
     assert result.exit_code == 2
-    assert "procedural:SEED" in result.output
+    assert "--source procedural:3: no such file" in result.output
 
 
 def test_show_mhi_procedural(tmp_path: Path) -> None:
@@ -102,7 +106,19 @@ def test_show_mhi_procedural(tmp_path: Path) -> None:
         pytest.skip("egopose.motion.generate_sequence is not available yet")
     out = tmp_path / "proc.png"
     result = CliRunner().invoke(
-        app, ["show", "mhi", "procedural:3", "--out", str(out), "--window-s", "2"]
+        app,
+        [
+            "show",
+            "mhi",
+            "--source",
+            "procedural",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+            "--window-s",
+            "2",
+        ],
     )
     assert result.exit_code == 0, result.output
     image = imread(out)
@@ -111,7 +127,7 @@ def test_show_mhi_procedural(tmp_path: Path) -> None:
 
 
 def test_tiny_bvh_round_trips_through_the_reader(tiny_bvh: Path) -> None:
-    bvh = pytest.importorskip("egopose.skeleton.bvh")
+    bvh = pytest.importorskip("egopose.skeleton.bvh_reader")
     motion = bvh.load_bvh(tiny_bvh)
     assert motion.num_frames == N_FRAMES
     assert motion.fps == pytest.approx(FPS)

@@ -53,19 +53,23 @@ def test_synth_writes_a_readable_dataset(built: Path) -> None:
 
 def test_show_sample_and_stats(built: Path, tmp_path: Path) -> None:
     png = tmp_path / "sample.png"
-    result = runner.invoke(app, ["show", "sample", str(built), "--index", "5", "--out", str(png)])
+    result = runner.invoke(
+        app, ["show", "sample", "--data", str(built), "--frame-index", "5", "--out", str(png)]
+    )
     assert result.exit_code == 0, result.output
     image = imread(png)
     assert image.shape[:2] == (500, 1500)
     assert image[..., :3].std() > 0.05  # not blank
-    result = runner.invoke(app, ["show", "stats", str(built), "--out", str(tmp_path)])
+    result = runner.invoke(app, ["show", "stats", "--data", str(built), "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     stats = json.loads((tmp_path / "stats.json").read_text())
     assert stats["frames"] == 16 and stats["sequences"] == 2
     assert 0.0 <= stats["any_part_visible"] <= 1.0
     assert sum(stats["g_histogram"]["counts"]) == 16
     assert imread(tmp_path / "stats.png").shape[:2] == (500, 1500)
-    bad = runner.invoke(app, ["show", "sample", str(built), "--index", "99", "--out", str(png)])
+    bad = runner.invoke(
+        app, ["show", "sample", "--data", str(built), "--frame-index", "99", "--out", str(png)]
+    )
     assert bad.exit_code == 2 and "out of range" in bad.output
 
 
@@ -77,10 +81,10 @@ def test_show_sample_and_stats(built: Path, tmp_path: Path) -> None:
         (["--source", "mocap:3"], "bvh:DIR or procedural:N"),
         (["--source", "procedural:2", "--shard", "2/2"], "0 <= I < N"),
         (["--source", "procedural:2", "--shard", "x"], "I/N"),
-        (["--source", "procedural:2", "--split", "random"], "by-subject"),
+        (["--source", "procedural:2", "--split-method", "random"], "by-subject"),
         (["--source", "procedural:2", "--image-size", "4"], "image_size"),
         (["--source", "procedural:2", "--workers", "0"], ">= 1"),
-        (["--source", "procedural:2", "--phases", "0"], "--phases"),
+        (["--source", "procedural:2", "--phases", "0"], "phases must be"),
         (["--source", "procedural:2", "--speeds", "0.9,fast"], "not a number"),
         (["--source", "procedural:2", "--speeds", "2.5"], "outside [0.5, 2.0]"),
         (["--source", "procedural:2", "--speeds", "1,1.0"], "given twice"),

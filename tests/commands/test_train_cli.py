@@ -17,7 +17,7 @@ import torch
 from typer.testing import CliRunner
 
 from egopose.cli import app
-from egopose.training.checkpoint import load_run
+from egopose.runs import load_run
 
 runner = CliRunner()
 
@@ -30,7 +30,7 @@ def ds(tiny_dataset: Path) -> Path:
 def train(ds: Path, stage: str, out: Path, *extra: str, steps: int = 3) -> object:
     args = ["train", stage, "--data", str(ds), "--out", str(out), "--preset", "cpu"]
     args += ["--max-steps", str(steps), "--batch-size", "4", "--val-every", str(steps)]
-    args += ["--val-frames", "8"]
+    args += ["--val-max-frames", "8"]
     return runner.invoke(app, [*args, "--no-progress", *extra])
 
 
@@ -50,32 +50,33 @@ def test_shape_then_stage1_then_stage2(ds: Path, tmp_path: Path) -> None:
     test_ids = set(manifest["split"]["test"])
     test_subjects = {r["subject"] for r in manifest["sequences"] if r["id"] in test_ids}
     for cfg in (shape_cfg, s1, s2):
-        assert cfg["step"] == 3 and cfg["code"]["egopose_version"]
-        assert cfg["model"]["preset"] == "cpu"
-        d = cfg["dataset"]
-        assert not set(d["val_subjects"]) & set(d["train_subjects"])
-        assert not (set(d["val_subjects"]) | set(d["train_subjects"])) & test_subjects
-        assert d["train_frames"] + d["val_frames"] == manifest["split"]["frames"]["train"]
-    assert s1["mask_source"] == "shape_net"
-    assert s1["upstream"]["shape_run"]["weights_sha256"] == shape_cfg["weights_sha256"]
-    assert s2["upstream"]["stage1_run"]["weights_sha256"] == s1["weights_sha256"]
+        assert cfg.step == 3 and cfg.code["egopose_version"]
+        assert cfg.model_config.preset == "cpu"
+        d = cfg.require_dataset()
+        assert not set(d.val_subjects) & set(d.train_subjects)
+        assert not (set(d.val_subjects) | set(d.train_subjects)) & test_subjects
+        assert d.train_frames + d.val_frames == manifest["split"]["frames"]["train"]
+    assert s1.mask_source == "shape_net"
+    assert s1.upstream_run("shape").sha256 == shape_cfg.weights_sha256
+    assert s2.upstream_run("stage1").sha256 == s1.weights_sha256
     # q = 20 px at 256 px, scaled to the 128-pixel masks of the cpu shape net.
-    assert s1["loss_weights"]["truncation_px"] == pytest.approx(10.0)
-    assert s2["train"]["stage"] == "stage2" and s2["train"]["max_steps"] == 3
+    assert s1.loss_weights.truncation_px == pytest.approx(10.0)
+    assert s2.train.stage == "stage2" and s2.train.max_steps == 3
     assert any(k.startswith("volume_net") for k in weights)
     lines = [json.loads(x) for x in (tmp_path / "s2" / "metrics.jsonl").read_text().splitlines()]
     (val,) = [m for m in lines if m["split"] == "val"]
     assert 0 < val["mpjpe_cm"] < 500 and "stage1_mpjpe_cm" in val and "train_mpjpe_cm" in val
     assert (tmp_path / "s2" / "metrics.png").stat().st_size > 1000
-    assert s2["kp1_noise_m"] == 0.0
+    assert s2.kp1_noise_m == 0.0
 
     # Stage 2 with the stage-1 keypoints jittered in training: recorded, and the jitter has the
     # asked size and is a pure function of the batch (validation batches are never jittered).
     r = train(ds, "stage2", tmp_path / "s2n", "--stage1-run", str(tmp_path / "s1"),
               "--kp1-noise-cm", "5")  # fmt: skip
     assert r.exit_code == 0, r.output
-    assert load_run(tmp_path / "s2n", stage="stage2")[0]["kp1_noise_m"] == pytest.approx(0.05)
-    from egopose.training.stages import Stage2Task, open_training_data
+    assert load_run(tmp_path / "s2n", stage="stage2")[0].kp1_noise_m == pytest.approx(0.05)
+    from egopose.training.data import open_training_data
+    from egopose.training.stage2_task import Stage2Task
 
     data = open_training_data([ds], fields=("rgb",), window=30, val_subjects=None, seed=0)
     cpu = torch.device("cpu")
@@ -104,9 +105,9 @@ def test_stage1_variants(ds: Path, tmp_path: Path, variant: str, extra: tuple[st
     r = train(ds, "stage1", tmp_path / variant, "--variant", variant, *extra, steps=2)
     assert r.exit_code == 0, r.output
     cfg, _ = load_run(tmp_path / variant, stage="stage1")
-    assert cfg["model"]["variant"] == variant
-    assert cfg["mask_source"] == ("gt" if extra else None)
-    assert cfg["clip_frames"] == (4 if variant == "stage1_rnn" else 1)
+    assert cfg.variant == variant
+    assert cfg.mask_source == ("gt" if extra else None)
+    assert cfg.clip_frames == (4 if variant == "stage1_rnn" else 1)
 
 
 def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
@@ -132,7 +133,8 @@ def test_killed_run_resumes_to_the_uninterrupted_weights(ds: Path, tmp_path: Pat
         return [
             sys.executable, "-m", "egopose.cli", "train", "stage1", "--data", str(ds),
             "--out", str(out), "--gt-mask", "--max-steps", "60", "--batch-size", "4",
-            "--val-every", "30", "--checkpoint-every", "5", "--val-frames", "8", "--no-progress",
+            "--val-every", "30", "--checkpoint-every", "5", "--val-max-frames", "8",
+            "--no-progress",
         ]  # fmt: skip
 
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

@@ -21,7 +21,8 @@ from egopose.data import (  # noqa: E402
     dataset_statistics,
 )
 from egopose.synthesis import storage  # noqa: E402
-from egopose.synthesis.dataset import SynthConfig, build_dataset  # noqa: E402
+from egopose.synthesis.config import SynthConfig  # noqa: E402
+from egopose.synthesis.dataset import build_dataset  # noqa: E402
 
 CONFIG = SynthConfig(image_size=48, max_frames_per_sequence=10, batch_frames=4, seed=1)
 

@@ -15,7 +15,8 @@ from synth_fake_backend import fake_backend  # noqa: E402
 from egopose.data import DatasetError, SyntheticDataset  # noqa: E402
 from egopose.motion import generate_sequence  # noqa: E402
 from egopose.motion.folder import write_motion_folder  # noqa: E402
-from egopose.synthesis.dataset import SynthConfig, SynthError, build_dataset  # noqa: E402
+from egopose.synthesis.config import SynthConfig  # noqa: E402
+from egopose.synthesis.dataset import SynthError, build_dataset  # noqa: E402
 from egopose.synthesis.sources import ids_of_sources, source_name  # noqa: E402
 from egopose.synthesis.splits import make_split  # noqa: E402
 from egopose.training.data import holdout_subjects  # noqa: E402

@@ -7,17 +7,17 @@ import numpy as np
 import pytest
 
 from egopose.evaluation.metrics import frame_errors
-from egopose.evaluation.predictors import (
+from egopose.evaluation.constant import (
     ConstantPredictor,
-    Prediction,
-    Predictor,
     all_sit,
     all_stand,
-    evenly_spaced,
     head_pose,
-    method_name,
     procedural_sit_pose,
 )
+from egopose.evaluation.prediction import Prediction, Predictor, evenly_spaced
+from egopose.evaluation.run_predictor import method_name
+from egopose.models import ModelConfig
+from egopose.runs import RunConfig
 from egopose.skeleton.keypoints import keypoint_index
 
 
@@ -107,14 +107,14 @@ def test_prediction_shapes_are_checked_and_constant_tiles() -> None:
 
 
 def test_method_names_and_frame_choice() -> None:
-    assert method_name({"stage": "stage2", "model": {"variant": "full"}}) == "FullModel"
-    assert method_name({"stage": "stage1", "model": {"variant": "full"}}) == "Stage1"
-    assert method_name({"stage": "stage1", "model": {"variant": "hand_map"}}) == "HandMap"
-    assert (
-        method_name({"stage": "stage1", "model": {"variant": "no_height"}, "mask_source": "gt"})
-        == "NoHeight-gtmask"
-    )
+    def run(stage: str, variant: str, **kw: object) -> RunConfig:
+        return RunConfig(stage=stage, model=ModelConfig.preset("cpu", variant=variant), **kw)  # type: ignore[arg-type]
+
+    assert method_name(run("stage2", "full")) == "FullModel"
+    assert method_name(run("stage1", "full")) == "Stage1"
+    assert method_name(run("stage1", "hand_map")) == "HandMap"
+    assert method_name(run("stage1", "no_height", mask_source="gt")) == "NoHeight-gtmask"
     with pytest.raises(ValueError, match="stage 'shape'"):
-        method_name({"stage": "shape", "model": {"variant": "full"}})
+        method_name(run("shape", "full"))
     np.testing.assert_array_equal(evenly_spaced(10, 4), [0, 3, 6, 9])
     np.testing.assert_array_equal(evenly_spaced(3, 5), [0, 1, 2])

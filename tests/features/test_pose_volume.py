@@ -24,7 +24,9 @@ from egopose.features.pose_volume import (
 )
 from egopose.geometry import invert_transform, transform_points
 from egopose.motion import generate_sequence
-from egopose.skeleton.body import HEAD_TOP_RATIO, body_poses, load_body_poses
+from egopose.motion.bvh_loading import load_body_poses
+from egopose.skeleton.body import body_poses
+from egopose.skeleton.height import HEAD_TOP_RATIO
 from egopose.skeleton.keypoints import keypoint_index
 
 HEAD = keypoint_index("head")

@@ -189,8 +189,8 @@ def test_subject_heights_span_the_range():
 
 
 def test_height_estimator_agrees_with_the_subject():
-    from egopose.skeleton.body import estimate_standing_height
-    from egopose.skeleton.rig import detect_rig
+    from egopose.skeleton.height import estimate_standing_height
+    from egopose.skeleton.rig_detection import detect_rig
 
     m = generate_sequence(12, 3.0)
     rig = detect_rig(m.skeleton)
@@ -261,11 +261,12 @@ def test_contacts_and_segments_cover_every_frame(long_motions):
 
 
 def test_bvh_round_trip(tmp_path):
-    from egopose.skeleton.bvh import load_bvh, write_bvh
+    from egopose.skeleton.bvh_reader import load_bvh
+    from egopose.skeleton.bvh_writer import write_bvh
 
     m = generate_sequence(9, 6.0)
     write_bvh(m, tmp_path / "m.bvh")
-    back = load_bvh(tmp_path / "m.bvh", target_fps=None, units_to_m=0.01, drop_root_jumps=False)
+    back = load_bvh(tmp_path / "m.bvh", units_to_m=0.01, drop_root_jumps=False)
     assert back.fps == m.fps and back.num_frames == m.num_frames
     # Every joint keeps its name, Mixamo's HeadTop_End and *Toe_End leaves included.
     assert back.skeleton.names == m.skeleton.names

@@ -1,5 +1,5 @@
-"""The real-video path: camera files, lens remap, tick scheduling, and ``egopose infer`` end to
-end on a video the project renders itself along a known trajectory."""
+"""The real-video path: tick scheduling, and ``egopose infer`` end to end on a video the project
+renders itself along a known trajectory (camera files and the lens remap: tests/device)."""
 
 from __future__ import annotations
 
@@ -13,101 +13,15 @@ from typer.testing import CliRunner
 
 from egopose.camera import FisheyeCamera
 from egopose.cli import app
+from egopose.device import Calibration, iter_video
 from egopose.features.pose_volume import camera_pose_from_head
-from egopose.runtime.calibration import Calibration
 from egopose.runtime.infer import schedule_ticks
-from egopose.runtime.streaming import head_heading
-from egopose.runtime.video import CameraFileError, LensRemap, iter_video, read_camera_json
+from egopose.runtime.reposition import head_heading
 from egopose.skeleton.keypoints import keypoint_index
 from egopose.synthesis.video import render_self_video, write_tum
 
 runner = CliRunner()
 HEAD = keypoint_index("head")
-
-
-# -- camera files -----------------------------------------------------------------------------
-
-
-def test_camera_json_in_three_spellings(tmp_path: Path) -> None:
-    cam = FisheyeCamera(640, 480, 200.0, 201.0, 319.5, 239.0, (0.01, -0.002, 0.0, 0.0), 190.0)
-    ours = tmp_path / "ours.json"
-    ours.write_text(json.dumps(cam.to_dict()))
-    K, D = cam.to_opencv()
-    ocv = tmp_path / "opencv.json"
-    ocv.write_text(json.dumps({"model": "opencv_fisheye", "width": 640, "height": 480,
-                               "K": K.tolist(), "D": D.tolist(), "fov_deg": 190.0}))  # fmt: skip
-    for path in (ours, ocv):
-        got = read_camera_json(path)
-        assert got.to_dict() == cam.to_dict()
-    eq = tmp_path / "eq.json"
-    eq.write_text(json.dumps({"model": "equidistant", "width": 256, "height": 256, "fx": 81.5,
-                              "fy": 81.5, "cx": 127.5, "cy": 127.5}))  # fmt: skip
-    got = read_camera_json(eq)
-    assert got.k == (0.0, 0.0, 0.0, 0.0) and got.fov_deg == 180.0 and got.fx == 81.5
-
-
-@pytest.mark.parametrize(
-    ("text", "match"),
-    [
-        ("{not json", r"bad\.json:1: not JSON"),
-        ('{"model": "pinhole"}', r"bad\.json: field 'model' is 'pinhole'"),
-        ('{"model": "opencv_fisheye", "width": 4, "height": 4, "K": [[1,0,0],[0,1,0],[0,0,1]]}',
-         r"bad\.json: missing field\(s\) \['D'\]"),
-        ('{"model": "equidistant", "width": 4, "height": 4, "fx": 1, "fy": 1, "cx": 1, "cy": 1,'
-         ' "skew": 0}', r"bad\.json: unknown field\(s\) \['skew'\]"),
-    ],
-)  # fmt: skip
-def test_camera_json_errors_name_the_file_and_field(tmp_path: Path, text: str, match: str) -> None:
-    path = tmp_path / "bad.json"
-    path.write_text(text)
-    with pytest.raises(CameraFileError, match=match):
-        read_camera_json(path)
-
-
-# -- lens remap -------------------------------------------------------------------------------
-
-
-def _sphere_image(camera: FisheyeCamera) -> np.ndarray:
-    """An image of a smooth pattern fixed to ray directions (so any lens sees the same scene)."""
-    d = camera.pixel_rays()
-    img = np.stack([np.sin(2.0 * d[..., 0]), np.cos(3.0 * d[..., 1]), d[..., 2]], -1)
-    img = (0.5 + 0.4 * img) * camera.valid_mask()[..., None]
-    return (255.0 * img).astype(np.float32)
-
-
-@pytest.mark.parametrize(
-    "source",
-    [
-        FisheyeCamera.from_fov(384, 384, 200.0),
-        FisheyeCamera(640, 480, 150.0, 150.0, 321.0, 238.5, (0.02, -0.01, 0.003, 0.0), 200.0),
-        FisheyeCamera.from_fov(1024, 1024, 190.0),  # dense: area-averaged first
-    ],
-)
-def test_remap_shows_the_same_scene_as_the_target_lens(source: FisheyeCamera) -> None:
-    target = FisheyeCamera.from_fov(256, 256, 180.0)
-    remap = LensRemap.between(source, target)
-    assert remap.coverage == pytest.approx(1.0, abs=2e-3)
-    assert remap.prescale == (3 if source.width == 1024 else 1)  # floor(308.8 / 81.5)
-    got = remap(_sphere_image(source))
-    want = _sphere_image(target)
-    inner = target.theta_of_pixels() < np.radians(85.0)
-    err = np.abs(got - want)[inner]
-    assert err.mean() < 1.0 and np.percentile(err, 99) < 4.0  # of 255
-    outside = ~target.valid_mask()
-    assert np.all(got[outside] == 0)
-    with pytest.raises(ValueError, match="source camera is"):
-        remap(np.zeros((10, 10, 3), np.uint8))
-
-
-def test_remap_of_a_narrow_lens_leaves_the_unseen_rim_black() -> None:
-    source = FisheyeCamera.from_fov(300, 300, 120.0)
-    target = FisheyeCamera.from_fov(128, 128, 180.0)
-    remap = LensRemap.between(source, target)
-    # The 120 deg lens sees the cap theta <= 60 deg of the target's hemisphere.
-    theta = target.theta_of_pixels()[target.valid_mask()]
-    assert remap.coverage == pytest.approx(float(np.mean(theta <= np.radians(60.0))), abs=0.01)
-    out = remap(np.full((300, 300, 3), 200, np.uint8))
-    assert out[64, 64].tolist() == [200, 200, 200] and out[64, 2].tolist() == [0, 0, 0]
 
 
 # -- ticks ------------------------------------------------------------------------------------
@@ -162,7 +76,7 @@ def _infer(b: dict[str, Path], out: Path, *extra: str) -> object:
 def test_infer_end_to_end_on_a_self_rendered_video(bundle: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "out"
     traj = ["--trajectory", str(bundle["trajectory"]), "--metric", "--up-axis", "y"]
-    r = _infer(bundle, out, *traj, "--time-offset", "1000")
+    r = _infer(bundle, out, *traj, "--time-offset-s", "1000")
     assert r.exit_code == 0, r.output
     gt = np.load(bundle["gt"])
     rows = [json.loads(line) for line in (out / "poses.jsonl").read_text().splitlines()]
@@ -238,18 +152,18 @@ def test_infer_with_a_calibration_equals_infer_in_our_world(
     )  # fmt: skip
     (tmp_path / "cal.json").write_text(cal.to_json())
     a, b = tmp_path / "a", tmp_path / "b"
-    r = _infer(bundle, a, "--trajectory", str(tmp_path / "slam.txt"), "--time-offset", "1000",
+    r = _infer(bundle, a, "--trajectory", str(tmp_path / "slam.txt"), "--time-offset-s", "1000",
                "--calibration", str(tmp_path / "cal.json"), "--no-overlay")  # fmt: skip
     assert r.exit_code == 0, r.output
     r = _infer(bundle, b, "--trajectory", str(bundle["trajectory"]), "--metric", "--up-axis", "y",
-               "--time-offset", "1000", "--no-overlay", "--max-frames", "45")  # fmt: skip
+               "--time-offset-s", "1000", "--no-overlay", "--max-frames", "45")  # fmt: skip
     assert r.exit_code == 0, r.output
     pa, pb = np.load(a / "poses.npz"), np.load(b / "poses.npz")
     np.testing.assert_allclose(pa["T_world_cam"][:, :3, 3], gt["Ts_world_cam"][:, :3, 3], atol=1e-5)
     np.testing.assert_allclose(pa["keypoints_world_m"], pb["keypoints_world_m"], atol=1e-4)
     # Without the calibration that world is refused with a pointer to egopose calibrate.
     r = _infer(bundle, tmp_path / "c", "--trajectory", str(tmp_path / "slam.txt"),
-               "--time-offset", "1000")  # fmt: skip
+               "--time-offset-s", "1000")  # fmt: skip
     assert r.exit_code == 1 and "egopose calibrate" in r.output
 
 
@@ -274,7 +188,7 @@ def test_rerun_recording(bundle: dict[str, Path], tmp_path: Path) -> None:
 
     traj = ["--trajectory", str(bundle["trajectory"]), "--metric", "--up-axis", "y"]
     rrd = tmp_path / "rec.rrd"
-    r = _infer(bundle, tmp_path / "o", *traj, "--time-offset", "1000", "--max-frames", "35",
+    r = _infer(bundle, tmp_path / "o", *traj, "--time-offset-s", "1000", "--max-frames", "35",
                "--rerun", str(rrd))  # fmt: skip
     assert r.exit_code == 0, r.output
     assert rrd.stat().st_size > 10_000

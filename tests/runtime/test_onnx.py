@@ -15,7 +15,9 @@ from egopose.runtime.onnx_export import (
     compare_with_torch,
     export_networks,
 )
-from egopose.runtime.streaming import StreamConfig, StreamingEstimator, TorchNetworks
+from egopose.runtime.backends import TorchNetworks
+from egopose.runtime.stream_config import StreamConfig
+from egopose.runtime.streaming import StreamingEstimator
 
 from .test_streaming import make_nets, stream
 

@@ -1,4 +1,7 @@
-"""BVH reader/writer: hand-computed FK, channel orders, resampling, units, errors, shared data."""
+"""BVH reader/writer: hand-computed FK, channel orders, units, errors, shared data.
+
+Resampling (and reading at a target rate) is tested in tests/motion/test_resample.py.
+"""
 
 from __future__ import annotations
 
@@ -8,17 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from egopose.geometry import rot_y
-from egopose.skeleton.bvh import (
-    CMU_UNITS_TO_M,
-    BVHError,
-    load_bvh,
-    parse_bvh,
-    parse_bvh_header,
-    read_bvh_header,
-    resample_motion,
-    write_bvh,
-)
+from egopose.motion.bvh_loading import load_motion
+from egopose.skeleton.bvh_header import BVHError, parse_bvh_header, read_bvh_header
+from egopose.skeleton.bvh_reader import load_bvh, parse_bvh
+from egopose.skeleton.bvh_units import CMU_UNITS_TO_M
+from egopose.skeleton.bvh_writer import write_bvh
 from egopose.skeleton.types import Motion, Skeleton
 
 
@@ -75,7 +72,7 @@ ORDER_CASES = [
 
 @pytest.mark.parametrize(("order", "angles", "chest_rel_cm", "end_rel_cm"), ORDER_CASES)
 def test_fk_channel_order_hand_computed(order, angles, chest_rel_cm, end_rel_cm):
-    m = parse_bvh(two_joint_bvh(order, angles), target_fps=None, units_to_m=0.01)
+    m = parse_bvh(two_joint_bvh(order, angles), units_to_m=0.01)
     p = fk_by_name(m)
     root = np.array([0.01, 0.02, 0.03])
     chest = root + np.array(chest_rel_cm) / 100
@@ -114,7 +111,7 @@ Frame Time: 0.1
 0 10 20 30 90 0 0 7
 90 10 20 30 0 0 0 8
 """
-    m = parse_bvh(text, target_fps=None, units_to_m=0.01)
+    m = parse_bvh(text, units_to_m=0.01)
     p = fk_by_name(m)
     # Base: rotation only, so its translation is its OFFSET; Hips' channels replace its OFFSET.
     np.testing.assert_allclose(p["Base"], [[1, 2, 3]] * 2, atol=1e-12)
@@ -148,7 +145,7 @@ Frames: 1
 Frame Time: 0.1
 0 0 0
 """
-    m2 = parse_bvh(text2, units_to_m=1.0, target_fps=None)
+    m2 = parse_bvh(text2, units_to_m=1.0)
     assert m2.skeleton.names == ("A", "A_End_2", "A_End")
     np.testing.assert_allclose(fk_by_name(m2)["A_End_2"][0], [0, 1, 0])
 
@@ -170,40 +167,6 @@ Frames: {n}
 Frame Time: {frame_time}
 {rows}
 """
-
-
-def test_resample_120_to_30_picks_every_fourth_frame():
-    text = _root_series_bvh(13, 0.0083333, lambda i: 0.01 * i, lambda i: 7 * i)
-    m = parse_bvh(text, units_to_m=1.0, target_fps=30.0)
-    assert m.meta["source_fps"] == 120.0 and m.fps == 30.0
-    assert m.num_frames == 4
-    np.testing.assert_array_equal(m.local_translations_m[:, 0, 0], [0, 0.04, 0.08, 0.12])
-    np.testing.assert_allclose(
-        m.local_rotations[:, 0], rot_y(np.deg2rad([0, 28, 56, 84])), atol=1e-14
-    )
-
-
-def test_resample_60_to_30_exact_and_midpoints():
-    text60 = _root_series_bvh(7, 1 / 60, lambda i: 0.05 * i, lambda i: 10 * i)
-    m = parse_bvh(text60, units_to_m=1.0, target_fps=30.0)
-    assert m.num_frames == 4
-    np.testing.assert_allclose(m.local_rotations[:, 0], rot_y(np.deg2rad([0, 20, 40, 60])))
-    # 60 -> 40 fps: output frame 1 at t = 1/40 s is halfway between 60 fps frames 1 and 2.
-    m40 = parse_bvh(text60, units_to_m=1.0, target_fps=40.0)
-    assert m40.num_frames == 5  # t = 0, .025, .05, .075, .1 (= the last frame)
-    np.testing.assert_allclose(m40.local_rotations[1, 0], rot_y(np.deg2rad(15.0)), atol=1e-12)
-    np.testing.assert_allclose(m40.local_translations_m[:, 0, 0], [0, 0.075, 0.15, 0.225, 0.3])
-    # 30 -> 60 fps: every other output frame is the midpoint angle; last sample = last frame.
-    text30 = _root_series_bvh(3, 1 / 30, lambda i: 0.1 * i, lambda i: 40 * i)
-    m60 = parse_bvh(text30, units_to_m=1.0, target_fps=60.0)
-    assert m60.num_frames == 5
-    np.testing.assert_allclose(
-        m60.local_rotations[:, 0], rot_y(np.deg2rad([0, 20, 40, 60, 80])), atol=1e-12
-    )
-    # The End Site follows the slerped rotation: it stays at unit distance from the root.
-    _, p = m60.forward_kinematics()
-    np.testing.assert_allclose(np.linalg.norm(p[:, 1] - p[:, 0], axis=1), 1.0, atol=1e-12)
-    assert resample_motion(m60, 60.0) is m60
 
 
 def test_units_guessed_from_body_size():
@@ -233,7 +196,7 @@ Frame Time: 0.1
 """
 
     for height_file, factor in [(1.7, 1.0), (30.1, CMU_UNITS_TO_M), (67, 0.0254), (170, 0.01)]:
-        m = parse_bvh(stick(height_file), target_fps=None)
+        m = parse_bvh(stick(height_file))
         assert m.meta["units_to_m"] == factor, m.meta["units_reason"]
         _, p = m.forward_kinematics()
         assert abs(p[0, :, 1].max() - p[0, :, 1].min() - height_file * factor) < 1e-9
@@ -243,8 +206,8 @@ Frame Time: 0.1
 
 def test_z_up_file_is_rotated_into_y_up():
     text = two_joint_bvh("ZYX", {"Z": 30, "Y": -50, "X": 20})
-    y = parse_bvh(text, target_fps=None, units_to_m=0.01)
-    z = parse_bvh(text, target_fps=None, units_to_m=0.01, up_axis="z")
+    y = parse_bvh(text, units_to_m=0.01)
+    z = parse_bvh(text, units_to_m=0.01, up_axis="z")
     C = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]])
     Ry, py = y.forward_kinematics()
     Rz, pz = z.forward_kinematics()
@@ -258,15 +221,15 @@ def test_root_jump_early_dropped_late_warned():
         return 0.0 if i < 2 else (3.0 + 0.01 * i if i < 60 else 10.0 + 0.01 * i)
 
     text = _root_series_bvh(100, 1 / 120, x, lambda i: 0)
-    m = parse_bvh(text, units_to_m=1.0, target_fps=None)
+    m = parse_bvh(text, units_to_m=1.0)
     assert m.meta["root_jump_dropped_frames"] == 2
     assert m.num_frames == 98
     assert m.local_translations_m[0, 0, 0] == pytest.approx(3.02)
     assert len(m.meta["warnings"]) == 1 and "frames 59 and 60" in m.meta["warnings"][0]
-    kept = parse_bvh(text, units_to_m=1.0, target_fps=None, drop_root_jumps=False)
+    kept = parse_bvh(text, units_to_m=1.0, drop_root_jumps=False)
     assert kept.num_frames == 100 and len(kept.meta["warnings"]) == 2
     # drop_leading_frames counts first, then the jump search; warnings use file frame numbers.
-    m1 = parse_bvh(text, units_to_m=1.0, target_fps=None, drop_leading_frames=1)
+    m1 = parse_bvh(text, units_to_m=1.0, drop_leading_frames=1)
     assert m1.meta["root_jump_dropped_frames"] == 1 and m1.num_frames == 98
     assert "frames 59 and 60" in m1.meta["warnings"][0]
 
@@ -305,10 +268,10 @@ Frame Time: 0.0333333
 0 0 0 0 0 0 4 92 -6 90 90 90 -35 170 -89.999 -5 -60 75
 0 0 0 0 0 0 5 93 -7 -179 45 1 0 90 0 120 0 -90
 """
-    m = parse_bvh(text, target_fps=None, units_to_m=0.01)
+    m = parse_bvh(text, units_to_m=0.01)
     out = tmp_path / "rt.bvh"
     write_bvh(m, out, euler_order=order, units_per_m=100.0)
-    back = load_bvh(out, target_fps=None, units_to_m=0.01, drop_root_jumps=False)
+    back = load_bvh(out, units_to_m=0.01, drop_root_jumps=False)
     assert back.fps == 30.0 and back.num_frames == 3
     assert set(back.skeleton.names) == set(m.skeleton.names)
     a, b = fk_by_name(m), fk_by_name(back)
@@ -383,21 +346,21 @@ def test_load_bvh_error_names_path(tmp_path: Path):
 
 def test_cmu_units_and_tpose_height(data_root: Path):
     path = data_root / "cmu_mocap" / "01" / "01_01.bvh"
-    m = load_bvh(path, target_fps=None, drop_root_jumps=False)
+    m = load_bvh(path, drop_root_jumps=False)
     assert m.meta["units_to_m"] == CMU_UNITS_TO_M
     assert "CMU" in m.meta["units_reason"]
     assert m.meta["added_tpose_detected"] and m.fps == 120.0
     _, p = m.forward_kinematics()
     head_to_floor_m = p[0, m.skeleton.index("Head_End"), 1] - p[0, :, 1].min()
     assert 1.43 <= head_to_floor_m <= 1.54
-    d = load_bvh(path, drop_leading_frames=1)
+    d = load_motion(path, drop_leading_frames=1)  # resampled to 30 fps
     assert d.fps == 30.0 and d.num_frames == (m.num_frames - 2) // 4 + 1
     np.testing.assert_allclose(d.local_translations_m[1], m.local_translations_m[5], atol=1e-12)
 
 
 def test_bandai_units_cm_and_hips_offset_not_added(data_root: Path):
     path = next((data_root / "bandai_namco_1").glob("dataset-1_walk_normal_*.bvh"))
-    m = load_bvh(path, target_fps=None)
+    m = load_bvh(path)
     assert m.meta["units_to_m"] == 0.01 and "cm" in m.meta["units_reason"]
     assert m.fps == 30.0 and not m.meta["added_tpose_detected"]
     _, p = m.forward_kinematics()
@@ -409,7 +372,7 @@ def test_bandai_units_cm_and_hips_offset_not_added(data_root: Path):
 
 def test_cmu_07_12_root_jump_dropped(data_root: Path):
     path = data_root / "cmu_mocap" / "07" / "07_12.bvh"
-    m = load_bvh(path, target_fps=None, drop_leading_frames=1)
+    m = load_bvh(path, drop_leading_frames=1)
     assert m.meta["root_jump_dropped_frames"] == 1 and not m.meta["warnings"]
     np.testing.assert_allclose(
         m.local_translations_m[0, 0], np.array([8.0585, 15.9634, -38.9720]) * CMU_UNITS_TO_M
@@ -425,7 +388,7 @@ def test_all_shared_files_load(data_root: Path):
     assert len(paths) == 84 and len(bandai) == 174
     for path in paths + bandai:
         cmu = path.parent.parent.name == "cmu_mocap"
-        m = load_bvh(path, drop_leading_frames=1 if cmu else 0)
+        m = load_motion(path, drop_leading_frames=1 if cmu else 0)  # at 30 fps
         assert m.fps == 30.0 and m.num_frames > 10, path
         assert m.meta["units_to_m"] == (CMU_UNITS_TO_M if cmu else 0.01), path
         assert not m.meta["warnings"], (path, m.meta["warnings"])
@@ -434,11 +397,11 @@ def test_all_shared_files_load(data_root: Path):
 
 
 def test_crlf_bom_tabs_and_blank_motion_lines_parse_the_same():
-    plain = parse_bvh(BASE, units_to_m=0.01, target_fps=None)
+    plain = parse_bvh(BASE, units_to_m=0.01)
     odd = "\ufeff" + BASE.replace("\n", "\r\n").replace("  ", "\t").replace(
         "Frame Time: 0.5\r\n", "Frame Time:\t0.5\r\n\r\n"
     )
-    other = parse_bvh(odd, units_to_m=0.01, target_fps=None)
+    other = parse_bvh(odd, units_to_m=0.01)
     np.testing.assert_array_equal(other.local_rotations, plain.local_rotations)
     np.testing.assert_array_equal(other.local_translations_m, plain.local_translations_m)
 
@@ -448,15 +411,15 @@ def test_crlf_bom_tabs_and_blank_motion_lines_parse_the_same():
 )
 def test_write_round_trip_real_files(data_root: Path, tmp_path: Path, rel: str, first: int):
     path = next(data_root.glob(rel))
-    full = load_bvh(path, target_fps=None, drop_leading_frames=first)
+    full = load_bvh(path, drop_leading_frames=first)
     m = Motion(full.skeleton, full.local_rotations[:40], full.local_translations_m[:40], full.fps)
     write_bvh(m, tmp_path / "out.bvh")
-    back = load_bvh(tmp_path / "out.bvh", target_fps=None, units_to_m=0.01, drop_root_jumps=False)
+    back = load_bvh(tmp_path / "out.bvh", units_to_m=0.01, drop_root_jumps=False)
     assert back.skeleton.names == m.skeleton.names and back.fps == m.fps
     np.testing.assert_allclose(back.forward_kinematics()[1], m.forward_kinematics()[1], atol=1e-6)
     # Auto units on the written cm file: the CMU names match, but ASF units give an implausible
     # size, so the size guess (cm) wins.
-    assert load_bvh(tmp_path / "out.bvh", target_fps=None).meta["units_to_m"] == 0.01
+    assert load_bvh(tmp_path / "out.bvh").meta["units_to_m"] == 0.01
 
 
 def test_write_keeps_names_of_leaves_that_are_not_parent_end(tmp_path: Path) -> None:
@@ -471,7 +434,7 @@ def test_write_keeps_names_of_leaves_that_are_not_parent_end(tmp_path: Path) -> 
     trans = np.broadcast_to(skel.offsets_m, (N, 4, 3)).copy()
     motion = Motion(skel, rots, trans, fps=30.0)
     write_bvh(motion, tmp_path / "leaf.bvh")
-    back = load_bvh(tmp_path / "leaf.bvh", target_fps=None, units_to_m=0.01)
+    back = load_bvh(tmp_path / "leaf.bvh", units_to_m=0.01)
     assert {"HeadTop_End", "Head_End"} <= set(back.skeleton.names)
     _, p0 = motion.forward_kinematics()
     _, p1 = back.forward_kinematics()

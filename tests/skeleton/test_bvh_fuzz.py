@@ -14,7 +14,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from egopose.skeleton.bvh import BVHError, parse_bvh
+from egopose.motion.resample import resample_motion
+from egopose.skeleton.bvh_header import BVHError
+from egopose.skeleton.bvh_reader import parse_bvh
 from egopose.skeleton.types import Motion
 
 INLINE = """HIERARCHY
@@ -103,7 +105,9 @@ def mutated(draw: st.DrawFn, seed: str) -> str:
 
 def check_outcome(text: str, target_fps: float | None, units_to_m: float | None) -> None:
     try:
-        m = parse_bvh(text, "fuzz.bvh", target_fps=target_fps, units_to_m=units_to_m)
+        m = parse_bvh(text, "fuzz.bvh", units_to_m=units_to_m)
+        if target_fps is not None:
+            m = resample_motion(m, target_fps)
     except BVHError as err:
         assert str(err).startswith("fuzz.bvh")
         return
@@ -120,12 +124,12 @@ OPTIONS = st.tuples(st.sampled_from([None, 30.0, 24.0]), st.sampled_from([None, 
 
 
 def test_inline_seed_is_valid():
-    m = parse_bvh(INLINE, target_fps=None)
+    m = parse_bvh(INLINE)
     assert m.num_frames == 4 and m.skeleton.names[-1] == "Neck_End"
 
 
 def test_cmu_seed_is_valid(data_root: Path):
-    m = parse_bvh(cmu_seed(data_root), target_fps=None)
+    m = parse_bvh(cmu_seed(data_root))
     assert m.num_frames == 5 and m.skeleton.num_joints == 38
 
 

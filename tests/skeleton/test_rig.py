@@ -9,24 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from egopose.skeleton.body import (
-    ANKLE_HEIGHT_RATIO,
-    HEAD_TOP_RATIO,
-    body_frames,
-    body_poses,
-    load_body_poses,
-)
-from egopose.skeleton.bvh import read_bvh_header
+from egopose.motion.bvh_loading import load_body_poses, load_motion
+from egopose.skeleton.body import body_frames, body_poses
+from egopose.skeleton.builtin_rigs import BUILTIN_RIGS, builtin_rig
+from egopose.skeleton.bvh_header import read_bvh_header
+from egopose.skeleton.height import ANKLE_HEIGHT_RATIO, HEAD_TOP_RATIO
 from egopose.skeleton.keypoints import KEYPOINTS
-from egopose.skeleton.rig import (
-    BUILTIN_RIGS,
-    RigMapping,
-    RigMappingError,
-    builtin_rig,
-    detect_rig,
-    estimate_head_axes,
-    resolve_rig,
-)
+from egopose.skeleton.rig_detection import detect_rig, estimate_head_axes, resolve_rig
+from egopose.skeleton.rig_mapping import RigMapping, RigMappingError
 from egopose.skeleton.types import Motion, Skeleton
 
 LH, RH = KEYPOINTS.index("left_hip"), KEYPOINTS.index("right_hip")
@@ -324,10 +314,8 @@ def test_walking_head_axes_body_frame_and_height(data_root: Path, rel: str) -> N
     ],
 )
 def test_built_in_head_axes_agree_with_estimate_from_data(data_root, rel, forward, up) -> None:
-    from egopose.skeleton.bvh import load_bvh
-
     rig = builtin_rig(rel.split("_")[0] if rel.startswith("cmu") else "bandai")
-    motion = load_bvh(data_root / rel, drop_leading_frames=rig.leading_frames_to_drop)
+    motion = load_motion(data_root / rel, drop_leading_frames=rig.leading_frames_to_drop)
     blank = RigMapping(name="blank", keypoints=rig.keypoints, head_joint=rig.head_joint)
     est = estimate_head_axes(motion, blank)
     assert np.dot(est.head_forward_local, forward) > 0.9

@@ -16,8 +16,9 @@ from egopose.camera import FisheyeCamera
 from egopose.geometry import make_transform, rot_x, rot_y
 from egopose.skeleton.keypoints import KEYPOINTS
 from egopose.skeleton.types import BodyPoses
-from egopose.synthesis.body_model import PART_NAMES
-from egopose.synthesis.dataset import KEYPOINT_PARTS, SynthBackend
+from egopose.synthesis.backend import SynthBackend
+from egopose.synthesis.primitives import PART_NAMES
+from egopose.synthesis.visibility import KEYPOINT_PARTS
 
 SPHERE_RADIUS_M = 0.06
 

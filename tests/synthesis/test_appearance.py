@@ -1,5 +1,5 @@
-"""Tests for egopose.synthesis.appearance: materials, garment rules and Lambertian shading,
-on an analytic sphere render (a RenderOutput look-alike, so the renderer is not needed)."""
+"""Tests for egopose.synthesis.appearance and .shading: materials, garment rules and Lambertian
+shading, on an analytic sphere render (a RenderOutput look-alike, so the renderer is not needed)."""
 
 from __future__ import annotations
 
@@ -11,16 +11,9 @@ import pytest
 import torch
 
 from egopose.camera import FisheyeCamera
-from egopose.synthesis.appearance import (
-    MATERIAL_SLOTS,
-    Appearance,
-    Material,
-    ShadingConfig,
-    sample_appearance,
-    sample_light_dirs,
-    shade,
-)
-from egopose.synthesis.body_model import PART_NAMES
+from egopose.synthesis.appearance import MATERIAL_SLOTS, Appearance, Material, sample_appearance
+from egopose.synthesis.primitives import PART_NAMES
+from egopose.synthesis.shading import ShadingConfig, sample_light_dirs, shade
 
 CAM = FisheyeCamera.from_fov(96, 96, 180.0)
 

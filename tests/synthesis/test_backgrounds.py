@@ -1,5 +1,6 @@
-"""Tests for egopose.synthesis.backgrounds: procedural backgrounds, the ray-traced room, photos
-remapped through the fisheye, and compositing."""
+"""Tests for the backgrounds: procedural backgrounds (egopose.synthesis.procedural_backgrounds),
+the ray-traced room (scene_tracing), photos remapped through the fisheye (photo_backgrounds),
+and compositing (composite)."""
 
 from __future__ import annotations
 
@@ -12,19 +13,23 @@ import pytest
 import torch
 
 from egopose.camera import FisheyeCamera
-from egopose.synthesis.backgrounds import (
-    BACKGROUND_KINDS,
-    PLANE_NAMES,
+from egopose.synthesis.composite import composite
+from egopose.synthesis.photo_backgrounds import (
     ImageFolderBackgrounds,
-    Room,
-    composite,
-    level_R_world_cam,
     photo_to_fisheye_maps,
-    procedural_background,
     remap_photo_to_fisheye,
+)
+from egopose.synthesis.procedural_backgrounds import (
+    BACKGROUND_KINDS,
+    procedural_background,
+    tileable_noise,
+)
+from egopose.synthesis.scene_tracing import (
+    PLANE_NAMES,
+    Room,
+    level_R_world_cam,
     room_plane_ids,
     scene_ray_hits,
-    tileable_noise,
 )
 
 CAM = FisheyeCamera.from_fov(128, 128, 180.0)

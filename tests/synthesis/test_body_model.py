@@ -11,15 +11,14 @@ from egopose.camera import HeadRigConfig, head_camera
 from egopose.geometry import make_transform, rot_x, rot_y
 from egopose.skeleton.keypoints import KEYPOINTS
 from egopose.skeleton.types import BodyPoses
-from egopose.synthesis.body_model import (
-    HEAD_CAMERA_CLEARANCE_M,
-    PART_NAMES,
+from egopose.synthesis.body_model import HEAD_CAMERA_CLEARANCE_M, build_primitives
+from egopose.synthesis.body_shape import (
     SHAPE_RANGES_M,
     BodyShape,
     body_shape_bank,
-    build_primitives,
     sample_body_shape,
 )
+from egopose.synthesis.primitives import PART_NAMES
 
 _LAYOUT = {
     "head": (0.0, 1.496, 0.0),

@@ -20,16 +20,11 @@ from synth_fake_backend import SPHERE_RADIUS_M, fake_backend, tiny_bvh_text  # n
 
 from egopose.data import SyntheticDataset  # noqa: E402
 from egopose.skeleton.keypoints import KEYPOINTS  # noqa: E402
-from egopose.synthesis.dataset import (  # noqa: E402
-    KEYPOINT_PARTS,
-    SynthConfig,
-    SynthError,
-    build_dataset,
-    keypoint_visibility,
-    parse_shard,
-)
+from egopose.synthesis.config import SynthConfig  # noqa: E402
+from egopose.synthesis.dataset import SynthError, build_dataset, parse_shard  # noqa: E402
 from egopose.synthesis.sources import discover_sources, parse_source_spec, seed_sequence  # noqa: E402
 from egopose.synthesis.splits import make_split  # noqa: E402
+from egopose.synthesis.visibility import KEYPOINT_PARTS, keypoint_visibility  # noqa: E402
 
 CONFIG = SynthConfig(image_size=64, max_frames_per_sequence=12, batch_frames=5, seed=7)
 

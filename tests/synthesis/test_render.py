@@ -11,13 +11,9 @@ from egopose.camera import FisheyeCamera, HeadRigConfig, head_camera, sample_mou
 from egopose.geometry import make_transform, rot_x, rot_y
 from egopose.skeleton.keypoints import KEYPOINTS
 from egopose.skeleton.types import BodyPoses
-from egopose.synthesis.body_model import (
-    PART_NAMES,
-    BodyShape,
-    Primitives,
-    body_shape_bank,
-    build_primitives,
-)
+from egopose.synthesis.body_model import build_primitives
+from egopose.synthesis.body_shape import BodyShape, body_shape_bank
+from egopose.synthesis.primitives import PART_NAMES, Primitives
 from egopose.synthesis.render import render_self_view
 
 CAM = FisheyeCamera.from_fov(256, 256, 180.0)

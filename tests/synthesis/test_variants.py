@@ -23,13 +23,9 @@ sys.path.insert(0, str(Path(__file__).parent))  # spawn workers inherit sys.path
 
 from synth_fake_backend import fake_backend, tiny_bvh_text  # noqa: E402
 
-from egopose.skeleton.body import load_body_poses  # noqa: E402
-from egopose.synthesis.dataset import (  # noqa: E402
-    SynthConfig,
-    SynthError,
-    build_dataset,
-    parse_speeds,
-)
+from egopose.motion.bvh_loading import load_body_poses  # noqa: E402
+from egopose.synthesis.config import SynthConfig, parse_speeds  # noqa: E402
+from egopose.synthesis.dataset import SynthError, build_dataset  # noqa: E402
 from egopose.synthesis.sources import (  # noqa: E402
     SequenceSource,
     expand_variants,
@@ -199,7 +195,7 @@ def test_build_variants_groups_content_and_resume(bvh_dir: Path, tmp_path: Path)
 
 
 def test_procedural_speed_resamples_a_generated_motion(tmp_path: Path) -> None:
-    from egopose.synthesis.dataset import _default_generate_motion
+    from egopose.synthesis.backend import _default_generate_motion
 
     backend = dataclasses.replace(fake_backend(), generate_motion=_default_generate_motion)
     build(tmp_path / "ds", ["procedural:1"], with_variants(speeds=(1.0, 2.0)), backend=backend)

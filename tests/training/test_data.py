@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from egopose.data import SyntheticDataset
-from egopose.synthesis.dataset import SynthConfig, build_dataset
+from egopose.synthesis.config import SynthConfig
+from egopose.synthesis.dataset import build_dataset
 from egopose.training import augment
 from egopose.training.data import FramePool, holdout_subjects, manifest_hash
 

@@ -16,14 +16,15 @@ sys.path.insert(0, str(Path(__file__).parent))  # spawned processes import tiny_
 
 from tiny_task import TinyTask, ddp_worker, tiny_config  # noqa: E402
 
-from egopose.training.checkpoint import (  # noqa: E402
+from egopose.runs import (  # noqa: E402
     CheckpointError,
+    TrainConfig,
     checkpoint_dirs,
     load_checkpoint,
     load_run,
     load_state_dict_into,
 )
-from egopose.training.config import TrainConfig, learning_rate  # noqa: E402
+from egopose.training.schedule import learning_rate  # noqa: E402
 from egopose.training.loop import read_metrics, step_indices, step_mirror_flags, train  # noqa: E402
 
 
@@ -129,7 +130,7 @@ def test_corrupt_truncated_and_mismatched_checkpoints_name_the_file(tmp_path: Pa
     root.write_bytes(root.read_bytes()[:50])
     with pytest.raises(CheckpointError, match=r"run/model\.safetensors"):
         load_run(run)
-    from egopose.training.checkpoint import read_tensors
+    from egopose.runs import read_tensors
 
     with pytest.raises(CheckpointError, match="not a readable safetensors"):
         read_tensors(root)

@@ -10,7 +10,9 @@ import numpy as np
 import torch
 
 from egopose.models import ModelConfig, ShapeNet
-from egopose.training.stages import _Stage1Inputs, open_training_data, resize_rgb
+from egopose.runs.inputs import resize_rgb
+from egopose.training.data import open_training_data
+from egopose.training.frame_inputs import PoseInputs
 
 
 def _net(rgb: torch.Tensor) -> ShapeNet:
@@ -23,10 +25,10 @@ def _net(rgb: torch.Tensor) -> ShapeNet:
     return net
 
 
-def _inputs(data, net) -> _Stage1Inputs:
+def _inputs(data, net) -> PoseInputs:
     cfg = ModelConfig.preset("cpu")
-    return _Stage1Inputs(
-        cfg, data.train.camera, tuple(data.info["head_to_camera_m"]),
+    return PoseInputs(
+        cfg, data.train.camera, data.info.head_to_camera_m,
         mask_source="shape_net", shape_net=net,
     )  # fmt: skip
 

@@ -118,7 +118,8 @@ def test_mirror_matches_a_synthetic_frame(tmp_path: Path) -> None:
     """On a rendered frame: the mirrored camera-frame keypoints project to the mirrored pixels,
     and mirroring the mask keeps it on the mirrored visible keypoints' pixels."""
     from egopose.data import SyntheticDataset
-    from egopose.synthesis.dataset import SynthConfig, build_dataset
+    from egopose.synthesis.config import SynthConfig
+    from egopose.synthesis.dataset import build_dataset
 
     build_dataset(
         ["procedural:1"],

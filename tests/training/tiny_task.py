@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from egopose.training.config import TrainConfig
+from egopose.runs import RunConfig, TrainConfig
 from egopose.training.loop import init_distributed, train
 
 
@@ -29,7 +29,8 @@ class TinyTask:
             torch.nn.Linear(hidden, 3),
         )  # fmt: skip
         self.num_train = n - 8
-        self.run_config: dict[str, Any] = {"stage": "tiny", "model": {"hidden": hidden}}
+        # A run config of a baseline's kind: its model config is a plain mapping.
+        self.run_config = RunConfig(stage="head_only", model={"hidden": hidden})
 
     def train_batch(self, indices: np.ndarray, mirror: np.ndarray, device: torch.device) -> Any:
         # The task is linear, so its "mirror" x -> -x, y -> -y is an exact symmetry.

@@ -1,4 +1,4 @@
-"""Trained baselines as :class:`egopose.evaluation.predictors.Predictor`\\ s.
+"""Trained baselines as :class:`egopose.evaluation.prediction.Predictor`\\ s.
 
 Design. :func:`load_baseline` reads a baseline run folder (``config.json`` + ``model.safetensors``
 written by ``egopose train xr_egopose|pd_egopose|head_only``, checked by checksum) and returns a
@@ -21,10 +21,10 @@ import torch
 from egopose.baselines.tasks import BASELINE_STAGES, SPECS, BaselineSpec, sequence_arrays
 from egopose.camera import FisheyeCamera
 from egopose.data import SyntheticDataset
-from egopose.training.checkpoint import CheckpointError, load_run, load_state_dict_into
+from egopose.runs import MODEL_NAME, CheckpointError, load_run, load_state_dict_into
 
 if TYPE_CHECKING:
-    from egopose.evaluation.predictors import Prediction
+    from egopose.evaluation.prediction import Prediction
 
 __all__ = ["BaselinePredictor", "load_baseline"]
 
@@ -62,7 +62,7 @@ class BaselinePredictor:
 
     def predict(self, dataset: SyntheticDataset, indices: np.ndarray) -> Prediction:
         """Estimates for the flat frame ``indices`` of ``dataset`` (in the order given)."""
-        from egopose.evaluation.predictors import Prediction  # evaluation may import baselines
+        from egopose.evaluation.prediction import Prediction  # evaluation may import baselines
 
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         camera = FisheyeCamera.from_dict(dataset.manifest["camera"])
@@ -101,14 +101,14 @@ def load_baseline(
             the config (checksum, keys, shapes).
     """
     config, weights = load_run(run_dir)
-    stage = config.get("stage")
+    stage = config.stage
     if stage not in SPECS:
         raise CheckpointError(
             f"{Path(run_dir) / 'config.json'}: a {stage!r} run, want one of "
             f"{', '.join(BASELINE_STAGES)}"
         )
     spec = SPECS[stage]
-    cfg = spec.config.from_dict(config["model"])
+    cfg = spec.config.from_dict(dict(config.model))
     model = spec.network(cfg)
-    load_state_dict_into(model, weights, source=Path(run_dir) / "model.safetensors")
+    load_state_dict_into(model, weights, source=Path(run_dir) / MODEL_NAME)
     return BaselinePredictor(spec, cfg, model, name=name, batch_size=batch_size, device=device)

@@ -7,9 +7,9 @@ how those become the network's input for some frames (``inputs``, mirrored where
 same two functions build the inputs in training, in validation and in the predictor
 (:mod:`egopose.baselines.predictor`), so a baseline is scored exactly as it is trained.
 
-:class:`BaselineTask` trains any of them the way :class:`~egopose.training.stages.Stage1Task`
+:class:`BaselineTask` trains any of them the way :class:`~egopose.training.stage1_task.Stage1Task`
 trains stage 1: the train side's subjects split again by whole subjects
-(:func:`~egopose.training.stages.open_training_data`), a :class:`~egopose.training.FramePool` for
+(:func:`~egopose.training.data.open_training_data`), a :class:`~egopose.training.FramePool` for
 the (mirrored) targets, the paper's stage-1 loss :func:`egopose.losses.total_loss` (no ``L_c``:
 none of the baselines sees a mask) plus, for xr-egopose, the heat-map reconstruction term;
 validation logs ``loss``, ``mpjpe_cm``, ``f_deg``, ``u_deg`` on held-out subjects next to
@@ -44,13 +44,14 @@ from egopose.baselines.xr_egopose import (
 )
 from egopose.camera import FisheyeCamera
 from egopose.data import SyntheticDataset
-from egopose.data.reader import SequenceArrays
+from egopose.data.sequence_arrays import SequenceArrays
 from egopose.features import mhi_windows
 from egopose.losses import LossWeights, PoseTarget, total_loss
+from egopose.runs.config import RunConfig
+from egopose.runs.train_config import TrainConfig
 from egopose.training import augment
-from egopose.training.config import TrainConfig
-from egopose.training.data import FramePool
-from egopose.training.stages import TrainingData, pose_metrics
+from egopose.training.data import FramePool, TrainingData
+from egopose.training.metrics import pose_metrics
 
 __all__ = [
     "BASELINE_STAGES",
@@ -208,7 +209,7 @@ class BaselineTask:
     Args:
         stage: one of :data:`BASELINE_STAGES`.
         model_cfg: the network's config (an instance of ``SPECS[stage].config``).
-        data: the training and validation pools (:func:`~egopose.training.stages.open_training_data`
+        data: the training and validation pools (:func:`~egopose.training.data.open_training_data`
             with ``fields=()``, ``window=None``: the inputs are read here).
         val_max_frames: validate on at most this many evenly spaced frames per pool.
     """
@@ -225,7 +226,7 @@ class BaselineTask:
         self.cfg = model_cfg
         self.data = data
         self.camera = data.train.camera
-        dataset = SyntheticDataset(data.info["roots"], "train", fields=())
+        dataset = SyntheticDataset(list(data.info.roots), "train", fields=())
         self.pool_arrays = {
             pool.name: _PoolArrays(dataset, pool, spec, model_cfg)
             for pool in (data.train, data.val)
@@ -235,13 +236,13 @@ class BaselineTask:
         self.num_train = len(data.train)
         self.val_max_frames = val_max_frames
         self.weights = LossWeights()
-        self.run_config = {
-            "stage": stage,
-            "method": spec.name,
-            "model": model_cfg.to_dict(),
-            "dataset": data.info,
-            "loss_weights": self.weights.to_dict(),
-        }
+        self.run_config = RunConfig(
+            stage=stage,  # type: ignore[arg-type]
+            method=spec.name,
+            model=model_cfg.to_dict(),
+            dataset=data.info,
+            loss_weights=self.weights,
+        )
 
     def _batch(
         self, pool: FramePool, frames: np.ndarray, mirror: np.ndarray, device: torch.device

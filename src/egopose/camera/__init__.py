@@ -1,20 +1,17 @@
-"""Camera models: the fisheye camera (equidistant / Kannala–Brandt) and, later, the head rig.
+"""Camera models: the fisheye camera (equidistant / Kannala–Brandt) and the head rig.
 
 Conventions (OpenCV camera frame, pixel centres at integers): docs/conventions.md.
 """
 
-from egopose.camera.fisheye import (
-    FisheyeCamera,
-    equidistant_project,
-    equidistant_unproject,
+from egopose.camera.distortion import (
     kb_distort,
     kb_distort_theta,
     kb_undistort,
     kb_undistort_theta,
-    normalized_to_pixels,
-    pixels_to_normalized,
-    ray_theta,
 )
+from egopose.camera.fisheye import FisheyeCamera
+from egopose.camera.intrinsics import normalized_to_pixels, pixels_to_normalized
+from egopose.camera.projection import equidistant_project, equidistant_unproject, ray_theta
 
 __all__ = [
     "FisheyeCamera",
@@ -30,12 +27,12 @@ __all__ = [
 ]
 
 from egopose.camera.rig import (  # noqa: E402
-    REFERENCE_HEIGHT_M,
     CameraTrajectory,
     HeadRigConfig,
     head_camera,
     sample_mount_jitter,
 )
+from egopose.skeleton.height import REFERENCE_HEIGHT_M  # noqa: E402
 
 __all__ += [
     "REFERENCE_HEIGHT_M",

@@ -5,33 +5,34 @@ from the optical axis): ``docs/conventions.md``.
 
 Design
 ------
-A camera is three pure maps composed, each a free function with shape checks:
+A camera is three pure maps composed, each a free function with shape checks, in its own module:
 
-1. **projection** (:func:`equidistant_project` / :func:`equidistant_unproject`): a 3D point or
-   ray ``p_cam`` to the *angle plane* ``m = θ · (x, y)/‖(x, y)‖`` with
-   ``θ = atan2(‖(x, y)‖, z)``. The angle plane stands where pinhole models use the ``z = 1``
-   plane; it never divides by ``z``, so rays at and past 90° off-axis (where a 180° lens sees the
-   wearer's body) map correctly, up to ``θ → π``.
-2. **distortion** (:func:`kb_distort` / :func:`kb_undistort`): the Kannala–Brandt radial
-   polynomial ``θ_d = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸)`` applied in the angle plane,
+1. **projection** (:mod:`egopose.camera.projection`: :func:`equidistant_project` /
+   :func:`equidistant_unproject`): a 3D point or ray ``p_cam`` to the *angle plane*
+   ``m = θ · (x, y)/‖(x, y)‖`` with ``θ = atan2(‖(x, y)‖, z)``. The angle plane stands where
+   pinhole models use the ``z = 1`` plane; it never divides by ``z``, so rays at and past 90°
+   off-axis (where a 180° lens sees the wearer's body) map correctly, up to ``θ → π``.
+2. **distortion** (:mod:`egopose.camera.distortion`: :func:`kb_distort` /
+   :func:`kb_undistort`): the Kannala–Brandt radial polynomial
+   ``θ_d = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸)`` applied in the angle plane,
    ``m_d = m · θ_d/θ``. It is a polynomial in ``‖m‖²``, so smooth at the optical axis. The
    inverse solves the polynomial by Newton iterations (to ~8 ulp, i.e. ~1e-15 rad in float64),
    then attaches the gradient by one implicit-function step, so autograd sees the exact
    derivative without backpropagating through the loop. ``k = 0`` is the equidistant model
    ``r = f θ``.
-3. **intrinsics** (:func:`normalized_to_pixels` / :func:`pixels_to_normalized`):
-   ``uv = (fx · m_d,x + cx, fy · m_d,y + cy)``.
+3. **intrinsics** (:mod:`egopose.camera.intrinsics`: :func:`normalized_to_pixels` /
+   :func:`pixels_to_normalized`): ``uv = (fx · m_d,x + cx, fy · m_d,y + cy)``.
 
-:class:`FisheyeCamera` is a frozen dataclass that holds the parameters (named fields, validated
-in ``__post_init__``), composes the three maps and reports validity: a point is valid when it is
-not the origin, its ray lies within half the field of view (``θ ≤ fov/2``), and its pixel lies in
-the image rectangle ``[-0.5, W - 0.5] × [-0.5, H - 0.5]``.
+:class:`FisheyeCamera` (this module) is a frozen dataclass that holds the parameters (named
+fields, validated in ``__post_init__``), composes the three maps and reports validity: a point is
+valid when it is not the origin, its ray lies within half the field of view (``θ ≤ fov/2``), and
+its pixel lies in the image rectangle ``[-0.5, W - 0.5] × [-0.5, H - 0.5]``.
 
-Arrays: everything is implemented once in torch. Every public function and method takes numpy
-arrays or torch tensors with any batch shape (``(..., 3) → (..., 2)``); numpy in gives numpy
-(float64) out, torch in gives torch out with dtype and device preserved and gradients flowing
-(float64 ``gradcheck`` passes, including on the optical axis). Integer tensors are promoted to
-torch's default float dtype.
+Arrays (:mod:`egopose.camera.arrays`): everything is implemented once in torch. Every public
+function and method takes numpy arrays or torch tensors with any batch shape
+(``(..., 3) → (..., 2)``); numpy in gives numpy (float64) out, torch in gives torch out with
+dtype and device preserved and gradients flowing (float64 ``gradcheck`` passes, including on the
+optical axis). Integer tensors are promoted to torch's default float dtype.
 
 Example:
     >>> import numpy as np
@@ -45,7 +46,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,304 +55,18 @@ import torch
 from jaxtyping import Bool, Float
 from torch import Tensor
 
-__all__ = [
-    "FisheyeCamera",
-    "equidistant_project",
-    "equidistant_unproject",
-    "kb_distort",
-    "kb_distort_theta",
-    "kb_undistort",
-    "kb_undistort_theta",
-    "normalized_to_pixels",
-    "pixels_to_normalized",
-    "ray_theta",
-]
+from egopose.camera.arrays import ArrayLike, Coeffs, as_tensor, check_last_dim, to_numpy
+from egopose.camera.distortion import kb_distort, kb_distort_theta, kb_undistort, kb_undistort_theta
+from egopose.camera.intrinsics import normalized_to_pixels, pixels_to_normalized
+from egopose.camera.projection import equidistant_project, equidistant_unproject, ray_theta
 
-ArrayLike = np.ndarray | Tensor
-Coeffs = Sequence[float] | np.ndarray | Tensor
-Scalar = float | Tensor
+__all__ = ["FisheyeCamera"]
 
-# Below ρ/z = 1e-3 the projection uses atan(t)/t ≈ 1 − t²/3 + t⁴/5 (error < t⁶/7 ≈ 1e-19):
-# this keeps values and gradients finite on the optical axis, where ‖xy‖ has no derivative.
-_NEAR_AXIS_RATIO = 1e-3
-# Below θ² = 1e-6 the unprojection uses the series of sin θ/θ and cos θ (error < θ⁶/720).
-_SMALL_THETA_SQ = 1e-6
-_NEWTON_MAX_ITERATIONS = 50
 # Slack on θ ≤ fov/2 (rad, ≈ 1e-7 px) so that a ray on the image circle and its pixel agree on
 # validity under round-off.
 _VALID_SLACK_RAD = 1e-9
 # Grid on which the distortion polynomial's monotonicity is checked.
 _MONOTONIC_GRID = 4097
-
-
-# --------------------------------------------------------------------------------------------
-# numpy / torch boundary
-# --------------------------------------------------------------------------------------------
-
-
-def _as_tensor(x: ArrayLike | Sequence[float]) -> tuple[Tensor, bool]:
-    """``x`` as a floating tensor, and whether it came from numpy (or a Python sequence)."""
-    if isinstance(x, Tensor):
-        if not x.is_floating_point():
-            x = x.to(torch.get_default_dtype())
-        return x, False
-    return torch.as_tensor(np.asarray(x, dtype=np.float64)), True
-
-
-def _to_numpy(x: Any) -> Any:
-    if isinstance(x, Tensor):
-        return x.detach().cpu().numpy()
-    if isinstance(x, tuple):
-        return tuple(_to_numpy(v) for v in x)
-    return x
-
-
-def _array_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Let a torch function whose first argument is the array also take numpy (float64 out)."""
-
-    @functools.wraps(fn)
-    def wrapper(x: ArrayLike, *args: Any, **kwargs: Any) -> Any:
-        t, from_numpy = _as_tensor(x)
-        out = fn(t, *args, **kwargs)
-        return _to_numpy(out) if from_numpy else out
-
-    return wrapper
-
-
-def _check_last_dim(x: Tensor, size: int, name: str) -> None:
-    if x.ndim == 0 or x.shape[-1] != size:
-        raise ValueError(f"{name} must have shape (..., {size}), got {tuple(x.shape)}")
-
-
-def _coeffs_like(k: Coeffs, like: Tensor) -> Tensor:
-    """Distortion coefficients as a tensor ``(..., 4)`` with ``like``'s dtype and device."""
-    kt = torch.as_tensor(k, dtype=like.dtype, device=like.device)
-    if kt.ndim == 0 or kt.shape[-1] != 4:
-        raise ValueError(f"k must hold 4 coefficients (k1..k4), got shape {tuple(kt.shape)}")
-    return kt
-
-
-def _kb_poly(w: Tensor, k: Tensor) -> tuple[Tensor, Tensor]:
-    """``P(w) = 1 + k1 w + k2 w² + k3 w³ + k4 w⁴`` and ``dP/dw``, with ``w = θ²``."""
-    k1, k2, k3, k4 = k.unbind(-1)
-    p = 1.0 + w * (k1 + w * (k2 + w * (k3 + w * k4)))
-    dp = k1 + w * (2.0 * k2 + w * (3.0 * k3 + w * 4.0 * k4))
-    return p, dp
-
-
-# --------------------------------------------------------------------------------------------
-# projection: points <-> angle plane
-# --------------------------------------------------------------------------------------------
-
-
-@_array_boundary
-def ray_theta(p_cam: Float[Tensor, "*b 3"]) -> Float[Tensor, "*b"]:
-    """Angle ``θ = atan2(‖(x, y)‖, z)`` (rad, in ``[0, π]``) between a ray and the optical axis.
-
-    Args:
-        p_cam: points or ray directions in the camera frame; the norm does not matter.
-
-    Returns:
-        ``θ`` per point; ``0`` for the origin. Its gradient is finite everywhere (zero on the
-        axis, where ``θ`` has a cone-shaped kink).
-    """
-    _check_last_dim(p_cam, 3, "p_cam")
-    x, y, z = p_cam.unbind(-1)
-    rho2 = x * x + y * y
-    positive = rho2 > 0
-    rho = torch.where(positive, torch.sqrt(torch.where(positive, rho2, 1.0)), 0.0)
-    return torch.atan2(rho, z)
-
-
-@_array_boundary
-def equidistant_project(p_cam: Float[Tensor, "*b 3"]) -> Float[Tensor, "*b 2"]:
-    """Map camera-frame points to the angle plane: ``m = θ · (x, y)/‖(x, y)‖``.
-
-    ``‖m‖ = θ = atan2(‖(x, y)‖, z)``, so rays at and past 90° off-axis are exact; nothing is
-    divided by ``z``. The map is invariant to the point's distance (``m(λp) = m(p)``, ``λ > 0``).
-
-    Args:
-        p_cam: points in the camera frame (OpenCV axes, see docs/conventions.md).
-
-    Returns:
-        Angle-plane coordinates (rad). The origin and the ray along ``-z`` map to ``(0, 0)``.
-
-    Example:
-        >>> m = equidistant_project(np.array([1.0, 0.0, 0.0]))  # θ = 90° along +x
-        >>> np.allclose(m, [np.pi / 2, 0.0])
-        True
-    """
-    _check_last_dim(p_cam, 3, "p_cam")
-    x, y, z = p_cam.unbind(-1)
-    rho2 = x * x + y * y
-    near_axis = (z > 0) & (rho2 <= (_NEAR_AXIS_RATIO * z) ** 2)
-    # Off the axis: m = xy · atan2(ρ, z)/ρ. The double `where` keeps the unused branch finite.
-    far = ~near_axis & (rho2 > 0)
-    rho = torch.sqrt(torch.where(far, rho2, 1.0))
-    scale_far = torch.atan2(rho, z) / rho
-    # Near the axis (z > 0): m = (x/z, y/z) · atan(t)/t with t = ρ/z, by its series.
-    z_safe = torch.where(near_axis, z, 1.0)
-    a, b = x / z_safe, y / z_safe
-    t2 = torch.where(near_axis, a * a + b * b, 0.0)
-    series = 1.0 - t2 / 3.0 + t2 * t2 / 5.0
-    mx = torch.where(near_axis, a * series, x * scale_far)
-    my = torch.where(near_axis, b * series, y * scale_far)
-    return torch.stack([mx, my], dim=-1)
-
-
-@_array_boundary
-def equidistant_unproject(m: Float[Tensor, "*b 2"]) -> Float[Tensor, "*b 3"]:
-    """Map angle-plane coordinates to unit rays: ``(sin θ · m/θ, cos θ)`` with ``θ = ‖m‖``.
-
-    Args:
-        m: angle-plane coordinates (rad), any ``θ`` (``θ > π`` wraps around the sphere).
-
-    Returns:
-        Unit rays in the camera frame; ``m = 0`` gives the optical axis ``(0, 0, 1)``.
-    """
-    _check_last_dim(m, 2, "m")
-    q = (m * m).sum(dim=-1)
-    small = q < _SMALL_THETA_SQ
-    theta = torch.sqrt(torch.where(small, 1.0, q))
-    sinc = torch.where(small, 1.0 - q / 6.0 + q * q / 120.0, torch.sin(theta) / theta)
-    cos = torch.where(small, 1.0 - q / 2.0 + q * q / 24.0, torch.cos(theta))
-    return torch.cat([m * sinc.unsqueeze(-1), cos.unsqueeze(-1)], dim=-1)
-
-
-# --------------------------------------------------------------------------------------------
-# distortion: Kannala–Brandt radial polynomial in the angle plane
-# --------------------------------------------------------------------------------------------
-
-
-@_array_boundary
-def kb_distort_theta(theta: Float[Tensor, "*b"], k: Coeffs) -> Float[Tensor, "*b"]:
-    """Kannala–Brandt ``θ_d = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸)``.
-
-    Args:
-        theta: angles from the optical axis (rad).
-        k: coefficients ``(k1, k2, k3, k4)``, shape ``(4,)`` or broadcastable ``(..., 4)``.
-    """
-    p, _ = _kb_poly(theta * theta, _coeffs_like(k, theta))
-    return theta * p
-
-
-def _newton_theta(theta_d: Tensor, k: Tensor, theta_max_rad: float) -> Tensor:
-    """Solve ``θ P(θ²) = θ_d`` for ``θ ∈ [0, theta_max_rad]`` by Newton iterations (no grad)."""
-    tol = 8.0 * torch.finfo(theta_d.dtype).eps * max(1.0, theta_max_rad)
-    theta = theta_d.clamp(0.0, theta_max_rad)
-    for _ in range(_NEWTON_MAX_ITERATIONS):
-        w = theta * theta
-        p, dp = _kb_poly(w, k)
-        residual = theta * p - theta_d
-        slope = (p + 2.0 * w * dp).clamp_min(1e-12)
-        updated = (theta - residual / slope).clamp(0.0, theta_max_rad)
-        step = (updated - theta).abs()
-        theta = updated
-        if step.numel() == 0 or bool(step.max() <= tol):
-            break
-    return theta
-
-
-@_array_boundary
-def kb_undistort_theta(
-    theta_d: Float[Tensor, "*b"], k: Coeffs, *, theta_max_rad: float = math.pi
-) -> Float[Tensor, "*b"]:
-    """Invert :func:`kb_distort_theta` by Newton iterations (differentiable).
-
-    Args:
-        theta_d: distorted angles (rad), ``≥ 0``.
-        k: coefficients ``(k1, k2, k3, k4)``.
-        theta_max_rad: the search interval is ``[0, theta_max_rad]``; the polynomial must be
-            increasing on it for the answer to be unique.
-
-    Returns:
-        ``θ`` with ``|kb_distort_theta(θ) − θ_d| ≲ 1e-15`` in float64 wherever a solution exists in
-        the interval (clamped to its ends elsewhere).
-    """
-    kt = _coeffs_like(k, theta_d)
-    with torch.no_grad():
-        theta0 = _newton_theta(theta_d.detach(), kt.detach(), theta_max_rad)
-    p, dp = _kb_poly(theta0 * theta0, kt)
-    slope = (p + 2.0 * theta0 * theta0 * dp).clamp_min(1e-12)
-    residual = theta0 * p - theta_d
-    # Value theta0; gradient -∂residual/∂(θ_d, k) / slope (implicit function theorem).
-    return theta0 - (residual - residual.detach()) / slope
-
-
-@_array_boundary
-def kb_distort(m: Float[Tensor, "*b 2"], k: Coeffs) -> Float[Tensor, "*b 2"]:
-    """Apply Kannala–Brandt distortion in the angle plane: ``m_d = m · P(‖m‖²)``.
-
-    Args:
-        m: undistorted angle-plane coordinates, ``‖m‖ = θ`` (rad).
-        k: coefficients ``(k1, k2, k3, k4)``; zeros give the identity (equidistant model).
-
-    Returns:
-        Distorted coordinates with ``‖m_d‖ = θ_d``.
-    """
-    _check_last_dim(m, 2, "m")
-    p, _ = _kb_poly((m * m).sum(dim=-1), _coeffs_like(k, m))
-    return m * p.unsqueeze(-1)
-
-
-@_array_boundary
-def kb_undistort(
-    m_d: Float[Tensor, "*b 2"], k: Coeffs, *, theta_max_rad: float = math.pi
-) -> Float[Tensor, "*b 2"]:
-    """Invert :func:`kb_distort` (Newton on ``θ``, then an implicit-gradient step in ``θ²``).
-
-    The gradient step is written in ``w = θ²`` and ``q = ‖m_d‖² = θ_d²``, where the equation
-    ``w P(w)² = q`` is polynomial, so no square root enters the graph and the optical axis
-    (``m_d = 0``) has finite gradients.
-
-    Args:
-        m_d: distorted angle-plane coordinates.
-        k: coefficients ``(k1, k2, k3, k4)``.
-        theta_max_rad: upper end of the Newton search interval (see :func:`kb_undistort_theta`).
-
-    Returns:
-        Undistorted coordinates ``m`` with ``‖m‖ = θ``.
-    """
-    _check_last_dim(m_d, 2, "m_d")
-    kt = _coeffs_like(k, m_d)
-    q = (m_d * m_d).sum(dim=-1)
-    with torch.no_grad():
-        theta0 = _newton_theta(torch.sqrt(q), kt.detach(), theta_max_rad)
-    w0 = theta0 * theta0
-    p, dp = _kb_poly(w0, kt)
-    residual = w0 * p * p - q
-    slope = (p * (p + 2.0 * w0 * dp)).clamp_min(1e-12)
-    w = w0 - (residual - residual.detach()) / slope
-    p_w, _ = _kb_poly(w, kt)
-    return m_d / p_w.unsqueeze(-1)
-
-
-# --------------------------------------------------------------------------------------------
-# intrinsics
-# --------------------------------------------------------------------------------------------
-
-
-@_array_boundary
-def normalized_to_pixels(
-    m_d: Float[Tensor, "*b 2"], fx: Scalar, fy: Scalar, cx: Scalar, cy: Scalar
-) -> Float[Tensor, "*b 2"]:
-    """Pixels ``uv = (fx · m_d,x + cx, fy · m_d,y + cy)`` (pixel centres at integers)."""
-    _check_last_dim(m_d, 2, "m_d")
-    return torch.stack([fx * m_d[..., 0] + cx, fy * m_d[..., 1] + cy], dim=-1)
-
-
-@_array_boundary
-def pixels_to_normalized(
-    uv: Float[Tensor, "*b 2"], fx: Scalar, fy: Scalar, cx: Scalar, cy: Scalar
-) -> Float[Tensor, "*b 2"]:
-    """Inverse of :func:`normalized_to_pixels`."""
-    _check_last_dim(uv, 2, "uv")
-    return torch.stack([(uv[..., 0] - cx) / fx, (uv[..., 1] - cy) / fy], dim=-1)
-
-
-# --------------------------------------------------------------------------------------------
-# the camera
-# --------------------------------------------------------------------------------------------
 
 
 def _finite_float(name: str, value: Any) -> float:
@@ -593,8 +308,8 @@ class FisheyeCamera:
             ``valid (...)``: not the origin, ``θ ≤ fov/2`` (+1e-9 rad for round-off) and ``uv``
             inside the image rectangle ``[-0.5, W - 0.5] × [-0.5, H - 0.5]``.
         """
-        p, from_numpy = _as_tensor(p_cam)
-        _check_last_dim(p, 3, "p_cam")
+        p, from_numpy = as_tensor(p_cam)
+        check_last_dim(p, 3, "p_cam")
         m_d = kb_distort(equidistant_project(p), self.k)
         uv = normalized_to_pixels(m_d, self.fx, self.fy, self.cx, self.cy)
         with torch.no_grad():
@@ -602,7 +317,7 @@ class FisheyeCamera:
             in_fov = ray_theta(p.detach()) <= self._valid_theta_rad
             valid = nonzero & in_fov & self._in_image(uv.detach())
         out = (uv, valid)
-        return _to_numpy(out) if from_numpy else out
+        return to_numpy(out) if from_numpy else out
 
     def unproject(self, uv: Float[ArrayLike, "*b 2"]) -> Float[ArrayLike, "*b 3"]:
         """Unit rays in the camera frame through pixels ``uv`` (the inverse of :meth:`project`).
@@ -610,24 +325,24 @@ class FisheyeCamera:
         Pixels outside the image circle still get a ray (along the largest ``θ`` the polynomial
         can invert); :meth:`pixel_valid` says which pixels are inside the field of view.
         """
-        uv_t, from_numpy = _as_tensor(uv)
-        _check_last_dim(uv_t, 2, "uv")
+        uv_t, from_numpy = as_tensor(uv)
+        check_last_dim(uv_t, 2, "uv")
         m_d = pixels_to_normalized(uv_t, self.fx, self.fy, self.cx, self.cy)
         m = kb_undistort(m_d, self.k, theta_max_rad=self._theta_search_max_rad)
         rays = equidistant_unproject(m)
-        return _to_numpy(rays) if from_numpy else rays
+        return to_numpy(rays) if from_numpy else rays
 
     def pixel_valid(self, uv: Float[ArrayLike, "*b 2"]) -> Bool[ArrayLike, "*b"]:
         """Whether pixels lie in the image rectangle and inside the image circle (``θ ≤ fov/2``)."""
-        uv_t, from_numpy = _as_tensor(uv)
-        _check_last_dim(uv_t, 2, "uv")
+        uv_t, from_numpy = as_tensor(uv)
+        check_last_dim(uv_t, 2, "uv")
         with torch.no_grad():
             m_d = pixels_to_normalized(uv_t.detach(), self.fx, self.fy, self.cx, self.cy)
             # θ_d increases with θ up to fov/2, so θ ≤ fov/2 ⟺ θ_d ≤ θ_d(fov/2).
             theta_d_edge = float(kb_distort_theta(np.float64(self._valid_theta_rad), self.k))
             in_circle = (m_d * m_d).sum(dim=-1) <= theta_d_edge**2
             valid = in_circle & self._in_image(uv_t.detach())
-        return _to_numpy(valid) if from_numpy else valid
+        return to_numpy(valid) if from_numpy else valid
 
     def _in_image(self, uv: Tensor) -> Tensor:
         u, v = uv.unbind(-1)

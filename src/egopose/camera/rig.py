@@ -51,18 +51,15 @@ import numpy as np
 from jaxtyping import Float
 
 from egopose.geometry import make_transform, rot_x, rot_y, rot_z
+from egopose.skeleton.height import REFERENCE_HEIGHT_M
 from egopose.skeleton.types import BodyPoses
 
 __all__ = [
-    "REFERENCE_HEIGHT_M",
     "CameraTrajectory",
     "HeadRigConfig",
     "head_camera",
     "sample_mount_jitter",
 ]
-
-REFERENCE_HEIGHT_M = 1.70
-"""Standing height (floor to vertex) that the anthropometric offsets are stated for."""
 
 # The ideal mount in head axes (l, u, f): x_cam = f x u = -l, y_cam = -u, z_cam = f.
 _R_HEAD_CAM0 = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])

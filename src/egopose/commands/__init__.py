@@ -1,4 +1,7 @@
-"""CLI subcommand groups. Each module exposes ``register(app)``; add new ones to ``_MODULES``."""
+"""CLI subcommand groups. Each module exposes ``register(app)``; add new ones to ``_MODULES``.
+
+``egopose demo`` is mounted by :mod:`egopose.cli` from :mod:`egopose.demo` (same rank as this
+package, so not imported from here); :mod:`egopose.commands.errors` is the one error style."""
 
 from __future__ import annotations
 
@@ -10,7 +13,6 @@ _MODULES = (
     "bvh",
     "show",
     "motion",
-    "demo",
     "synth",
     "train",
     "eval",

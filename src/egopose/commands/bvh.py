@@ -2,8 +2,9 @@
 
 ``egopose bvh inspect FILE [--json] [--rig NAME | --mapping FILE] [--fps F]`` prints the joint
 tree, frame rate, frames, duration, the subject's estimated standing height, the rig and the
-keypoint → joint mapping it uses (docs/skeleton.md). Problems exit non-zero with one line:
-a malformed file as ``file:line: message``, an unmappable rig with the keypoints it could not map.
+keypoint → joint mapping it uses (docs/skeleton.md). Problems exit with one
+line in the style of :mod:`egopose.commands.errors`: a malformed file as ``error: file:line:
+message``, an unmappable rig with the keypoints it could not map.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import typer
+
+from egopose.commands.errors import BadArgument, BadData
 
 bvh_app = typer.Typer(
     name="bvh",
@@ -26,11 +29,6 @@ bvh_app = typer.Typer(
 def register(app: typer.Typer) -> None:
     """Mount the ``bvh`` group on the root CLI."""
     app.add_typer(bvh_app, name="bvh")
-
-
-def _fail(message: str) -> None:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code=1)
 
 
 def _tree(names: tuple[str, ...], parents: tuple[int, ...]) -> list[dict[str, Any]]:
@@ -53,24 +51,26 @@ def inspect(
     ),
 ) -> None:
     """Show a BVH file's joint tree, timing, standing height and keypoint mapping."""
-    from egopose.skeleton.body import load_body_poses
-    from egopose.skeleton.bvh import BVHError, read_bvh_header
-    from egopose.skeleton.rig import RigMapping, RigMappingError
+    from egopose.motion.bvh_loading import load_body_poses
+    from egopose.skeleton.bvh_header import BVHError, read_bvh_header
+    from egopose.skeleton.rig_mapping import RigMapping, RigMappingError
 
     if rig is not None and mapping is not None:
-        _fail("give either --rig or --mapping, not both")
+        raise BadArgument("give either --rig or --mapping, not both")
     if fps is not None and not fps > 0:
-        _fail(f"--fps must be positive, got {fps}")
+        raise BadArgument(f"--fps must be positive, got {fps}")
+    if not file.is_file():
+        raise BadArgument(f"{file}: no such file")
     try:
         chosen: RigMapping | str | None = RigMapping.from_json(mapping) if mapping else rig
         info = read_bvh_header(file)
         poses = load_body_poses(file, target_fps=fps, rig=chosen)
     except BVHError as exc:
-        _fail(str(exc))
+        raise BadData(str(exc), hint="docs/skeleton.md describes what the reader accepts") from exc
     except RigMappingError as exc:
-        _fail(f"{file}: {exc}")
+        raise BadData(str(exc), file=file, hint="pass --rig NAME or --mapping FILE") from exc
     except OSError as exc:
-        _fail(f"{file}: {exc.strerror or exc}")
+        raise BadData(exc.strerror or str(exc), file=file) from exc
     meta = poses.meta
     report = {
         "file": str(file),

@@ -1,22 +1,25 @@
 """``egopose calibrate``: up, scale, height and floor of a device trajectory (docs/trajectories.md).
 
-``egopose calibrate TRAJECTORY --format tum|aria|colmap|euroc --segment START END
+``egopose calibrate --trajectory FILE --format tum|aria|colmap|euroc --segment START END
 [--out FILE.json] [--height-m H] [--metric] [--up-method fused|camera|squat] [--up-axis z]
-[--timestamp-unit s|ms|us|ns] [--timestamp-regex RE | --fps FPS] [--floor-only]`` reads the
-trajectory, calibrates it from the stand-then-squat segment ``[START, END]`` (seconds, in the
-trajectory's clock) with :func:`egopose.runtime.calibrate_squat`, prints the result and, with
-``--out``, saves it as JSON (:meth:`egopose.runtime.Calibration.to_json`). ``--floor-only``
+[--timestamp-unit s|ms|us|ns] [--timestamp-regex RE | --trajectory-fps FPS] [--floor-only]``
+reads the trajectory, calibrates it from the stand-then-squat segment ``[START, END]`` (seconds,
+in the trajectory's clock) with :func:`egopose.device.calibrate_squat`, prints the result and, with
+``--out``, saves it as JSON (:meth:`egopose.device.Calibration.to_json`). ``--floor-only``
 (metric, gravity-aligned trajectories such as Aria MPS or EuRoC) only finds the floor from a
-standing segment with :func:`egopose.runtime.floor_from_standing`.
+standing segment with :func:`egopose.device.floor_from_standing`.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import typer
 
-from egopose.commands.options import TimestampRegex, TimestampUnit, UpAxis
+from egopose.commands.errors import BadArgument, BadData
+from egopose.commands.options import TimestampRegex, TimestampUnit, TrajectoryFps, UpAxis
+from egopose.device.readers import TrajectoryFormat
 
 
 def register(app: typer.Typer) -> None:
@@ -24,14 +27,9 @@ def register(app: typer.Typer) -> None:
     app.command("calibrate")(calibrate)
 
 
-def _fail(message: str) -> None:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code=1)
-
-
 def calibrate(
-    trajectory: Path = typer.Argument(..., help="Trajectory file.", exists=True, dir_okay=False),
-    format: str = typer.Option(..., "--format", help="tum, aria, colmap or euroc."),
+    trajectory: Path = typer.Option(..., "--trajectory", help="Camera trajectory file."),
+    format: TrajectoryFormat = typer.Option(..., "--format", help="The trajectory's format."),
     segment: tuple[float, float] = typer.Option(
         ..., "--segment", help="START END (s) of the stand-then-squat segment."
     ),
@@ -42,20 +40,21 @@ def calibrate(
     metric: bool | None = typer.Option(
         None, "--metric/--not-metric", help="Override whether the trajectory is in metres."
     ),
-    up_method: str = typer.Option("fused", "--up-method", help="fused, camera or squat."),
+    up_method: Literal["fused", "camera", "squat"] = typer.Option(
+        "fused", "--up-method", help="Which cue gives up (docs/trajectories.md)."
+    ),
     up_axis: UpAxis = None,
     timestamp_unit: TimestampUnit = None,
     timestamp_regex: TimestampRegex = None,
-    fps: float | None = typer.Option(None, "--fps", help="colmap: times from the image order."),
+    trajectory_fps: TrajectoryFps = None,
     floor_only: bool = typer.Option(
         False, "--floor-only", help="Metric +y-up trajectory: only find the floor (standing)."
     ),
 ) -> None:
-    """Calibrate TRAJECTORY from a stand-then-squat segment; print (and save) the result."""
+    """Calibrate a trajectory from a stand-then-squat segment; print (and save) the result."""
     import numpy as np
 
-    from egopose.runtime import (
-        FORMATS,
+    from egopose.device import (
         CalibrationError,
         TrajectoryError,
         calibrate_squat,
@@ -63,14 +62,12 @@ def calibrate(
         read_trajectory,
     )
 
-    if format not in FORMATS:
-        _fail(f"--format must be one of {', '.join(FORMATS)}, got {format!r}")
-    if up_method not in ("fused", "camera", "squat"):
-        _fail(f"--up-method must be fused, camera or squat, got {up_method!r}")
+    if not trajectory.is_file():
+        raise BadArgument(f"--trajectory {trajectory}: no such file")
     start_s, end_s = segment
     if not end_s > start_s:
-        _fail(f"--segment END must be after START, got {start_s} {end_s}")
-    kwargs = reader_kwargs(format, up_axis, timestamp_unit, timestamp_regex, fps)
+        raise BadArgument(f"--segment END must be after START, got {start_s} {end_s}")
+    kwargs = reader_kwargs(format, up_axis, timestamp_unit, timestamp_regex, trajectory_fps)
     try:
         traj = read_trajectory(trajectory, format, **kwargs)
         if floor_only:
@@ -87,8 +84,7 @@ def calibrate(
                 up_method=up_method,  # type: ignore[arg-type]
             )
     except (TrajectoryError, CalibrationError, ValueError) as exc:
-        _fail(str(exc))
-        return
+        raise BadData(str(exc), hint=_hint(exc)) from exc
     fmt = np.array2string
     typer.echo(f"trajectory: {traj.source}, {traj.num_frames} frames")
     typer.echo(f"segment_s: {cal.segment_s[0]:g} .. {cal.segment_s[1]:g}")
@@ -114,25 +110,29 @@ def reader_kwargs(
     fps: float | None,
 ) -> dict[str, object]:
     """The trajectory reader's options from the command line (shared with ``egopose infer``);
-    a wrong combination exits with a message naming the option."""
+    a wrong combination is a :class:`BadArgument` naming the option."""
     kwargs: dict[str, object] = {}
     if up_axis is not None:
         if format == "aria":
-            _fail("--up-axis does not apply to aria (its world is gravity-aligned)")
-        if up_axis not in ("y", "z"):
-            _fail(f"--up-axis must be y or z, got {up_axis!r}")
+            raise BadArgument("--up-axis does not apply to aria (its world is gravity-aligned)")
         kwargs["up_axis"] = up_axis
     if timestamp_unit is not None:
         if format not in ("tum", "colmap"):
-            _fail("--timestamp-unit applies to tum and colmap only")
-        if timestamp_unit not in ("s", "ms", "us", "ns"):
-            _fail(f"--timestamp-unit must be s, ms, us or ns, got {timestamp_unit!r}")
+            raise BadArgument("--timestamp-unit applies to tum and colmap only")
         kwargs["timestamp_unit"] = timestamp_unit
     if format == "colmap":
         if (timestamp_regex is None) == (fps is None):
-            _fail("colmap needs exactly one of --timestamp-regex and --fps")
+            raise BadArgument("colmap needs exactly one of --timestamp-regex and --trajectory-fps")
         kwargs["timestamp_regex"] = timestamp_regex
         kwargs["fps"] = fps
     elif timestamp_regex is not None or fps is not None:
-        _fail("--timestamp-regex and --fps apply to colmap only")
+        raise BadArgument("--timestamp-regex and --trajectory-fps apply to colmap only")
     return kwargs
+
+
+def _hint(exc: Exception) -> str:
+    from egopose.device import CalibrationError
+
+    if isinstance(exc, CalibrationError):
+        return "--segment must hold standing still, then a full squat; docs/trajectories.md"
+    return "check --format and its options; docs/trajectories.md"

@@ -8,10 +8,12 @@ the figures into ``--out``.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import typer
 
-from egopose.commands.options import Sources, SplitMethod, TrainOnly, dataset_view
+from egopose.commands.errors import BadArgument, BadData
+from egopose.commands.options import Data, Sources, SplitMethod, TrainOnly, dataset_view
 
 __all__ = ["BASELINES", "eval_command", "register"]
 
@@ -30,16 +32,14 @@ def _parse_run(text: str) -> tuple[str | None, Path]:
     if "=" in text and not Path(text).exists():
         name, path = text.split("=", 1)
         if not name:
-            raise typer.BadParameter(f"{text!r}: empty method name", param_hint="--runs")
+            raise BadArgument(f"--runs {text!r}: empty method name")
         return name, Path(path)
     return None, Path(text)
 
 
 def eval_command(
     ctx: typer.Context,
-    data: list[Path] = typer.Option(
-        ..., "--data", help="Synthetic dataset folder (repeat for shard folders)."
-    ),
+    data: Data = ...,
     runs: list[str] = typer.Option(
         [],
         "--runs",
@@ -47,12 +47,14 @@ def eval_command(
         "as RUN_DIR or NAME=RUN_DIR (several may follow one --runs).",
     ),
     out: Path = typer.Option(..., "--out", help="Output folder (results.json, results.md, PNGs)."),
-    split: str = typer.Option("test", "--split", help="test, or all (every sequence)."),
+    subset: Literal["test", "all"] = typer.Option(
+        "test", "--subset", help="The part scored: the test side of the split, or every sequence."
+    ),
     split_method: SplitMethod = None,
     train_only: TrainOnly = None,
     sources: Sources = None,
     max_frames: int | None = typer.Option(
-        None, "--max-frames", help="Score at most N frames, evenly spaced over the split."
+        None, "--max-frames", help="Score at most N frames, evenly spaced over the subset."
     ),
     baselines: str = typer.Option(
         ",".join(BASELINES), "--baselines", help="Constant baselines (comma list; '' for none)."
@@ -67,46 +69,44 @@ def eval_command(
     """Score runs and baselines on a dataset; print the paper's table, write results and figures."""
     from egopose.baselines import BASELINE_STAGES, load_baseline
     from egopose.data import SyntheticDataset
-    from egopose.data.reader import DatasetError
+    from egopose.data.manifest import DatasetError
+    from egopose.evaluation.constant import all_sit, all_stand
     from egopose.evaluation.figures import write_figures
-    from egopose.evaluation.predictors import RunPredictor, all_sit, all_stand, evenly_spaced
+    from egopose.evaluation.prediction import evenly_spaced
+    from egopose.evaluation.run_predictor import RunPredictor
     from egopose.evaluation.table import evaluate, format_table, paper_order, write_results
-    from egopose.training.checkpoint import CheckpointError, read_run_config
+    from egopose.runs import CheckpointError, read_run_config
 
     run_args = [*runs, *ctx.args]
     bad_opts = [a for a in ctx.args if a.startswith("-")]
     if bad_opts:
-        raise typer.BadParameter(f"unknown options {bad_opts}")
-    if split not in ("test", "all"):
-        raise typer.BadParameter(f"{split!r}: want test or all", param_hint="--split")
+        raise BadArgument(f"unknown options {bad_opts}")
     if max_frames is not None and max_frames < 1:
-        raise typer.BadParameter(f"{max_frames}: want >= 1", param_hint="--max-frames")
+        raise BadArgument(f"--max-frames must be >= 1, got {max_frames}")
     if batch_size < 1:
-        raise typer.BadParameter(f"{batch_size}: want >= 1", param_hint="--batch-size")
+        raise BadArgument(f"--batch-size must be >= 1, got {batch_size}")
     wanted = [b.strip() for b in baselines.split(",") if b.strip()]
     unknown = sorted(set(wanted) - set(BASELINES))
     if unknown:
-        raise typer.BadParameter(
-            f"{unknown}: known baselines are {', '.join(BASELINES)}", param_hint="--baselines"
-        )
+        raise BadArgument(f"--baselines {unknown}: known baselines are {', '.join(BASELINES)}")
     for root in data:
         if not root.is_dir():
-            raise typer.BadParameter(f"{root} is not a folder", param_hint="--data")
+            raise BadArgument(f"--data {root}: not a folder")
     parsed = [_parse_run(r) for r in run_args]
     for _, path in parsed:
         if not path.is_dir():
-            raise typer.BadParameter(f"{path} is not a run folder", param_hint="--runs")
+            raise BadArgument(f"--runs {path}: not a run folder")
     if not parsed and not wanted:
-        raise typer.BadParameter("nothing to score: give --runs and/or --baselines")
+        raise BadArgument("nothing to score: give --runs and/or --baselines")
     try:
         view = dataset_view(split_method, train_only, sources)
-        dataset = SyntheticDataset([str(r) for r in data], split, fields=(), **view)
+        dataset = SyntheticDataset([str(r) for r in data], subset, fields=(), **view)
         if len(dataset) == 0:
-            raise ValueError(f"the {split} side of {', '.join(map(str, data))} has no frames")
+            raise ValueError(f"the {subset} side of {', '.join(map(str, data))} has no frames")
         masks: dict = {}  # shape-net masks, shared by runs on the same shape run
         predictors: list = [
             load_baseline(path, name=name)
-            if read_run_config(path).get("stage") in BASELINE_STAGES
+            if read_run_config(path).stage in BASELINE_STAGES
             else RunPredictor(
                 path, name=name, batch_size=batch_size, progress=progress, mask_cache=masks
             )
@@ -118,7 +118,8 @@ def eval_command(
             predictors += [makers[b](train) for b in wanted]
         scored = {rec["id"] for rec in dataset.records}
         for _, path in parsed:
-            seen = scored & set(read_run_config(path).get("dataset", {}).get("train_sequences", []))
+            record = read_run_config(path).dataset
+            seen = scored & set(record.train_sequences if record is not None else ())
             if seen:
                 typer.echo(
                     f"warning: {path} was trained on {len(seen)} of the {len(scored)} scored "
@@ -134,10 +135,9 @@ def eval_command(
         )  # fmt: skip
         json_path, md_path = write_results(out, results, figures)
     except (CheckpointError, DatasetError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(1) from None
+        raise BadData(str(exc)) from exc
     typer.echo(
-        f"{results['n_frames']} frames of the {split} split of {', '.join(map(str, data))} "
+        f"{results['n_frames']} frames of the {subset} subset of {', '.join(map(str, data))} "
         "(keypoints in cm, head angles in degrees; mean (std)):"
     )
     typer.echo(format_table(results))

@@ -1,4 +1,4 @@
-"""``egopose export-onnx RUN_DIR --out DIR``: write a run's networks as ONNX (docs/runtime.md).
+"""``egopose export-onnx --run RUN --out DIR``: write a run's networks as ONNX (docs/runtime.md).
 
 Writes ``shape_net.onnx``, ``stage1.onnx`` and (stage-2 runs) ``stage2.onnx`` with
 ``export.json`` (:mod:`egopose.runtime.onnx_export`), then checks every graph in onnxruntime
@@ -10,6 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+
+from egopose.commands.errors import BadData
 
 __all__ = ["export_onnx_command", "register"]
 
@@ -23,26 +25,25 @@ def register(app: typer.Typer) -> None:
 
 
 def export_onnx_command(
-    run_dir: Path = typer.Argument(..., help="A stage2 (full model) or stage1 run folder."),
+    run: Path = typer.Option(..., "--run", help="A stage2 (full model) or stage1 run folder."),
     out: Path = typer.Option(..., "--out", help="Output folder (new or empty)."),
     opset: int = typer.Option(18, "--opset", help="ONNX opset."),
 ) -> None:
     """Export the run's networks (shape net, stage 1, stage 2) to ONNX and verify them."""
+    from egopose.runs import CheckpointError
+    from egopose.runtime.backends import load_run_networks
     from egopose.runtime.onnx_export import (
         OnnxNetworks,
         compare_with_torch,
         export_networks,
     )
-    from egopose.runtime.streaming import load_run_networks
-    from egopose.training.checkpoint import CheckpointError
 
     try:
-        nets = load_run_networks(run_dir)
+        nets = load_run_networks(run)
         manifest = export_networks(nets, out, opset=opset)
         diffs = compare_with_torch(nets, OnnxNetworks(out, expected_sha256=nets.weights_sha256))
     except (CheckpointError, ValueError, FileExistsError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(code=1) from None
+        raise BadData(str(exc)) from exc
     for name, graph in manifest["graphs"].items():
         typer.echo(
             f"{out / graph['file']}: inputs {', '.join(graph['inputs'])}; "
@@ -50,5 +51,7 @@ def export_onnx_command(
         )
     worst = max(diffs.values())
     if worst > TOLERANCE:
-        typer.echo(f"error: onnxruntime differs from torch by {worst:.2e} > {TOLERANCE}", err=True)
-        raise typer.Exit(code=1)
+        raise BadData(
+            f"onnxruntime differs from torch by {worst:.2e} > {TOLERANCE}",
+            hint="report it with the run and the onnxruntime version",
+        )

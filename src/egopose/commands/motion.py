@@ -12,6 +12,8 @@ from pathlib import Path
 
 import typer
 
+from egopose.commands.errors import BadArgument
+
 motion_app = typer.Typer(
     name="motion",
     help="Generate procedural full-body motion (the embedded default data).",
@@ -24,11 +26,6 @@ motion_app = typer.Typer(
 def register(app: typer.Typer) -> None:
     """Mount the ``motion`` group on the root CLI."""
     app.add_typer(motion_app, name="motion")
-
-
-def _fail(message: str) -> None:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code=1)
 
 
 @motion_app.command("generate")
@@ -50,17 +47,17 @@ def generate(
     from egopose.motion.folder import write_motion_folder
 
     if count < 1:
-        _fail(f"--count must be >= 1, got {count}")
+        raise BadArgument(f"--count must be >= 1, got {count}")
     if not duration_s > 0:
-        _fail(f"--duration-s must be positive, got {duration_s}")
+        raise BadArgument(f"--duration-s must be positive, got {duration_s}")
     if not fps > 0:
-        _fail(f"--fps must be positive, got {fps}")
+        raise BadArgument(f"--fps must be positive, got {fps}")
     pool = None
     if actions:
         pool = [a.strip() for a in actions.split(",") if a.strip()]
         unknown = [a for a in pool if a not in ACTIONS]
         if unknown:
-            _fail(f"unknown actions {unknown}; known: {', '.join(ACTIONS)}")
+            raise BadArgument(f"--actions: unknown actions {unknown}; known: {', '.join(ACTIONS)}")
     out.mkdir(parents=True, exist_ok=True)
     seeds = [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(seed).spawn(count)]
     motions = [generate_sequence(s, duration_s, fps, pool) for s in seeds]

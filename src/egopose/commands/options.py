@@ -1,36 +1,54 @@
-"""Command-line options shared by several commands (one definition, one help text)."""
+"""Command-line options shared by several commands: one name, one meaning, one help text.
+
+docs/cli.md holds the whole vocabulary. Choices are ``Literal`` types, so the parser refuses an
+unknown value (exit 2) and ``--help`` lists the choices; ranges and combinations are checked once,
+by the configs the commands build (:func:`egopose.commands.errors.config_arguments`).
+"""
 
 from __future__ import annotations
 
-from typing import Annotated
+from pathlib import Path
+from typing import Annotated, Literal
 
 import typer
 
 __all__ = [
+    "Backend",
+    "Data",
+    "Device",
     "SplitMethod",
+    "SplitMethodChoice",
     "Sources",
     "TimestampRegex",
     "TimestampUnit",
     "TrainOnly",
+    "TrajectoryFps",
     "UpAxis",
     "dataset_view",
 ]
 
+SplitMethodChoice = Literal["paper", "by-subject"]
+"""How a dataset's train/test split is made (:data:`egopose.synthesis.splits.SPLIT_METHODS`)."""
+
 UpAxis = Annotated[
-    str | None,
-    typer.Option("--up-axis", help="tum/colmap/euroc: the file's up axis (y or z) if known."),
+    Literal["y", "z"] | None,
+    typer.Option("--up-axis", help="tum/colmap/euroc: the file's up axis if known."),
 ]
 TimestampUnit = Annotated[
-    str | None,
-    typer.Option("--timestamp-unit", help="tum/colmap: unit of the timestamps (s, ms, us, ns)."),
+    Literal["s", "ms", "us", "ns"] | None,
+    typer.Option("--timestamp-unit", help="tum/colmap: unit of the timestamps."),
 ]
 TimestampRegex = Annotated[
     str | None,
     typer.Option("--timestamp-regex", help="colmap: regex whose group 1 is the time in NAME."),
 ]
+TrajectoryFps = Annotated[
+    float | None,
+    typer.Option("--trajectory-fps", help="colmap: times from the image order at this rate."),
+]
 SplitMethod = Annotated[
-    str | None,
-    typer.Option("--split-method", help="Remake the dataset's split: paper or by-subject."),
+    SplitMethodChoice | None,
+    typer.Option("--split-method", help="Remake the dataset's split (default: as written)."),
 ]
 TrainOnly = Annotated[
     list[str] | None,
@@ -39,6 +57,14 @@ TrainOnly = Annotated[
 Sources = Annotated[
     list[str] | None,
     typer.Option("--sources", help="Only the sequences of these sources (e.g. cmu_mocap)."),
+]
+Backend = Literal["torch", "onnx"]
+"""Where the networks run: PyTorch, or the ONNX graphs in onnxruntime."""
+Device = Literal["cpu", "cuda"]
+"""The torch device."""
+Data = Annotated[
+    list[Path],
+    typer.Option("--data", help="Synthetic dataset folder (repeat for shard folders)."),
 ]
 
 

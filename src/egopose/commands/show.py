@@ -1,6 +1,6 @@
 """``egopose show ...``: features as pictures for a person to look at.
 
-``egopose show mhi SOURCE --out PNG`` loads a motion (a BVH file, or ``procedural:SEED``), attaches
+``egopose show mhi --source FILE.bvh|procedural [--seed S] --out PNG`` loads a motion, attaches
 the virtual head camera (:func:`egopose.camera.rig.head_camera`), computes the motion history image
 over the whole sequence (so the first column of the window has its true motion) and draws one
 window of it above skeleton snapshots of the same window (:func:`egopose.viz.mhi_figure`).
@@ -9,10 +9,13 @@ window of it above skeleton snapshots of the same window (:func:`egopose.viz.mhi
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
 import typer
 
+from egopose.commands.errors import BadArgument, BadData
+from egopose.commands.options import Data
 from egopose.skeleton.types import BodyPoses
 
 __all__ = ["register", "show_app"]
@@ -21,30 +24,21 @@ show_app = typer.Typer(
     help="Draw features (the motion history image, ...) as pictures.", no_args_is_help=True
 )
 
-_PROCEDURAL = "procedural:"
+Subset = Annotated[
+    Literal["train", "test", "all"],
+    typer.Option("--subset", help="The part drawn from: a side of the split, or every sequence."),
+]
 
 
 def register(app: typer.Typer) -> None:
     app.add_typer(show_app, name="show")
 
 
-def _load_body(source: str, fps: float, duration_s: float) -> BodyPoses:
-    """A BVH file via the rig loader, or ``procedural:SEED`` via the procedural generator."""
-    if source.startswith(_PROCEDURAL):
-        seed_text = source[len(_PROCEDURAL) :]
-        try:
-            seed = int(seed_text)
-        except ValueError:
-            raise typer.BadParameter(
-                f"{source!r}: want procedural:SEED with an integer seed", param_hint="SOURCE"
-            ) from None
-        try:
-            from egopose.motion import generate_sequence
-        except ImportError:
-            raise typer.BadParameter(
-                "procedural motion is not available (no egopose.motion.generate_sequence)",
-                param_hint="SOURCE",
-            ) from None
+def _load_body(source: str, seed: int, fps: float, duration_s: float) -> BodyPoses:
+    """A BVH file via the rig loader, or ``procedural`` (seeded by ``seed``) via the generator."""
+    if source == "procedural":
+        from egopose.motion import generate_sequence
+
         result = generate_sequence(seed, duration_s, fps)
         if isinstance(result, BodyPoses):
             return result
@@ -53,15 +47,18 @@ def _load_body(source: str, fps: float, duration_s: float) -> BodyPoses:
         return body_poses(result)
     path = Path(source)
     if not path.is_file():
-        raise typer.BadParameter(f"no such file: {path}", param_hint="SOURCE")
-    from egopose.skeleton.body import load_body_poses
+        raise BadArgument(f"--source {path}: no such file (want a BVH file or procedural)")
+    from egopose.motion.bvh_loading import load_body_poses
 
     return load_body_poses(path, target_fps=fps)
 
 
 @show_app.command("mhi")
 def show_mhi(
-    source: str = typer.Argument(..., help="A BVH file, or procedural:SEED."),
+    source: str = typer.Option(
+        "procedural", "--source", help="A BVH file, or procedural (the generator, --seed)."
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seed of the procedural motion."),
     out: Path = typer.Option(..., "--out", help="PNG to write (atomically)."),
     start_s: float = typer.Option(0.0, "--start-s", min=0.0, help="Window start (s)."),
     window_s: float = typer.Option(
@@ -80,7 +77,7 @@ def show_mhi(
     from egopose.features import motion_history_image
     from egopose.viz import mhi_window_figure, save_figure
 
-    body = _load_body(source, fps, start_s + window_s)
+    body = _load_body(source, seed, fps, start_s + window_s)
     traj = head_camera(body)
     columns = motion_history_image(
         traj.Ts_world_cam, body.height_m, traj.standing_cam_height_m, include_height=not no_height
@@ -88,12 +85,9 @@ def show_mhi(
     N = body.num_frames
     start = int(round(start_s * body.fps))
     if start >= N:
-        raise typer.BadParameter(
-            f"--start-s {start_s} is past the end of {source} ({N / body.fps:.2f} s)",
-            param_hint="--start-s",
-        )
+        raise BadArgument(f"--start-s {start_s} is past the end of {source} ({N / body.fps:.2f} s)")
     stop = min(N, start + max(1, int(round(window_s * body.fps))))
-    name = source if source.startswith(_PROCEDURAL) else Path(source).name
+    name = f"procedural (seed {seed})" if source == "procedural" else Path(source).name
     title = (
         f"Motion history image: {name}, {start / body.fps:.2f}–{(stop - 1) / body.fps:.2f} s "
         f"at {body.fps:g} fps "
@@ -109,50 +103,52 @@ def show_mhi(
 
 @show_app.command("sample")
 def show_sample(
-    dataset: list[Path] = typer.Argument(..., help="Dataset folder(s) written by egopose synth."),
-    index: int = typer.Option(0, "--index", help="Frame index within the split side."),
+    dataset: Data = ...,
+    frame_index: int = typer.Option(0, "--frame-index", help="Frame index within the subset."),
     out: Path = typer.Option(..., "--out", help="PNG to write (atomically)."),
-    split: str = typer.Option("all", "--split", help="train, test or all."),
-    window: int = typer.Option(30, "--window", min=1, help="Motion history window (frames)."),
+    subset: Subset = "all",
+    mhi_window: int = typer.Option(
+        30, "--mhi-window", min=1, help="Motion history window (frames)."
+    ),
 ) -> None:
     """Draw one synthetic frame: composite + mask, motion history window, 3D skeleton (Fig. 1)."""
     from egopose.viz import save_figure
     from egopose.viz.sample import dataset_sample_figure
 
-    ds = _open_dataset(dataset, split, window=window)
-    if not -len(ds) <= index < len(ds):
-        raise typer.BadParameter(
-            f"{index} is out of range for {len(ds)} frames ({split})", param_hint="--index"
+    ds = _open_dataset(dataset, subset, window=mhi_window)
+    if not -len(ds) <= frame_index < len(ds):
+        raise BadArgument(
+            f"--frame-index {frame_index} is out of range for {len(ds)} frames ({subset})"
         )
-    fig = dataset_sample_figure(ds, index)  # type: ignore[arg-type]
+    fig = dataset_sample_figure(ds, frame_index)  # type: ignore[arg-type]
     written = save_figure(fig, out)
     typer.echo(f"wrote {written}")
 
 
-def _open_dataset(roots: list[Path], split: str, **kw: object) -> object:
+def _open_dataset(roots: list[Path], subset: str, **kw: object) -> object:
     from egopose.data import DatasetError, SyntheticDataset
 
     try:
-        return SyntheticDataset(roots if len(roots) > 1 else roots[0], split, **kw)  # type: ignore[arg-type]
+        return SyntheticDataset(roots if len(roots) > 1 else roots[0], subset, **kw)  # type: ignore[arg-type]
     except (DatasetError, ValueError) as exc:
-        raise typer.BadParameter(str(exc), param_hint="DATASET") from None
+        raise BadData(str(exc), hint="give --data a folder written by 'egopose synth'") from exc
 
 
 @show_app.command("stats")
 def show_stats(
-    dataset: list[Path] = typer.Argument(..., help="Dataset folder(s) written by egopose synth."),
+    dataset: Data = ...,
     out: Path | None = typer.Option(
         None, "--out", help="Folder for stats.json and stats.png (default: the dataset folder)."
     ),
-    split: str = typer.Option("all", "--split", help="train, test or all."),
+    subset: Subset = "all",
 ) -> None:
     """Frames, sequences, keypoint and part visibility, and the g distribution (PNG + JSON)."""
+    from egopose.atomic import write_json_atomic
     from egopose.data import SyntheticDataset, dataset_statistics
-    from egopose.synthesis.storage import write_json_atomic
     from egopose.viz import save_figure
     from egopose.viz.sample import G_SEATED_MAX, G_STANDING_MIN, stats_figure
 
-    ds = _open_dataset(dataset, split, fields=("mask", "labels"))
+    ds = _open_dataset(dataset, subset, fields=("mask", "labels"))
     assert isinstance(ds, SyntheticDataset)
     stats = dataset_statistics(ds, g_standing_min=G_STANDING_MIN, g_lowered_max=G_SEATED_MAX)
     folder = dataset[0] if out is None else out

@@ -15,6 +15,9 @@ from pathlib import Path
 
 import typer
 
+from egopose.commands.errors import BadArgument, BadData, config_arguments
+from egopose.commands.options import SplitMethodChoice
+
 __all__ = ["register"]
 
 
@@ -29,7 +32,9 @@ def synth(
         help="bvh:DIR (every *.bvh under DIR) or procedural:N (N sequences); repeatable.",
     ),
     out: Path = typer.Option(..., "--out", help="Dataset folder (created; reruns resume)."),
-    split: str = typer.Option("paper", "--split", help="paper (random 3:1) or by-subject."),
+    split_method: SplitMethodChoice = typer.Option(
+        "paper", "--split-method", help="How the split is made: paper (random 3:1) or by-subject."
+    ),
     train_only: list[str] | None = typer.Option(
         None,
         "--train-only",
@@ -38,6 +43,7 @@ def synth(
     ),
     fps: float = typer.Option(30.0, "--fps", help="Frame rate to resample to."),
     image_size: int = typer.Option(256, "--image-size", help="Square image side in pixels."),
+    fov_deg: float = typer.Option(180.0, "--fov-deg", help="Field of view of the fisheye lens."),
     workers: int = typer.Option(1, "--workers", help="Processes (spawn); output is the same."),
     shard: str = typer.Option("0/1", "--shard", help="I/N: only sequences with index % N == I."),
     seed: int = typer.Option(0, "--seed", help="Global seed."),
@@ -59,56 +65,33 @@ def synth(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Render a synthetic dataset from BVH folders and/or procedural motion."""
-    from egopose.synthesis.dataset import (
-        SynthConfig,
-        SynthError,
-        build_dataset,
-        parse_shard,
-        parse_speeds,
-    )
-    from egopose.synthesis.sources import SourceSpecError, parse_source_spec
-    from egopose.synthesis.splits import SPLIT_METHODS
+    from egopose.synthesis.config import SynthConfig, parse_speeds
+    from egopose.synthesis.dataset import SynthError, build_dataset, parse_shard
+    from egopose.synthesis.sources import parse_source_spec
 
-    try:
-        specs = [parse_source_spec(s) for s in source]
-    except SourceSpecError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--source") from None
-    try:
-        shard_ij = parse_shard(shard)
-    except ValueError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--shard") from None
-    if split not in SPLIT_METHODS:
-        raise typer.BadParameter(
-            f"{split!r}: want one of {', '.join(SPLIT_METHODS)}", param_hint="--split"
-        )
     if workers < 1:
-        raise typer.BadParameter(f"{workers}: want >= 1", param_hint="--workers")
-    if phases < 1:
-        raise typer.BadParameter(f"{phases}: want >= 1", param_hint="--phases")
-    try:
-        speed_values = parse_speeds(speeds)
-    except ValueError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--speeds") from None
+        raise BadArgument(f"--workers must be >= 1, got {workers}")
     if backgrounds is not None and not backgrounds.is_dir():
-        raise typer.BadParameter(f"{backgrounds} is not a folder", param_hint="--backgrounds")
-    try:
+        raise BadArgument(f"--backgrounds {backgrounds}: not a folder")
+    with config_arguments():  # SourceSpecError is a ValueError too
+        specs = [parse_source_spec(s) for s in source]
+        shard_ij = parse_shard(shard)
         config = SynthConfig(
             fps=fps,
             image_size=image_size,
+            fov_deg=fov_deg,
             seed=seed,
             max_frames_per_sequence=max_frames,
             backgrounds_dir=None if backgrounds is None else str(backgrounds.resolve()),
             phases=phases,
-            speeds=speed_values,
+            speeds=parse_speeds(speeds),
         )
-    except ValueError as exc:
-        raise typer.BadParameter(str(exc)) from None
     try:
         report = build_dataset(
             specs,
             out,
             config,
-            split=split,
+            split=split_method,
             train_only=list(train_only or ()),
             shard=shard_ij,
             workers=workers,
@@ -116,8 +99,7 @@ def synth(
             progress=progress,
         )
     except SynthError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(1) from None
+        raise BadData(str(exc)) from exc
     rate = report.frames / report.seconds if report.seconds > 0 else float("nan")
     typer.echo(
         f"wrote {report.manifest_path}: {report.sequences} sequences, {report.frames} frames "

@@ -9,10 +9,12 @@ run folder's last checkpoint. Under ``torchrun`` the same command trains with DD
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import typer
 
-from egopose.commands.options import Sources, SplitMethod, TrainOnly, dataset_view
+from egopose.commands.errors import BadArgument, BadData, config_arguments
+from egopose.commands.options import Data, Device, Sources, SplitMethod, TrainOnly, dataset_view
 
 __all__ = ["register", "train_command"]
 
@@ -25,11 +27,9 @@ def train_command(
     stage: str = typer.Argument(
         ..., help="shape, stage1, stage2, or a baseline: xr_egopose, pd_egopose, head_only."
     ),
-    data: list[Path] = typer.Option(
-        ..., "--data", help="Synthetic dataset folder (repeat for shard folders)."
-    ),
+    data: Data = ...,
     out: Path = typer.Option(..., "--out", help="Run folder (created; a rerun resumes)."),
-    preset: str = typer.Option("cpu", "--preset", help="cpu or paper (model and schedule)."),
+    preset: Literal["cpu", "paper"] = typer.Option("cpu", "--preset", help="Model and schedule."),
     max_steps: int | None = typer.Option(None, "--max-steps", help="Optimiser steps."),
     batch_size: int | None = typer.Option(None, "--batch-size", help="Global batch size."),
     lr: float | None = typer.Option(None, "--lr", help="Peak learning rate (AdamW)."),
@@ -38,8 +38,8 @@ def train_command(
     checkpoint_every: int | None = typer.Option(
         None, "--checkpoint-every", help="Also checkpoint every N steps between validations."
     ),
-    val_frames: int | None = typer.Option(
-        None, "--val-frames", help="Validate on at most N held-out frames (evenly spaced)."
+    val_max_frames: int | None = typer.Option(
+        None, "--val-max-frames", help="Validate on at most N held-out frames (evenly spaced)."
     ),
     val_subjects: list[str] | None = typer.Option(
         None, "--val-subjects", help="Train-split subjects to hold out for validation (repeatable)."
@@ -61,7 +61,7 @@ def train_command(
         0.0, "--kp1-noise-cm", help="Stage 2: jitter stage-1 keypoints by N(0, s) cm in training."
     ),
     clip_frames: int = typer.Option(16, "--clip-frames", help="Clip length for stage1_rnn."),
-    device: str | None = typer.Option(None, "--device", help="cpu or cuda (default: auto)."),
+    device: Device | None = typer.Option(None, "--device", help="Torch device (default: auto)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Train the shape net, stage 1 or stage 2 on a synthetic dataset's train split."""
@@ -69,30 +69,24 @@ def train_command(
 
     from egopose.baselines.tasks import BASELINE_STAGES, SPECS, BaselineTask, baseline_train_config
     from egopose.models import ModelConfig
-    from egopose.training.checkpoint import CheckpointError, read_run_config
-    from egopose.training.config import PRESETS, STAGES, TrainConfig
+    from egopose.runs import STAGES, CheckpointError, TrainConfig, read_run_config
+    from egopose.training.data import open_training_data
     from egopose.training.loop import init_distributed, train
-    from egopose.training.stages import (
-        ShapeTask,
-        Stage1Task,
-        Stage2Task,
-        open_training_data,
-    )
+    from egopose.training.shape_task import ShapeTask
+    from egopose.training.stage1_task import Stage1Task
+    from egopose.training.stage2_task import Stage2Task
 
     if stage not in STAGES + BASELINE_STAGES:
-        want = ", ".join(STAGES + BASELINE_STAGES)
-        raise typer.BadParameter(f"{stage!r}: want one of {want}", param_hint="STAGE")
-    if preset not in PRESETS:
-        raise typer.BadParameter(f"{preset!r}: want cpu or paper", param_hint="--preset")
+        raise BadArgument(f"STAGE {stage!r}: want one of {', '.join(STAGES + BASELINE_STAGES)}")
     for root in data:
         if not root.is_dir():
-            raise typer.BadParameter(f"{root} is not a folder", param_hint="--data")
+            raise BadArgument(f"--data {root}: not a folder")
     if stage == "stage2" and stage1_run is None:
-        raise typer.BadParameter("stage 2 needs --stage1-run RUN", param_hint="--stage1-run")
+        raise BadArgument("stage 2 needs --stage1-run RUN")
     if stage == "stage1" and variant == "stage1_rnn" and clip_frames < 1:
-        raise typer.BadParameter(f"{clip_frames}: want >= 1", param_hint="--clip-frames")
-    try:
-        make_cfg = baseline_train_config if stage in BASELINE_STAGES else TrainConfig.preset
+        raise BadArgument(f"--clip-frames must be >= 1, got {clip_frames}")
+    make_cfg = baseline_train_config if stage in BASELINE_STAGES else TrainConfig.preset
+    with config_arguments():
         cfg = make_cfg(
             stage,
             preset,
@@ -101,10 +95,11 @@ def train_command(
             lr=lr,
             seed=seed,
             val_every=val_every,
-            val_max_frames=val_frames,
+            val_max_frames=val_max_frames,
             checkpoint_every=checkpoint_every,
             mirror=mirror,
         )
+    try:
         ctx = init_distributed(device)
         torch.manual_seed(cfg.seed)  # the initial weights
         subjects = list(val_subjects) if val_subjects else None
@@ -149,7 +144,7 @@ def train_command(
         else:
             assert stage1_run is not None
             s1 = read_run_config(stage1_run, stage="stage1")
-            window = int(s1["model"]["mhi_window"])
+            window = s1.model_config.mhi_window
             fields = ("mask",) if gt_mask else ("rgb",)
             tdata = open_training_data(
                 data, fields=fields, window=window, val_subjects=subjects, seed=cfg.seed, **view
@@ -164,15 +159,14 @@ def train_command(
             )
         result = train(task, cfg, out, ctx=ctx, progress=progress)
     except (CheckpointError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(1) from None
+        raise BadData(str(exc)) from exc
     if ctx.is_main:
         val = ", ".join(f"{k} {v:.4g}" for k, v in result.val.items())
         resumed = f" (resumed at step {result.resumed_from})" if result.resumed_from else ""
         typer.echo(
             f"{stage}: {result.step} steps{resumed} in {result.seconds:.1f} s "
             f"({result.step_time_s * 1000:.0f} ms/step median); train loss "
-            f"{result.train_loss:.4g}; held-out subjects {', '.join(tdata.info['val_subjects'])}: "
+            f"{result.train_loss:.4g}; held-out subjects {', '.join(tdata.info.val_subjects)}: "
             f"{val}; run {out}"
         )
     if ctx.distributed:

@@ -4,6 +4,8 @@
 Geometry conventions (body-local frame, head vectors): docs/conventions.md.
 """
 
+from egopose.evaluation.constant import ConstantPredictor, all_sit, all_stand
+from egopose.evaluation.ground_truth import GroundTruth, ground_truth
 from egopose.evaluation.metrics import (
     METRICS,
     VISIBILITY_CLASSES,
@@ -16,18 +18,8 @@ from egopose.evaluation.metrics import (
     summarize,
     visibility_classes,
 )
-from egopose.evaluation.predictors import (
-    ConstantPredictor,
-    GroundTruth,
-    Prediction,
-    Predictor,
-    RunPredictor,
-    all_sit,
-    all_stand,
-    evenly_spaced,
-    ground_truth,
-    method_name,
-)
+from egopose.evaluation.prediction import Prediction, Predictor, evenly_spaced
+from egopose.evaluation.run_predictor import RunPredictor, method_name
 from egopose.evaluation.table import evaluate, format_table, results_markdown, write_results
 
 __all__ = [

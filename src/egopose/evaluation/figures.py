@@ -21,8 +21,9 @@ from matplotlib.figure import Figure
 
 from egopose.camera import FisheyeCamera
 from egopose.data import SyntheticDataset
+from egopose.evaluation.ground_truth import GroundTruth
 from egopose.evaluation.metrics import VISIBILITY_CLASSES, mpjpe_cm
-from egopose.evaluation.predictors import GroundTruth, Prediction
+from egopose.evaluation.prediction import Prediction
 from egopose.skeleton.keypoints import KEYPOINTS, bone_indices
 
 __all__ = [

@@ -1,7 +1,7 @@
 """Scoring every method with the same code, and the benchmark table in the paper's layout.
 
 Design. :func:`evaluate` reads the ground truth of the chosen frames once
-(:func:`~egopose.evaluation.predictors.ground_truth`), asks each :class:`Predictor` for the same
+(:func:`~egopose.evaluation.ground_truth.ground_truth`), asks each :class:`Predictor` for the same
 frames and scores them with :func:`~egopose.evaluation.metrics.frame_errors` and
 :func:`~egopose.evaluation.metrics.summarize`. The result is the ``results.json`` document
 (schema: docs/evaluation.md, stable); :func:`format_table` and :func:`results_markdown` render
@@ -18,13 +18,14 @@ from typing import Any
 import numpy as np
 
 from egopose.data import SyntheticDataset
+from egopose.evaluation.ground_truth import GroundTruth, ground_truth
 from egopose.evaluation.metrics import (
     VISIBILITY_CLASSES,
     frame_errors,
     summarize,
     visibility_counts,
 )
-from egopose.evaluation.predictors import GroundTruth, Prediction, Predictor, ground_truth
+from egopose.evaluation.prediction import Prediction, Predictor
 
 __all__ = [
     "PAPER_METHODS",
@@ -250,7 +251,7 @@ def write_results(
     out_dir: Path, results: Mapping[str, Any], figures: Sequence[str] = ()
 ) -> tuple[Path, Path]:
     """Write ``results.json`` and ``results.md`` into ``out_dir`` atomically."""
-    from egopose.training.checkpoint import write_json_atomic
+    from egopose.atomic import write_json_atomic
 
     out_dir = Path(out_dir)
     json_path = out_dir / "results.json"

@@ -15,7 +15,7 @@ truth: the offset per frame from a dataset's keypoints in both frames, which the
 averages and stores in its run config.
 
 :data:`HEAD_TO_CAMERA_M` is the default offset. The ``head`` keypoint is the skeleton's head
-joint, the head's pivot, which the body module (``egopose.skeleton.body.HEAD_TOP_RATIO``) puts
+joint, the head's pivot, which ``egopose.skeleton.height.HEAD_TOP_RATIO`` puts
 ``0.09 H`` below the vertex for rigs without a trusted head-top joint (both shared BVH rigs); the
 head rig (``egopose.camera.rig.HeadRigConfig``) puts the camera ``eye_below_vertex_m = 0.115`` m
 below the vertex and ``eye_forward_m = 0.085`` m in front of the head's vertical axis, centred
@@ -48,9 +48,9 @@ from jaxtyping import Bool, Float
 from torch import Tensor
 
 from egopose.camera.fisheye import FisheyeCamera
-from egopose.camera.rig import REFERENCE_HEIGHT_M, HeadRigConfig
-from egopose.skeleton.body import HEAD_TOP_RATIO
-from egopose.skeleton.keypoints import keypoint_index
+from egopose.camera.rig import HeadRigConfig
+from egopose.skeleton.height import HEAD_TOP_RATIO, REFERENCE_HEIGHT_M
+from egopose.skeleton.keypoints import HEAD
 
 __all__ = [
     "HEAD_TO_CAMERA_M",
@@ -70,7 +70,6 @@ HEAD_TO_CAMERA_M: tuple[float, float, float] = (
 """Default camera origin relative to the head keypoint, ``(lateral, up, forward)`` in metres
 along ``(u x f, u, f)``: ``(0, 0.038, 0.085)`` (derivation in the module docstring)."""
 
-_HEAD = keypoint_index("head")
 # Guards the normalisations of f and of u's component orthogonal to f against division by zero;
 # far below any real vector length, so it does not bias values.
 _EPS = 1e-12
@@ -166,9 +165,9 @@ def head_to_camera_offsets_m(
             f"{tuple(keypoints_body_m.shape)}; they must match"
         )
     zero = torch.zeros(3, dtype=keypoints_body_m.dtype, device=keypoints_body_m.device)
-    R_body_cam, _ = camera_pose_from_head(keypoints_body_m[:, _HEAD], f_body, u_body, zero)
+    R_body_cam, _ = camera_pose_from_head(keypoints_body_m[:, HEAD], f_body, u_body, zero)
     p_body_cam = (keypoints_body_m - keypoints_cam_m @ R_body_cam.transpose(-1, -2)).mean(dim=1)
-    d = p_body_cam - keypoints_body_m[:, _HEAD]
+    d = p_body_cam - keypoints_body_m[:, HEAD]
     # Columns of R_body_cam are (x_cam, -u, f) and u x f = -x_cam.
     return torch.stack(
         [

@@ -4,9 +4,13 @@
 :class:`~egopose.skeleton.types.Motion` (standing, walking, running, sitting, squatting, kneeling,
 picking up, reaching, waving, pointing, looking around) for a randomised adult subject;
 ``generate_dataset(n, seed)`` gives many subjects.
+
+Resampling any motion in time (:func:`resample_motion`) and reading BVH files at a target rate
+(:func:`load_motion`, :func:`load_body_poses`) live here too, above the skeleton layer's reader.
 """
 
 from egopose.motion.actions import ACTIONS, DURATION_RANGE_S
+from egopose.motion.bvh_loading import load_body_poses, load_motion
 from egopose.motion.metrics import bone_lengths, foot_slide, joint_accelerations, joint_angles_deg
 from egopose.motion.procedural import (
     ActionSpec,
@@ -15,6 +19,7 @@ from egopose.motion.procedural import (
     generate_sequence,
     subject_for_seed,
 )
+from egopose.motion.resample import resample_motion
 from egopose.motion.skeleton import (
     JOINT_NAMES,
     BodyDims,
@@ -40,6 +45,9 @@ __all__ = [
     "generate_sequence",
     "joint_accelerations",
     "joint_angles_deg",
+    "load_body_poses",
+    "load_motion",
+    "resample_motion",
     "sample_subject",
     "subject_for_seed",
 ]

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from egopose.atomic import atomic_open
-from egopose.skeleton.bvh import write_bvh
+from egopose.skeleton.bvh_writer import write_bvh
 from egopose.skeleton.types import Motion
 
 __all__ = ["MANIFEST_COLUMNS", "write_motion_folder"]

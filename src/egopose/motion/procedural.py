@@ -24,12 +24,8 @@ from typing import Any
 import numpy as np
 
 from egopose.geometry import rot_y
-from egopose.motion.actions import (
-    ACTION_FUNCTIONS,
-    ACTIONS,
-    DURATION_RANGE_S,
-    ActionContext,
-)
+from egopose.motion.action_base import ActionContext
+from egopose.motion.actions import ACTION_FUNCTIONS, ACTIONS, DURATION_RANGE_S
 from egopose.motion.curves import smooth_noise
 from egopose.motion.pose import Channels, assemble
 from egopose.motion.skeleton import (

@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from egopose.skeleton.height import REFERENCE_HEIGHT_M
 from egopose.skeleton.types import Skeleton
 
 __all__ = [
@@ -161,8 +162,8 @@ class SubjectParams:
 
     @property
     def scale(self) -> float:
-        """Height relative to the 1.70 m reference body."""
-        return self.height_m / 1.70
+        """Height relative to the reference body (``REFERENCE_HEIGHT_M``, 1.70 m)."""
+        return self.height_m / REFERENCE_HEIGHT_M
 
     def to_dict(self) -> dict:
         """JSON-ready description (for ``Motion.meta`` and manifests)."""
@@ -181,7 +182,7 @@ def sample_subject(rng: np.random.Generator, *, seed: int = 0) -> SubjectParams:
             frac[k] *= g * float(np.clip(rng.normal(1.0, 0.01), 0.975, 1.025))
     vertical = sum(frac[k] for k in _VERTICAL)
     segments_m = {k: v / vertical * height_m for k, v in frac.items()}
-    s = height_m / 1.70
+    s = height_m / REFERENCE_HEIGHT_M
     return SubjectParams(
         seed=int(seed),
         height_m=height_m,
@@ -275,8 +276,8 @@ class BodyDims:
 
     @property
     def scale(self) -> float:
-        """Height relative to the 1.70 m reference body."""
-        return self.height_m / 1.70
+        """Height relative to the reference body (``REFERENCE_HEIGHT_M``, 1.70 m)."""
+        return self.height_m / REFERENCE_HEIGHT_M
 
     @property
     def leg_m(self) -> float:

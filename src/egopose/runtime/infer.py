@@ -33,16 +33,15 @@ import math
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from egopose.atomic import atomic_open, write_json_atomic
 from egopose.camera import FisheyeCamera
-from egopose.runtime.calibration import Calibration
-from egopose.runtime.streaming import STATUSES, EgoPose, StreamConfig, StreamingEstimator
-from egopose.runtime.trajectory import Trajectory
-from egopose.runtime.video import LensRemap, VideoWriter, iter_video, video_info
+from egopose.device import Calibration, LensRemap, Trajectory, VideoWriter, iter_video, video_info
+from egopose.runtime.stream_config import STATUSES, EgoPose, StreamConfig
+from egopose.runtime.streaming import StreamingEstimator
 
 __all__ = ["InferConfig", "InferError", "infer_video", "schedule_ticks"]
 
@@ -70,13 +69,29 @@ class InferConfig:
 
     time_offset_s: float = 0.0
     fps: float | None = None
-    backend: str = "torch"
-    device: str = "cpu"
+    backend: Literal["torch", "onnx"] = "torch"
+    device: Literal["cpu", "cuda"] = "cpu"
     max_frames: int | None = None
     overlay: bool = True
     preview_frames: int = 6
     trajectory_every_s: float = 1.0
     rerun_path: str | None = None
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.time_offset_s):
+            raise ValueError(f"time_offset_s must be finite, got {self.time_offset_s}")
+        if self.fps is not None and not self.fps > 0:
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        if self.backend not in ("torch", "onnx"):
+            raise ValueError(f"backend must be torch or onnx, got {self.backend!r}")
+        if self.device not in ("cpu", "cuda"):
+            raise ValueError(f"device must be cpu or cuda, got {self.device!r}")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise ValueError(f"max_frames must be >= 1, got {self.max_frames}")
+        if self.preview_frames < 0:
+            raise ValueError(f"preview_frames must be >= 0, got {self.preview_frames}")
+        if not self.trajectory_every_s > 0:
+            raise ValueError(f"trajectory_every_s must be positive, got {self.trajectory_every_s}")
 
 
 def schedule_ticks(
@@ -171,7 +186,7 @@ def infer_video(
     Args:
         video: the fisheye video file.
         trajectory: the camera trajectory (``T_world_cam`` of the video's camera).
-        camera: the video camera's intrinsics (:func:`egopose.runtime.video.read_camera_json`).
+        camera: the video camera's intrinsics (:func:`egopose.device.read_camera_json`).
         run_dir: a trained stage-2 (or stage-1) run.
         out_dir: where the outputs go (created).
         calibration: brings ``trajectory`` into our world (module docstring, step 1).

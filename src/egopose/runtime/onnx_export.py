@@ -37,7 +37,9 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from egopose.runtime.streaming import RunNetworks, load_run_networks
+from egopose.atomic import write_json_atomic
+from egopose.runs.networks import RunNetworks
+from egopose.runtime.backends import load_run_networks
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
 __all__ = [
@@ -238,13 +240,13 @@ def export_networks(nets: RunNetworks, out_dir: Path, *, opset: int = OPSET) -> 
         "torch_version": torch.__version__,
         "graphs": graphs,
     }
-    (out_dir / EXPORT_MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    write_json_atomic(out_dir / EXPORT_MANIFEST, manifest)
     return manifest
 
 
 def export_run(run_dir: Path, out_dir: Path, *, opset: int = OPSET) -> dict[str, Any]:
     """:func:`export_networks` of a run folder (loaded by
-    :func:`~egopose.runtime.streaming.load_run_networks`)."""
+    :func:`~egopose.runtime.backends.load_run_networks`)."""
     return export_networks(load_run_networks(Path(run_dir)), Path(out_dir), opset=opset)
 
 

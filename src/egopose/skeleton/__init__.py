@@ -1,9 +1,17 @@
-"""Keypoints by name, kinematic types, BVH reading and rig mapping."""
+"""Keypoints by name, kinematic types, BVH reading and writing, rig mapping and height.
+
+Reading a BVH file *at a target frame rate* (and the phase / playback-speed augmentations) is a
+layer up, in :mod:`egopose.motion` (``load_motion``, ``load_body_poses``, ``resample_motion``):
+this layer returns motions at the file's own rate.
+"""
 
 from egopose.skeleton.keypoints import (
     BONES,
+    HEAD,
     KEYPOINTS,
+    LEFT_HIP,
     NUM_KEYPOINTS,
+    RIGHT_HIP,
     SYMMETRIC_BONE_PAIRS,
     keypoint_index,
 )
@@ -11,8 +19,11 @@ from egopose.skeleton.types import BodyPoses, Motion, Skeleton, forward_kinemati
 
 __all__ = [
     "BONES",
+    "HEAD",
     "KEYPOINTS",
+    "LEFT_HIP",
     "NUM_KEYPOINTS",
+    "RIGHT_HIP",
     "SYMMETRIC_BONE_PAIRS",
     "BodyPoses",
     "Motion",
@@ -21,17 +32,21 @@ __all__ = [
     "keypoint_index",
 ]
 
-from egopose.skeleton.body import body_poses, load_body_poses, normalize_height  # noqa: E402
-from egopose.skeleton.bvh import BVHError, load_bvh, write_bvh  # noqa: E402
-from egopose.skeleton.rig import RigMapping, RigMappingError, detect_rig  # noqa: E402
+from egopose.skeleton.body import body_poses  # noqa: E402
+from egopose.skeleton.bvh_header import BVHError  # noqa: E402
+from egopose.skeleton.bvh_reader import load_bvh  # noqa: E402
+from egopose.skeleton.bvh_writer import write_bvh  # noqa: E402
+from egopose.skeleton.height import REFERENCE_HEIGHT_M, normalize_height  # noqa: E402
+from egopose.skeleton.rig_detection import detect_rig  # noqa: E402
+from egopose.skeleton.rig_mapping import RigMapping, RigMappingError  # noqa: E402
 
 __all__ += [
+    "REFERENCE_HEIGHT_M",
     "BVHError",
     "RigMapping",
     "RigMappingError",
     "body_poses",
     "detect_rig",
-    "load_body_poses",
     "load_bvh",
     "normalize_height",
     "write_bvh",

@@ -8,9 +8,12 @@ from __future__ import annotations
 
 __all__ = [
     "BONES",
+    "HEAD",
     "KEYPOINTS",
+    "LEFT_HIP",
     "LOWER_BODY",
     "NUM_KEYPOINTS",
+    "RIGHT_HIP",
     "SYMMETRIC_BONE_PAIRS",
     "UPPER_BODY",
     "bone_indices",
@@ -84,6 +87,14 @@ def keypoint_index(name: str) -> int:
         return KEYPOINTS.index(name)
     except ValueError:
         raise KeyError(f"unknown keypoint {name!r}; known: {', '.join(KEYPOINTS)}") from None
+
+
+HEAD = keypoint_index("head")
+"""Index of the head keypoint (the head joint, the head's pivot) in ``KEYPOINTS``."""
+LEFT_HIP = keypoint_index("left_hip")
+"""Index of the left hip keypoint in ``KEYPOINTS``."""
+RIGHT_HIP = keypoint_index("right_hip")
+"""Index of the right hip keypoint in ``KEYPOINTS`` (the hips define the body-local frame)."""
 
 
 def bone_indices() -> list[tuple[int, int]]:

@@ -1,6 +1,7 @@
 """Fisheye self-view renderer: analytic ray casting of the body primitives, torch-native, batched.
 
-Design (geometry conventions: docs/conventions.md; the primitives: egopose.synthesis.body_model).
+Design (geometry conventions: docs/conventions.md; the primitives: egopose.synthesis.primitives,
+built by egopose.synthesis.body_model).
 
 * **Rays, not rasterisation.** Every pixel's unit ray comes from ``camera.pixel_rays()`` (any
   :class:`~egopose.camera.FisheyeCamera`, rays past 90° included), cached per camera and
@@ -43,7 +44,7 @@ from jaxtyping import Bool, Float, UInt8
 from torch import Tensor
 
 from egopose.camera.fisheye import FisheyeCamera
-from egopose.synthesis.body_model import Primitives
+from egopose.synthesis.primitives import Primitives
 
 __all__ = ["RenderOutput", "render_self_view"]
 
@@ -284,7 +285,7 @@ def render_self_view(
         camera: the fisheye camera (any size, FOV, distortion).
         frames: indices into ``prims``' frame axis, ``B`` of them; default all.
         device: torch device to render on.
-        normals: also compute ``normals_cam`` (the shading engineer's input).
+        normals: also compute ``normals_cam`` (what :func:`~egopose.synthesis.shading.shade` reads).
         tile: culling tile size in pixels.
         chunk_frames: frames cast together (bounds the memory of the per-pixel pass).
 

@@ -269,8 +269,9 @@ def _manifest_row(
 def _bvh_record(
     path: Path, root: Path, fps: float, manifest_cache: dict[Path, dict[str, dict[str, str]]]
 ) -> SequenceSource | SkippedSource:
-    from egopose.skeleton.bvh import BVHError, read_bvh_header
-    from egopose.skeleton.rig import RigMappingError, resolve_rig
+    from egopose.skeleton.bvh_header import BVHError, read_bvh_header
+    from egopose.skeleton.rig_detection import resolve_rig
+    from egopose.skeleton.rig_mapping import RigMappingError
     from egopose.skeleton.types import Skeleton
 
     rel = path.relative_to(root)

@@ -10,7 +10,9 @@ touching the big arrays (``np.load`` of an ``.npz`` inflates members lazily).
 
 Writes are atomic: the file is written under a temporary name in the same folder and moved into
 place with ``os.replace``, so an interrupted build never leaves a file a reader would accept.
-The same holds for the JSON documents (:func:`write_json_atomic`).
+The same holds for the JSON documents (:func:`egopose.atomic.write_json_atomic`), and every
+JSON text, ``meta_json`` included, goes through :func:`egopose.atomic.json_dumps` (NaN and inf
+as ``null``).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from egopose.atomic import atomic_open, write_json_atomic
+from egopose.atomic import atomic_open, json_dumps
 
 __all__ = [
     "FORMAT_NAME",
@@ -36,7 +38,6 @@ __all__ = [
     "read_json",
     "read_sequence_meta",
     "unpack_masks",
-    "write_json_atomic",
     "write_sequence",
 ]
 
@@ -125,7 +126,7 @@ def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], meta: Mapping[s
         if a.dtype != dtype:
             raise ValueError(f"sequence array {name!r} has dtype {a.dtype}, want {dtype}")
         out[name] = a
-    out["meta_json"] = np.frombuffer(json.dumps(dict(meta), sort_keys=True).encode(), np.uint8)
+    out["meta_json"] = np.frombuffer(json_dumps(meta, sort_keys=True).encode(), np.uint8)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path, "wb") as fh:

@@ -2,7 +2,7 @@
 
 What a user's device gives (a fisheye video, a camera calibration, a camera trajectory), made by
 the synthetic engine so that every number is known: one sequence (procedural motion, or a BVH
-file) goes through :func:`egopose.synthesis.dataset.synthesize_sequence` (the wearer's body
+file) goes through :func:`egopose.synthesis.sequence.synthesize_sequence` (the wearer's body
 rendered in the fisheye view, shaded, composited on backgrounds, augmented), with a lens of its
 own (``image_size``, ``fov_deg``: a different lens from the 256-px 180° training camera, so
 ``egopose infer`` has to remap). Written to ``out_dir``:
@@ -29,7 +29,9 @@ import numpy as np
 from egopose.atomic import atomic_open, write_json_atomic
 from egopose.geometry import transform_points
 from egopose.synthesis import storage
-from egopose.synthesis.dataset import SynthConfig, default_backend, synthesize_sequence
+from egopose.synthesis.backend import default_backend
+from egopose.synthesis.config import SynthConfig
+from egopose.synthesis.sequence import synthesize_sequence
 from egopose.synthesis.sources import SourceSpec, discover_sources
 
 __all__ = ["SelfVideo", "render_self_video", "write_tum"]
@@ -91,7 +93,7 @@ def render_self_video(
         time_offset_s: trajectory time of the first video frame.
         video_name: ``video.mkv`` (lossless), ``video.mp4`` or ``video.avi``.
     """
-    from egopose.runtime.video import VideoWriter
+    from egopose.device.video import VideoWriter
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -130,7 +132,7 @@ def render_self_video(
     traj_path = out / "trajectory.txt"
     ratio = max(1, int(round(trajectory_hz / fps)))
     if ratio > 1 and n > 1:
-        from egopose.runtime.trajectory import Trajectory
+        from egopose.device.trajectory import Trajectory
 
         fine = time_offset_s + np.arange((n - 1) * ratio + 1) / (fps * ratio)
         fine = np.minimum(fine, times[-1])

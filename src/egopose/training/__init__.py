@@ -1,8 +1,12 @@
-"""Training (paper 3.4): configs and schedule, the bounded loop, safe checkpoints, the data
-pipeline with left/right mirroring, and the three stages. Guide: docs/training.md."""
+"""Training (paper 3.4): the bounded loop and its schedule, the data pipeline with left/right
+mirroring, and the per-stage tasks (shape net, stage 1, stage 2). Run folders, their configs and
+checkpoints are :mod:`egopose.runs`'. Guide: docs/training.md."""
 
-from egopose.training.checkpoint import (
+from egopose.runs import (
+    PRESETS,
+    STAGES,
     CheckpointError,
+    TrainConfig,
     latest_checkpoint,
     load_checkpoint,
     load_run,
@@ -10,7 +14,6 @@ from egopose.training.checkpoint import (
     read_run_config,
     save_checkpoint,
 )
-from egopose.training.config import PRESETS, STAGES, TrainConfig, learning_rate
 from egopose.training.data import FrameBatch, FramePool, holdout_subjects, manifest_hash
 from egopose.training.loop import (
     DistContext,
@@ -23,6 +26,7 @@ from egopose.training.loop import (
     step_mirror_flags,
     train,
 )
+from egopose.training.schedule import learning_rate
 
 __all__ = [
     "PRESETS",

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,11 +31,20 @@ import torch
 from egopose.camera import FisheyeCamera
 from egopose.data import SyntheticDataset
 from egopose.features import mhi_windows
+from egopose.runs.config import DatasetIdentity, SplitIdentity
+from egopose.runs.inputs import rgb_to_tensor
 from egopose.synthesis import storage
 from egopose.synthesis.splits import make_split
 from egopose.training import augment
 
-__all__ = ["FrameBatch", "FramePool", "holdout_subjects", "manifest_hash"]
+__all__ = [
+    "FrameBatch",
+    "FramePool",
+    "TrainingData",
+    "holdout_subjects",
+    "manifest_hash",
+    "open_training_data",
+]
 
 
 def manifest_hash(dataset: SyntheticDataset) -> str:
@@ -309,7 +319,62 @@ class FramePool:
             pool=self.name,
             motion=None if motion is None else torch.from_numpy(np.ascontiguousarray(motion)),
             mask=None if mask is None else torch.from_numpy(mask),
-            rgb=None
-            if rgb is None
-            else torch.from_numpy(rgb).permute(0, 3, 1, 2).to(torch.float32).div_(255.0),
+            rgb=None if rgb is None else rgb_to_tensor(rgb),
         )
+
+
+@dataclass(frozen=True, eq=False)
+class TrainingData:
+    """The training and validation pools of a dataset's train side, and their description."""
+
+    train: FramePool
+    val: FramePool
+    info: DatasetIdentity
+
+
+def open_training_data(
+    roots: list[Path],
+    *,
+    fields: tuple[str, ...],
+    window: int | None,
+    val_subjects: list[str] | None,
+    seed: int,
+    split_method: str | None = None,
+    train_only: list[str] | None = None,
+    sources: list[str] | None = None,
+) -> TrainingData:
+    """Open the train side of ``roots``, hold out validation subjects, load both pools.
+
+    ``split_method``, ``train_only`` and ``sources`` choose the dataset view
+    (:class:`~egopose.data.SyntheticDataset`); the run records them and the ids of the train side,
+    so evaluation can check that it never scores a sequence the run was trained on.
+    """
+    dataset = SyntheticDataset(
+        [str(r) for r in roots],
+        "train",
+        fields=(),
+        split_method=split_method,
+        train_only=train_only,
+        sources=sources,
+    )
+    train_ids, val_ids, held_out = holdout_subjects(dataset, val_subjects, seed)
+    train = FramePool(dataset, train_ids, fields=fields, window=window, name="train")
+    val = FramePool(dataset, val_ids, fields=fields, window=window, name="val")
+    info = DatasetIdentity(
+        roots=tuple(str(Path(r).resolve()) for r in roots),
+        manifest_hash=manifest_hash(dataset),
+        camera=train.camera.to_dict(),
+        train_subjects=tuple(train.subjects),
+        val_subjects=tuple(held_out),
+        train_frames=len(train),
+        val_frames=len(val),
+        head_to_camera_m=tuple(train.head_to_camera_m()),  # type: ignore[arg-type]
+        split=SplitIdentity(
+            method=dataset.split.method,
+            seed=dataset.split.seed,
+            train_only_sequences=len(dataset.split.train_only),
+            sources=None if sources is None else tuple(sources),
+        ),
+        train_sequences=tuple(sorted(r["id"] for r in dataset.records)),
+    )
+    return TrainingData(train=train, val=val, info=info)

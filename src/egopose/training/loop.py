@@ -2,9 +2,9 @@
 
 Design. :func:`train` knows nothing about poses: a :class:`TrainTask` supplies the module, the
 number of training frames, a batch builder, a loss and a validation pass, and the loop does the
-rest in one readable pass (AdamW, the schedule of :func:`egopose.training.config.learning_rate`,
+rest in one readable pass (AdamW, the schedule of :func:`egopose.training.schedule.learning_rate`,
 gradient clipping, a tqdm bar with loss and ETA, ``metrics.jsonl``, ``metrics.png``, safe
-checkpoints via :mod:`egopose.training.checkpoint`).
+checkpoints via :mod:`egopose.runs.checkpoint`).
 
 Determinism and resume. Everything random in a step is a pure function of ``(seed, step)``:
 
@@ -28,6 +28,7 @@ alone validates, logs and checkpoints.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -40,15 +41,12 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from egopose.atomic import atomic_open
-from egopose.training.checkpoint import (
-    CheckpointError,
-    latest_checkpoint,
-    load_checkpoint,
-    read_run_config,
-    save_checkpoint,
-)
-from egopose.training.config import TrainConfig, learning_rate
+from egopose.atomic import atomic_open, json_dumps
+from egopose.runs.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from egopose.runs.config import RunConfig, TrainOutcome
+from egopose.runs.folder import check_resumable, read_run_config
+from egopose.runs.train_config import TrainConfig
+from egopose.training.schedule import learning_rate
 
 __all__ = [
     "DistContext",
@@ -64,8 +62,6 @@ __all__ = [
 
 METRICS_NAME = "metrics.jsonl"
 PLOT_NAME = "metrics.png"
-# Run-config keys that may change between an interrupted run and its resumption.
-_VOLATILE_KEYS = frozenset({"code", "format", "format_version", "step", "weights_sha256", "result"})
 
 
 class TrainTask(Protocol):
@@ -75,8 +71,9 @@ class TrainTask(Protocol):
     """The trainable module (unwrapped); frozen upstream networks live inside the task."""
     num_train: int
     """Frames in the training pool (the epoch length)."""
-    run_config: dict[str, Any]
-    """JSON-ready description stored in ``config.json`` and checked on resume."""
+    run_config: RunConfig
+    """The run's config without ``train``/``code`` (the loop adds them); stored in
+    ``config.json`` and checked on resume."""
 
     def train_batch(self, indices: np.ndarray, mirror: np.ndarray, device: torch.device) -> Any:
         """The batch of training frames ``indices``, mirrored where ``mirror`` is True."""
@@ -192,7 +189,7 @@ def _truncate_metrics(run_dir: Path, step: int) -> None:
         return
     keep = [m for m in read_metrics(run_dir) if int(m["step"]) <= step]
     with atomic_open(path, "w") as fh:
-        fh.write("".join(json.dumps(m) + "\n" for m in keep))
+        fh.write("".join(json_dumps(m) + "\n" for m in keep))
 
 
 def plot_metrics(run_dir: Path) -> Path:
@@ -232,28 +229,7 @@ def plot_metrics(run_dir: Path) -> Path:
 
 def _append_metrics(run_dir: Path, record: Mapping[str, Any]) -> None:
     with open(Path(run_dir) / METRICS_NAME, "a", encoding="utf-8") as fh:
-        fh.write(json.dumps(dict(record)) + "\n")
-
-
-def _check_resumable(run_dir: Path, run_config: Mapping[str, Any]) -> None:
-    stored = read_run_config(run_dir)
-    diffs = []
-    for key in sorted((set(stored) | set(run_config)) - _VOLATILE_KEYS):
-        if stored.get(key) != json.loads(json.dumps(run_config.get(key))):
-            diffs.append(key)
-    if diffs:
-        detail = []
-        for key in diffs:
-            a, b = stored.get(key), run_config.get(key)
-            if isinstance(a, dict) and isinstance(b, dict):
-                sub = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-                detail.append(f"{key}.{{{', '.join(sub)}}}")
-            else:
-                detail.append(key)
-        raise CheckpointError(
-            f"{Path(run_dir) / 'config.json'}: the run was started with a different "
-            f"{', '.join(detail)}; use another --out or the original options"
-        )
+        fh.write(json_dumps(dict(record)) + "\n")
 
 
 def _all_reduce_mean(values: list[float], ctx: DistContext) -> list[float]:
@@ -316,14 +292,14 @@ def train(
     model = task.model.to(ctx.device)
     params = [p for p in model.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    from egopose.synthesis.dataset import code_version
+    from egopose.synthesis.provenance import code_version
 
-    run_config = {**task.run_config, "train": cfg.to_dict(), "code": code_version()}
+    run_config = dataclasses.replace(task.run_config, train=cfg, code=code_version())
 
     start = 0
     ckpt = latest_checkpoint(run_dir)
     if ckpt is not None:
-        _check_resumable(run_dir, run_config)
+        check_resumable(run_dir, run_config)
         start = load_checkpoint(ckpt, model, optimizer)
     if ctx.is_main:
         _truncate_metrics(run_dir, start)
@@ -343,7 +319,7 @@ def train(
     bar = tqdm(
         total=cfg.max_steps,
         initial=start,
-        desc=f"train {task.run_config.get('stage', cfg.stage)}",
+        desc=f"train {task.run_config.stage}",
         disable=not (progress and ctx.is_main),
         dynamic_ncols=True,
     )
@@ -361,8 +337,10 @@ def train(
                 )
             model.train()
         if ctx.is_main:
-            result = {"train_loss": last_loss, "val": last_val}
-            save_checkpoint(run_dir, step, model, optimizer, {**run_config, "result": result})
+            result = TrainOutcome(train_loss=last_loss, val=dict(last_val))
+            save_checkpoint(
+                run_dir, step, model, optimizer, dataclasses.replace(run_config, result=result)
+            )
             if validate:
                 plot_metrics(run_dir)
         _barrier(ctx)
@@ -419,8 +397,8 @@ def train(
             on_step(done)
     bar.close()
     if start >= cfg.max_steps:
-        stored = read_run_config(run_dir).get("result", {})
-        last_val, last_loss = dict(stored.get("val", {})), float(stored.get("train_loss", math.nan))
+        stored = read_run_config(run_dir).result or TrainOutcome()
+        last_val, last_loss = dict(stored.val), stored.train_loss
     return TrainResult(
         run_dir=run_dir,
         step=max(start, cfg.max_steps),

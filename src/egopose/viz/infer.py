@@ -24,7 +24,13 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from egopose.camera.fisheye import FisheyeCamera
-from egopose.skeleton.keypoints import BONES, KEYPOINTS, NUM_KEYPOINTS, bone_indices, keypoint_index
+from egopose.skeleton.keypoints import (
+    BONES,
+    HEAD,
+    KEYPOINTS,
+    NUM_KEYPOINTS,
+    bone_indices,
+)
 from egopose.viz.mhi import _bone_color
 
 __all__ = ["overlay_frame", "skeleton_uv", "trajectory_figure"]
@@ -52,7 +58,6 @@ _F_ARROW_M = 0.3
 _U_ARROW_M = 0.2
 _MAX_ABS_PX = 1e5  # beyond this a pixel coordinate is treated as invalid (keeps cv2 ints finite)
 _SHIFT = 4  # cv2 fractional bits: coordinates are drawn to 1/16 px
-_HEAD = keypoint_index("head")
 _BONE_IJ = bone_indices()
 
 
@@ -161,11 +166,11 @@ def _draw_body_view(
     _put_text(panel, label, (x0 + 4, int(round(14 * font / 0.4))), _TEXT_RGB, font)
     pts = to_px(np.nan_to_num(kp))
     _draw_skeleton_2d(panel, pts, ok, thickness, radius)
-    if ok[_HEAD]:
+    if ok[HEAD]:
         for vec, length_m, rgb in vectors:
-            tip = to_px(np.nan_to_num(kp[_HEAD]) + length_m * vec)
+            tip = to_px(np.nan_to_num(kp[HEAD]) + length_m * vec)
             cv2.arrowedLine(
-                panel, _fixed(pts[_HEAD]), _fixed(tip), rgb, thickness, cv2.LINE_AA, _SHIFT, 0.3
+                panel, _fixed(pts[HEAD]), _fixed(tip), rgb, thickness, cv2.LINE_AA, _SHIFT, 0.3
             )
 
 
@@ -359,7 +364,7 @@ def trajectory_figure(
             LineCollection(segs2, colors=cols, linewidths=0.9, alpha=0.7, gid="skeleton")
         )
     if frames:
-        heads = kps[frames, _HEAD]
+        heads = kps[frames, HEAD]
         ax2.plot(heads[:, 0], heads[:, 2], "o", color="#444444", markersize=3, label="head")
     if N:
         # Labels on opposite sides of their markers, so a short path keeps them apart.

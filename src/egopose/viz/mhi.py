@@ -24,7 +24,7 @@ from matplotlib.image import AxesImage
 
 from egopose.camera.rig import CameraTrajectory
 from egopose.features.motion_history import NUM_MHI_ROWS
-from egopose.skeleton.keypoints import BONES, KEYPOINTS, bone_indices
+from egopose.skeleton.keypoints import BONES, HEAD, bone_indices
 from egopose.skeleton.types import BodyPoses
 
 __all__ = [
@@ -171,7 +171,7 @@ def draw_side_view(ax: Axes, snap: SideViewSnapshot, *, arrow_m: float = 0.3) ->
     kp = snap.keypoints_m
     for (i, j), (a, b) in zip(bone_indices(), BONES, strict=True):
         ax.plot(kp[[i, j], 0], kp[[i, j], 1], color=_bone_color(a, b), linewidth=1.8)
-    head = kp[KEYPOINTS.index("head")]
+    head = kp[HEAD]
     ax.plot(*head, "o", color=_CENTRE_COLOR, markersize=3)
     ax.plot(*snap.cam_m, "s", color="black", markersize=3)
     for vec, color in ((snap.f, _F_COLOR), (snap.u, _U_COLOR)):

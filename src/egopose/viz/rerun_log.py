@@ -20,11 +20,9 @@ import os
 
 import numpy as np
 
-from egopose.skeleton.keypoints import BONES, KEYPOINTS, keypoint_index
+from egopose.skeleton.keypoints import BONES, HEAD, KEYPOINTS, keypoint_index
 
 __all__ = ["RerunRecording"]
-
-_HEAD = keypoint_index("head")
 
 
 def _side(name: str) -> int:
@@ -84,7 +82,7 @@ class RerunRecording:
             if f_world is not None and np.all(np.isfinite(f_world)):
                 rec.log(
                     "world/head_f",
-                    rr.Arrows3D(origins=[kp[_HEAD]], vectors=[0.3 * np.asarray(f_world)]),
+                    rr.Arrows3D(origins=[kp[HEAD]], vectors=[0.3 * np.asarray(f_world)]),
                 )
         else:
             for entity in ("world/skeleton", "world/keypoints", "world/head_f"):

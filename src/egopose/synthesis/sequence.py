@@ -1,0 +1,258 @@
+"""Rendering one sequence: from a motion source to the arrays and metadata of its file.
+
+Design. :func:`synthesize_sequence` loads the body (a BVH file through the rig loader, or the
+backend's procedural generator; a phase or speed variant resamples it), attaches the head
+camera with the subject's mount jitter, and renders the self-view in batches of
+``batch_frames``: mask, depth, part labels and normals from the backend's renderer, shaded with
+the sequence's appearance, pasted on one of the sequence's backgrounds, augmented
+photometrically and stored as JPEG (black outside the image circle, as a real fisheye records).
+Keypoints and hand centres are projected and tested against the rendered depth
+(:mod:`egopose.synthesis.visibility`).
+
+Determinism: every draw comes from a ``SeedSequence(global seed, name)`` stream
+(:func:`~egopose.synthesis.sources.seed_sequence`): the body shape and the mount jitter from
+the subject (a variant draws its own body shape), the appearance, shading, backgrounds and
+augmentation from the sequence id, a procedural motion from the group. A sequence's content
+therefore depends on nothing but the config, the backend and the sequence itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egopose.atomic import to_jsonable
+from egopose.camera import HeadRigConfig, head_camera, sample_mount_jitter
+from egopose.features import motion_history_image
+from egopose.geometry import invert_transform, transform_points
+from egopose.skeleton.keypoints import KEYPOINTS
+from egopose.skeleton.types import BodyPoses
+from egopose.synthesis import storage
+from egopose.synthesis.backend import SynthBackend
+from egopose.synthesis.config import SynthConfig
+from egopose.synthesis.provenance import sequence_identity
+from egopose.synthesis.sources import SequenceSource, seed_sequence
+from egopose.synthesis.visibility import (
+    HAND_PARTS,
+    KEYPOINT_PARTS,
+    hand_centres_world,
+    keypoint_visibility,
+    part_table,
+)
+
+__all__ = ["SkipSequence", "synthesize_sequence"]
+
+
+class SkipSequence(Exception):
+    """The sequence's input is bad (recorded, or fatal under --strict)."""
+
+
+def _np(x: Any) -> np.ndarray:
+    """A torch tensor or array-like as a numpy array (detached, on the CPU)."""
+    if hasattr(x, "detach"):
+        return x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+def _slice_body(body: BodyPoses, stop: int) -> BodyPoses:
+    if stop >= body.num_frames:
+        return body
+    changes = {
+        f.name: getattr(body, f.name)[:stop]
+        for f in dataclasses.fields(body)
+        if isinstance(getattr(body, f.name), np.ndarray)
+        and getattr(body, f.name).shape[:1] == (body.num_frames,)
+    }
+    return dataclasses.replace(body, **changes)
+
+
+def _load_body(src: SequenceSource, config: SynthConfig, backend: SynthBackend) -> BodyPoses:
+    from egopose.motion.bvh_loading import load_body_poses
+    from egopose.motion.resample import resample_motion
+    from egopose.skeleton.body import body_poses
+    from egopose.skeleton.bvh_header import BVHError
+    from egopose.skeleton.rig_mapping import RigMappingError
+
+    if src.kind == "bvh":
+        if src.phase_frames and not src.source_fps > 0:
+            raise ValueError(f"{src.id}: a phase variant needs the file's rate (source_fps)")
+        offset_s = src.phase_frames / src.source_fps if src.phase_frames else 0.0
+        try:
+            body = load_body_poses(
+                Path(src.source), target_fps=config.fps, time_offset_s=offset_s, speed=src.speed
+            )
+        except (BVHError, RigMappingError, ValueError, OSError) as exc:
+            raise SkipSequence(f"{type(exc).__name__}: {exc}") from exc
+    else:
+        # The group's seed and duration: a speed variant plays its speed-1 sequence's motion
+        # (the generator plans its actions to fit the duration, so a longer one is not a
+        # continuation); under --max-frames-per-sequence a fast variant has fewer frames.
+        motion_seed = int(seed_sequence(config.seed, "motion", src.group).generate_state(1)[0])
+        duration_s = src.duration_s
+        if config.max_frames_per_sequence is not None:
+            duration_s = min(duration_s, (config.max_frames_per_sequence + 1) / config.fps)
+        result = backend.generate_motion(motion_seed, duration_s, config.fps)
+        if src.speed != 1.0 and isinstance(result, BodyPoses):
+            again = backend.generate_motion(motion_seed, duration_s, config.fps / src.speed)
+            result = dataclasses.replace(again, fps=float(config.fps))
+        elif src.speed != 1.0:
+            result = resample_motion(result, config.fps, speed=src.speed)
+        body = result if isinstance(result, BodyPoses) else body_poses(result)
+    if body.num_frames < 1:
+        raise SkipSequence("no frames after loading")
+    if config.max_frames_per_sequence is not None:
+        body = _slice_body(body, config.max_frames_per_sequence)
+    return body
+
+
+@functools.lru_cache(maxsize=2)
+def _shape_bank(fn: Callable[[int, int], Sequence[Any]], n: int, seed: int) -> tuple[Any, ...]:
+    return tuple(fn(n, seed))
+
+
+def synthesize_sequence(
+    src: SequenceSource,
+    config: SynthConfig,
+    backend: SynthBackend,
+    *,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Render one sequence: the arrays of :data:`~egopose.synthesis.storage.SEQUENCE_ARRAYS`
+    (less ``meta_json``) and the metadata.
+
+    Raises:
+        SkipSequence: the input cannot be loaded (bad BVH, unmappable rig).
+    """
+    body = _load_body(src, config, backend)
+    camera = config.camera()
+    N = body.num_frames
+    H = W = config.image_size
+
+    # Subject-level draws: body shape and mount jitter (same for all of a subject's sequences).
+    # A time-phase/speed variant is augmentation, so it draws its own body shape (body-shape
+    # resampling); the plain sequence keeps the subject's.
+    bank = _shape_bank(backend.body_shape_bank, config.num_body_shapes, config.seed)
+    shape_key = src.id if src.is_variant else src.subject
+    shape_index = int(seed_sequence(config.seed, "shape", shape_key).generate_state(1)[0]) % len(
+        bank
+    )
+    shape = bank[shape_index]
+    rig: HeadRigConfig = sample_mount_jitter(
+        np.random.default_rng(seed_sequence(config.seed, "mount", src.subject))
+    )
+    # Sequence-level streams.
+    rng_app, rng_shade, rng_bg, rng_aug = (
+        np.random.default_rng(s) for s in seed_sequence(config.seed, "sequence", src.id).spawn(4)
+    )
+    appearance = backend.sample_appearance(rng_app)
+
+    traj = head_camera(body, rig)
+    Ts_world_cam = np.asarray(traj.Ts_world_cam, dtype=np.float64)
+    Ts_cam_world = invert_transform(Ts_world_cam)
+    kp_cam = transform_points(Ts_cam_world[:, None], np.asarray(body.keypoints_world_m))
+    hands_cam = transform_points(Ts_cam_world[:, None], hand_centres_world(body))
+    mhi = motion_history_image(Ts_world_cam, body.height_m, traj.standing_cam_height_m)
+
+    part_names = tuple(backend.part_names)
+    own_kp = part_table(part_names, [KEYPOINT_PARTS[k] for k in KEYPOINTS])
+    own_hand = part_table(part_names, HAND_PARTS)
+    circle = camera.valid_mask()
+
+    prims = backend.build_primitives(body, shape)
+    uv = np.empty((N, len(KEYPOINTS), 2))
+    in_fov = np.empty((N, len(KEYPOINTS)), bool)
+    visible = np.empty((N, len(KEYPOINTS)), bool)
+    hand_uv = np.empty((N, 2, 2))
+    hand_in_fov = np.empty((N, 2), bool)
+    hand_visible = np.empty((N, 2), bool)
+    masks = np.empty((N, H, W), bool)
+    labels = np.empty((N, H, W), np.uint8)
+    jpegs: list[bytes] = []
+    backgrounds = np.stack(
+        [
+            _np(backend.background(rng_bg, camera, config.backgrounds_dir)).astype(np.float32)
+            for _ in range(config.backgrounds_per_sequence)
+        ]
+    )
+    for start in range(0, N, config.batch_frames):
+        idx = np.arange(start, min(N, start + config.batch_frames))
+        out = backend.render_self_view(prims, Ts_world_cam[idx], camera, frames=idx)
+        mask = _np(out.mask).astype(bool)
+        depth = _np(out.depth_m).astype(np.float64)
+        lab = _np(out.labels).astype(np.uint8)
+        if mask.shape != (len(idx), H, W):
+            raise RuntimeError(
+                f"renderer returned a mask of shape {mask.shape}, want {(len(idx), H, W)}"
+            )
+        masks[idx], labels[idx] = mask, lab
+        tol = {
+            "occlusion_tolerance_m": config.occlusion_tolerance_m,
+            "own_part_depth_m": config.own_part_depth_m,
+        }
+        uv[idx], in_fov[idx], visible[idx] = keypoint_visibility(
+            kp_cam[idx], camera, depth, lab, own_kp, **tol
+        )
+        hand_uv[idx], hand_in_fov[idx], hand_visible[idx] = keypoint_visibility(
+            hands_cam[idx], camera, depth, lab, own_hand, **tol
+        )
+        fg = backend.shade(out, appearance, rng_shade, camera)
+        bgs = backgrounds[rng_bg.integers(len(backgrounds), size=len(idx))]
+        comp = backend.composite(_np(fg), mask, bgs, camera=camera)
+        rgb = _np(backend.photometric_augment(comp, rng_aug)).astype(np.float32)
+        # A real fisheye records black outside its image circle, whatever the augmentation did.
+        rgb8 = np.rint(np.clip(rgb, 0.0, 1.0) * 255.0).astype(np.uint8) * circle[None, :, :, None]
+        jpegs.extend(storage.encode_jpeg(img, config.jpeg_quality) for img in rgb8)
+        if progress is not None:
+            progress(len(idx))
+
+    offsets = np.zeros(N + 1, np.int64)
+    offsets[1:] = np.cumsum([len(j) for j in jpegs])
+    arrays: dict[str, np.ndarray] = {
+        "frame_index": np.arange(N, dtype=np.int32),
+        "keypoints_body_m": np.asarray(body.keypoints_body_m, np.float32),
+        "keypoints_cam_m": kp_cam.astype(np.float32),
+        "f_body": np.asarray(traj.f_body, np.float32),
+        "u_body": np.asarray(traj.u_body, np.float32),
+        "Ts_world_cam": Ts_world_cam.astype(np.float32),
+        "Ts_world_body": np.asarray(body.Ts_world_body, np.float32),
+        "cam_height_m": np.asarray(traj.cam_height_m, np.float32),
+        "g": (np.asarray(traj.cam_height_m) / traj.standing_cam_height_m).astype(np.float32),
+        "mhi": np.ascontiguousarray(mhi.T, dtype=np.float32),
+        "uv": uv.astype(np.float32),
+        "in_fov": in_fov,
+        "visible": visible,
+        "hand_uv": hand_uv.astype(np.float32),
+        "hand_in_fov": hand_in_fov,
+        "hand_visible": hand_visible,
+        "mask_bits": storage.pack_masks(masks),
+        "labels": labels,
+        "rgb_jpeg": np.frombuffer(b"".join(jpegs), np.uint8),
+        "rgb_offsets": offsets,
+    }
+    meta = {
+        "format": storage.FORMAT_NAME,
+        "format_version": storage.FORMAT_VERSION,
+        **sequence_identity(src),
+        "rig": body.meta.get("rig", src.rig),
+        "num_frames": N,
+        "fps": float(body.fps),
+        "height_m": float(body.height_m),
+        "standing_cam_height_m": float(traj.standing_cam_height_m),
+        "image_size": [H, W],
+        "camera": camera.to_dict(),
+        "head_rig": dataclasses.asdict(rig),
+        "body_shape_index": shape_index,
+        "body_shape": to_jsonable(shape),
+        "appearance": to_jsonable(appearance),
+        "part_names": list(part_names),
+        "keypoints": list(KEYPOINTS),
+        "body_meta": to_jsonable(
+            {k: body.meta.get(k) for k in ("original_height_m", "height_scale", "floor_offset_m")}
+        ),
+    }
+    return arrays, meta

@@ -1,0 +1,98 @@
+"""Running a build's sequences: in-process, or in a spawn pool of worker processes.
+
+Design. A :class:`SequenceTask` is everything one sequence needs (its source, the config, the
+backend, its file and its config hash); it pickles, so a ``spawn`` pool can run it.
+:func:`run_task` keeps a sequence file whose recorded ``config_hash`` matches and otherwise
+renders and writes it (atomically); it returns the sequence's manifest record, or the reason it
+was skipped. :func:`iter_results` yields the results in task order. Every process renders with
+one torch thread (the in-process path too, for the time of the build), so float reductions,
+and therefore the bytes written, do not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from egopose.synthesis import storage
+from egopose.synthesis.backend import SynthBackend
+from egopose.synthesis.config import SynthConfig
+from egopose.synthesis.provenance import manifest_record
+from egopose.synthesis.sequence import SkipSequence, synthesize_sequence
+from egopose.synthesis.sources import SequenceSource
+
+__all__ = ["SequenceTask", "iter_results", "run_task"]
+
+
+@dataclass(frozen=True)
+class SequenceTask:
+    """One sequence to build: ``path`` is its file, ``config_hash`` what that file must record."""
+
+    src: SequenceSource
+    config: SynthConfig
+    backend: SynthBackend
+    path: Path
+    config_hash: str
+
+
+def _existing(task: SequenceTask) -> dict[str, Any] | None:
+    """The manifest record of the task's file when it exists with the task's config hash."""
+    if not task.path.is_file():
+        return None
+    meta = storage.read_sequence_meta(task.path)
+    if meta is None or meta.get("config_hash") != task.config_hash:
+        return None
+    return manifest_record(task.src, int(meta["num_frames"]), task.path, task.config_hash)
+
+
+def run_task(task: SequenceTask, progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Build (or reuse) one sequence; returns its manifest record, or ``{"skipped": reason}``."""
+    done = _existing(task)
+    if done is not None:
+        return {**done, "reused": True}
+    try:
+        arrays, meta = synthesize_sequence(task.src, task.config, task.backend, progress=progress)
+    except SkipSequence as exc:
+        return {"id": task.src.id, "source": task.src.source, "skipped": str(exc)}
+    meta["config_hash"] = task.config_hash
+    storage.write_sequence(task.path, arrays, meta)
+    return {
+        **manifest_record(task.src, meta["num_frames"], task.path, task.config_hash),
+        "reused": False,
+    }
+
+
+def _init_worker(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def iter_results(
+    tasks: list[SequenceTask], workers: int, bar: Any
+) -> Iterator[tuple[SequenceTask, dict[str, Any]]]:
+    """``(task, run_task(task))`` in task order, with ``workers`` spawn processes (1: here);
+    ``bar`` (a tqdm bar) advances by every frame rendered, kept or skipped."""
+    if workers <= 1 or len(tasks) <= 1:
+        import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            for task in tasks:
+                result = run_task(task, progress=bar.update)
+                if result.get("reused") or "skipped" in result:
+                    bar.update(result.get("frames", 0))
+                yield task, result
+        finally:
+            torch.set_num_threads(threads)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    # Scripts that call build_dataset(workers > 1) need an ``if __name__ == "__main__":`` guard.
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(1,)) as pool:
+        for task, result in zip(tasks, pool.imap(run_task, tasks), strict=True):
+            bar.update(result.get("frames", 0))
+            yield task, result

@@ -1,0 +1,77 @@
+"""One model-input builder: the evaluation predictor (:class:`RunPredictor`, batched over a
+dataset sequence) and the streaming estimator (frame by frame, from the sequence's images and
+camera poses) give the same keypoints and head vectors, for a stage-1 and a stage-2 run trained by
+the CLI (shape → stage 1 → stage 2)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from egopose.data import SyntheticDataset
+from egopose.evaluation.run_predictor import RunPredictor
+from egopose.runs.inputs import stage1_camera
+from egopose.runtime.stream_config import StreamConfig
+from egopose.runtime.streaming import StreamingEstimator
+from egopose.training.data import FramePool
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+TOL = 1e-5
+
+
+@pytest.fixture(scope="module")
+def runs(tiny_dataset: Path, tiny_trainer, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    root = tmp_path_factory.mktemp("parity_runs")
+    tiny_trainer(tiny_dataset, "shape", root / "shape")
+    tiny_trainer(tiny_dataset, "stage1", root / "s1", "--shape-run", str(root / "shape"))
+    tiny_trainer(tiny_dataset, "stage2", root / "s2", "--stage1-run", str(root / "s1"))
+    return {"stage1": root / "s1", "stage2": root / "s2"}
+
+
+def _stream(dataset: SyntheticDataset, s: int) -> tuple[np.ndarray, np.ndarray, StreamConfig]:
+    """The images (uint8, as the dataset stores them) and camera poses of sequence ``s``, and the
+    stream settings the dataset's motion history was computed with."""
+    seq = dataset.sequence(s)
+    rec = dataset.records[s]
+    pool = FramePool(dataset, [rec["id"]], fields=("rgb",), window=None, name="parity")
+    images = pool.rgb_frames(np.arange(len(pool)))
+    Ts = np.asarray(seq["Ts_world_cam"], np.float64)
+    config = StreamConfig(
+        fps=float(seq.meta["fps"]),
+        height_m=float(seq.meta["height_m"]),
+        standing_cam_height_m=float(seq.meta["standing_cam_height_m"]),
+    )
+    return images, Ts, config
+
+
+@pytest.mark.parametrize("stage", ["stage1", "stage2"])
+def test_predictor_and_streaming_agree_frame_by_frame(
+    tiny_dataset: Path, runs: dict, stage: str
+) -> None:
+    dataset = SyntheticDataset(str(tiny_dataset), "test", fields=())
+    s = 0
+    start, stop = dataset._starts[s], dataset._starts[s + 1]
+    offline = RunPredictor(runs[stage]).predict(dataset, np.arange(start, stop))
+
+    images, Ts, config = _stream(dataset, s)
+    est = StreamingEstimator.from_run(runs[stage], config=config)
+    poses = est.run(images, Ts, np.arange(len(Ts)) / config.fps)
+    assert len(poses) == len(offline) == stop - start
+    assert all(p.status != "tracking_lost" for p in poses)
+
+    # The predictor's head vectors are stage 1's raw f, u; the estimator's are the camera axes
+    # made from them (unit, orthogonal): compare the same thing.
+    kp = torch.from_numpy(offline.keypoints)
+    R, _ = stage1_camera(kp, torch.from_numpy(offline.f), torch.from_numpy(offline.u),
+                         est.nets.head_to_camera_m)  # fmt: skip
+    diffs = {
+        "keypoints": np.abs(np.stack([p.keypoints_body_m for p in poses]) - offline.keypoints),
+        "f": np.abs(np.stack([p.f_body for p in poses]) - R[..., 2].numpy()),
+        "u": np.abs(np.stack([p.u_body for p in poses]) + R[..., 1].numpy()),
+    }
+    worst = {k: float(v.max()) for k, v in diffs.items()}
+    print(f"{stage}: max abs diff {worst}")
+    assert max(worst.values()) <= TOL, worst
