@@ -21,7 +21,8 @@ import numpy as np
 import torch
 
 from egopose.data import SyntheticDataset, collate_samples
-from egopose.training.stages import load_shape_net, resize_mask, resize_rgb
+from egopose.runs.inputs import resize_mask, resize_rgb
+from egopose.runs.networks import load_shape_net
 
 
 def score_run(
@@ -44,7 +45,7 @@ def score_run(
             union += float(u.sum())
             per_frame += (i[u > 0] / u[u > 0]).tolist()
     return {
-        "coord_maps": bool(config["model"]["use_coord_maps"]),
+        "coord_maps": config.model_config.use_coord_maps,
         "image_size": int(size),
         "frames": int(len(indices)),
         "iou": inter / union if union else 1.0,

@@ -9,6 +9,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from jaxtyping import TypeCheckError
 
 from egopose.camera import FisheyeCamera
 from egopose.features.pose_volume import HEAD_TO_CAMERA_M, camera_pose_from_head
@@ -28,6 +29,10 @@ from egopose.skeleton.keypoints import BONES, KEYPOINTS, SYMMETRIC_BONE_PAIRS, k
 
 HEAD = keypoint_index("head")
 CAMERA = FisheyeCamera.from_fov(64, 64, 180.0)
+
+# Under the jaxtyping import hook (pytest --jaxtyping-packages) a wrong type or shape is caught at
+# the call (TypeCheckError, naming the parameter) before the function's own ValueError.
+REJECTED = (ValueError, TypeCheckError)
 
 # A symmetric standing body, body-local frame (x = wearer's left, y up, z forward), metres.
 _LEFT = {
@@ -100,7 +105,7 @@ def test_data_loss_wants_all_head_vectors_or_none() -> None:
     f, u = head_pose(1)
     with pytest.raises(ValueError, match=r"missing \['f_gt', 'u_gt'\]"):
         loss_data(kp, kp, f, u)
-    with pytest.raises(ValueError, match="kp_gt"):
+    with pytest.raises(REJECTED, match="kp_gt"):
         loss_data(kp, kp[:, :16])
 
 

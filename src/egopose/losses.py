@@ -42,7 +42,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
@@ -268,6 +268,7 @@ def loss_consistency(
     )
     p_cam = (kp_body - p_body_cam[:, None, :]) @ R_body_cam  # row form of Rᵀ (k - p)
     uv, valid = camera.project(p_cam)
+    assert isinstance(uv, Tensor) and isinstance(valid, Tensor)  # tensor in, tensor out
     uv = torch.where(valid[..., None], uv, torch.zeros_like(uv))  # keep the unused branch finite
     scale = uv.new_tensor([2.0 / max(width - 1, 1), 2.0 / max(height - 1, 1)])
     grid = (uv * scale - 1.0)[:, None]  # (B, 1, K, 2)
@@ -323,6 +324,7 @@ class LossWeights:
         return cls(**{k: float(v) for k, v in data.items()})
 
 
+@runtime_checkable
 class PoseOutput(Protocol):
     """What :func:`total_loss` reads from a model output (``models.Stage1Output`` fits)."""
 

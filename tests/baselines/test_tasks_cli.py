@@ -15,8 +15,8 @@ from typer.testing import CliRunner
 from egopose.baselines import BASELINE_STAGES, SPECS, BaselineTask, load_baseline
 from egopose.cli import app
 from egopose.data import SyntheticDataset
-from egopose.training import augment
 from egopose.runs import CheckpointError, load_run
+from egopose.training import augment
 from egopose.training.data import open_training_data
 
 runner = CliRunner()

@@ -13,6 +13,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import array_shapes
+from jaxtyping import TypeCheckError
 
 from egopose.camera import (
     FisheyeCamera,
@@ -376,9 +377,10 @@ def test_numpy_torch_parity_and_dtypes():
 
 
 def test_pure_functions_shape_checks_and_round_trip():
-    with pytest.raises(ValueError, match="p_cam"):
+    # Our shape check, or the shape annotation's when the suite runs with the jaxtyping hook.
+    with pytest.raises((ValueError, TypeCheckError), match="p_cam"):
         CAMERAS["default_180"].project(np.zeros((4, 2)))
-    with pytest.raises(ValueError, match="uv"):
+    with pytest.raises((ValueError, TypeCheckError), match="uv"):
         CAMERAS["default_180"].unproject(np.zeros((4, 3)))
     with pytest.raises(ValueError, match="k must hold 4"):
         kb_distort(np.zeros((2, 2)), (0.1, 0.2))
@@ -429,8 +431,13 @@ def test_from_opencv_round_trip():
 )
 def test_validation_names_the_bad_field(change, field):
     fields = {**CAMERAS["default_180"].to_dict(), **change}
-    fields.pop("model")
     with pytest.raises(ValueError, match=field):
+        FisheyeCamera.from_dict(fields)
+    fields.pop("model")
+    fields["k"] = tuple(fields["k"])
+    # A value of the wrong type (2.5 for an int) meets the runtime type checker first when the
+    # suite runs with the jaxtyping hook; its message names the parameter too.
+    with pytest.raises((ValueError, TypeCheckError), match=field):
         FisheyeCamera(**fields)
 
 

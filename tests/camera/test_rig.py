@@ -199,7 +199,9 @@ def test_sample_mount_jitter_is_seeded_and_sized() -> None:
     assert np.abs(pitch).max() <= 12.0 + 1e-9  # truncated at 3 sigma
     assert fwd.mean() == pytest.approx(0.085, abs=3e-4)
     assert fwd.std() == pytest.approx(0.004, rel=0.08)
-    none = sample_mount_jitter(3, pitch_std_deg=0, yaw_std_deg=0, roll_std_deg=0, offset_std_m=0)
+    none = sample_mount_jitter(
+        3, pitch_std_deg=0.0, yaw_std_deg=0.0, roll_std_deg=0.0, offset_std_m=0.0
+    )
     assert none == HeadRigConfig()
 
 

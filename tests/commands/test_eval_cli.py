@@ -129,7 +129,7 @@ def test_run_predictor_is_invariant_to_batching_and_causal(runs: dict[str, Path]
 def test_eval_argument_errors(runs: dict[str, Path], tmp_path: Path) -> None:
     base = ["eval", "--data", str(runs["ds"]), "--out", str(tmp_path / "e"), "--no-progress"]
     r = runner.invoke(app, [*base, "--runs", str(runs["shape"])])
-    assert r.exit_code == 1 and "stage 'shape'" in r.output
+    assert r.exit_code == 1 and "'shape'" in r.output
     r = runner.invoke(app, [*base, "--baselines", "AllFly"])
     assert r.exit_code != 0 and "AllFly" in r.output
     r = runner.invoke(app, [*base, "--runs", str(runs["s1"]), str(runs["s1"]), "--baselines", ""])

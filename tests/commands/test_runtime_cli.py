@@ -58,7 +58,7 @@ def test_export_onnx_writes_and_verifies(runs: Path) -> None:
     r = runner.invoke(app, ["export-onnx", "--run", str(runs / "s2"), "--out", str(out)])
     assert r.exit_code == 1 and "not empty" in r.output
     r = runner.invoke(app, ["export-onnx", "--run", str(runs / "shape"), "--out", str(runs / "x")])
-    assert r.exit_code == 1 and "streaming needs a stage1 or stage2 run" in r.output
+    assert r.exit_code == 1 and "want a stage1 or stage2 run" in r.output
 
 
 def test_from_run_torch_and_onnx_agree(runs: Path) -> None:

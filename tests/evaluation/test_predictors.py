@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from egopose.evaluation.metrics import frame_errors
 from egopose.evaluation.constant import (
     ConstantPredictor,
     all_sit,
@@ -14,6 +13,7 @@ from egopose.evaluation.constant import (
     head_pose,
     procedural_sit_pose,
 )
+from egopose.evaluation.metrics import frame_errors
 from egopose.evaluation.prediction import Prediction, Predictor, evenly_spaced
 from egopose.evaluation.run_predictor import method_name
 from egopose.models import ModelConfig

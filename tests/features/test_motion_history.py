@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from jaxtyping import TypeCheckError
 
 from egopose.features import (
     HEIGHT_ROW,
@@ -20,6 +21,10 @@ from egopose.features import (
     motion_history_windows,
 )
 from egopose.geometry import axis_angle_matrix, make_transform, rot_y, yaw_matrix
+
+# Under the jaxtyping import hook (pytest --jaxtyping-packages) a wrong type or shape is caught at
+# the call (TypeCheckError, naming the parameter) before the function's own ValueError.
+REJECTED = (ValueError, TypeCheckError)
 
 HEIGHT_M = 1.70
 STAND_CAM_M = 1.585
@@ -187,12 +192,12 @@ def test_config_defaults_and_windows_helper() -> None:
     [("window", 0), ("window", 2.5), ("fps", -1.0), ("a", 0.0), ("c", -0.3), ("m", float("inf"))],
 )
 def test_config_validation(field: str, value: float) -> None:
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(REJECTED, match=field):
         MotionHistoryConfig(**{field: value})
 
 
 def test_input_validation() -> None:
-    with pytest.raises(ValueError, match="Ts_world_cam"):
+    with pytest.raises(REJECTED, match="Ts_world_cam"):
         motion_history_image(np.zeros((3, 3, 3)), HEIGHT_M, STAND_CAM_M)
     with pytest.raises(ValueError, match="height_m"):
         motion_history_image(wobbly_trajectory(0), 0.0, STAND_CAM_M)

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from jaxtyping import TypeCheckError
 
 from egopose.camera import FisheyeCamera, HeadRigConfig, head_camera, sample_mount_jitter
 from egopose.features.pose_volume import (
@@ -30,6 +31,10 @@ from egopose.skeleton.height import HEAD_TOP_RATIO
 from egopose.skeleton.keypoints import keypoint_index
 
 HEAD = keypoint_index("head")
+
+# Under the jaxtyping import hook (pytest --jaxtyping-packages) a wrong type or shape is caught at
+# the call (TypeCheckError, naming the parameter) before the function's own ValueError.
+REJECTED = (ValueError, TypeCheckError)
 
 
 def _t(x: object) -> torch.Tensor:
@@ -98,7 +103,7 @@ def test_voxel_grid_is_a_5cm_grid_centred_on_the_hip_with_xyz_axes() -> None:
     ],
 )
 def test_voxel_grid_rejects_bad_arguments(kwargs: dict, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(REJECTED, match=match):
         voxel_centres_body_m(**kwargs)
 
 
@@ -295,9 +300,9 @@ def test_pose_volume_rejects_mismatched_inputs() -> None:
     R, p = _looking_down_camera()
     with pytest.raises(ValueError, match="camera.scaled"):
         pose_volume(torch.ones(1, 16, 16), R, p, camera)
-    with pytest.raises(ValueError, match="R_body_cam"):
+    with pytest.raises(REJECTED, match="R_body_cam"):
         pose_volume(torch.ones(2, 32, 32), R, p, camera)
-    with pytest.raises(ValueError, match="mask"):
+    with pytest.raises(REJECTED, match="mask"):
         pose_volume(torch.ones(32, 32), R, p, camera)
     with pytest.raises(ValueError, match="head_to_camera_m"):
         camera_pose_from_head(_t([[0, 0, 0]]), _t([[0, 0, 1]]), _t([[0, 1, 0]]), (0.0, 1.0))

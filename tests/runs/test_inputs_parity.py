@@ -22,15 +22,6 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 TOL = 1e-5
 
 
-@pytest.fixture(scope="module")
-def runs(tiny_dataset: Path, tiny_trainer, tmp_path_factory: pytest.TempPathFactory) -> dict:
-    root = tmp_path_factory.mktemp("parity_runs")
-    tiny_trainer(tiny_dataset, "shape", root / "shape")
-    tiny_trainer(tiny_dataset, "stage1", root / "s1", "--shape-run", str(root / "shape"))
-    tiny_trainer(tiny_dataset, "stage2", root / "s2", "--stage1-run", str(root / "s1"))
-    return {"stage1": root / "s1", "stage2": root / "s2"}
-
-
 def _stream(dataset: SyntheticDataset, s: int) -> tuple[np.ndarray, np.ndarray, StreamConfig]:
     """The images (uint8, as the dataset stores them) and camera poses of sequence ``s``, and the
     stream settings the dataset's motion history was computed with."""

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from egopose.runtime.backends import TorchNetworks
 from egopose.runtime.onnx_export import (
     EXPORT_MANIFEST,
     OnnxNetworks,
     compare_with_torch,
     export_networks,
 )
-from egopose.runtime.backends import TorchNetworks
 from egopose.runtime.stream_config import StreamConfig
 from egopose.runtime.streaming import StreamingEstimator
 

@@ -18,10 +18,10 @@ from egopose.features import mhi_windows, motion_history_image
 from egopose.features.pose_volume import camera_pose_from_head, pose_volume
 from egopose.geometry import make_transform, rot_x, rot_z, yaw_matrix
 from egopose.models import ModelConfig, ShapeNet, Stage1, Stage1RNN, Stage2, mask_to_shape_input
-from egopose.runtime.latency import synthetic_stream
 from egopose.runs.inputs import resize_rgb
 from egopose.runs.networks import RunNetworks
 from egopose.runtime.backends import TorchNetworks
+from egopose.runtime.latency import synthetic_stream
 from egopose.runtime.reposition import head_heading, reposition_to_world
 from egopose.runtime.stream_config import StreamConfig
 from egopose.runtime.streaming import StreamingEstimator

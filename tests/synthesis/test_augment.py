@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from jaxtyping import TypeCheckError
 
 from egopose.camera import FisheyeCamera
 from egopose.synthesis.augment import AugmentConfig, photometric_augment
@@ -14,6 +15,10 @@ from egopose.synthesis.augment import AugmentConfig, photometric_augment
 CAM = FisheyeCamera.from_fov(64, 64, 180.0)
 VALID = CAM.valid_mask()
 OFF = AugmentConfig.identity()
+
+# Under the jaxtyping import hook (pytest --jaxtyping-packages) a wrong type or shape is caught at
+# the call (TypeCheckError, naming the parameter) before the function's own ValueError.
+REJECTED = (ValueError, TypeCheckError)
 
 
 def frames(b: int = 4, seed: int = 0) -> np.ndarray:
@@ -135,12 +140,12 @@ def test_contrast_pivots_about_the_mean_inside_the_circle() -> None:
     ],
 )
 def test_config_validation_names_the_field(field: str, value: object) -> None:
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(REJECTED, match=field):
         AugmentConfig(**{field: value})
 
 
 def test_rejects_bad_images() -> None:
-    with pytest.raises(ValueError, match="images"):
+    with pytest.raises(REJECTED, match="images"):
         photometric_augment(np.zeros((4, 64, 64), np.float32), np.random.default_rng(0))
-    with pytest.raises(ValueError, match="images"):
+    with pytest.raises(REJECTED, match="images"):
         photometric_augment(np.zeros((1, 8, 8, 3), np.uint8), np.random.default_rng(0))

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from jaxtyping import TypeCheckError
 
 from egopose.camera import FisheyeCamera
 from egopose.synthesis.composite import composite
@@ -34,6 +35,10 @@ from egopose.synthesis.scene_tracing import (
 
 CAM = FisheyeCamera.from_fov(128, 128, 180.0)
 VALID = CAM.valid_mask()
+
+# Under the jaxtyping import hook (pytest --jaxtyping-packages) a wrong type or shape is caught at
+# the call (TypeCheckError, naming the parameter) before the function's own ValueError.
+REJECTED = (ValueError, TypeCheckError)
 
 
 @pytest.mark.parametrize("kind", BACKGROUND_KINDS)
@@ -276,7 +281,7 @@ def test_composite_soft_edge_only_blends_the_inner_rim() -> None:
 
 def test_composite_validates_shapes() -> None:
     fg, mask, bg = _layers()
-    with pytest.raises(ValueError, match="mask"):
+    with pytest.raises(REJECTED, match="mask"):
         composite(fg, mask[:, :64], bg, camera=CAM)
     with pytest.raises(ValueError, match="camera"):
         composite(fg, mask, bg, camera=FisheyeCamera.from_fov(64, 64, 180.0))

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from jaxtyping import TypeCheckError
 
 sys.path.insert(0, str(Path(__file__).parent))  # spawn workers inherit sys.path
 
@@ -35,6 +36,10 @@ from egopose.synthesis.sources import (  # noqa: E402
 from egopose.synthesis.splits import make_split  # noqa: E402
 
 CONFIG = SynthConfig(image_size=64, max_frames_per_sequence=12, batch_frames=6, seed=7)
+
+# Under the jaxtyping import hook (pytest --jaxtyping-packages) a wrong type or shape is caught at
+# the call (TypeCheckError, naming the parameter) before the function's own ValueError.
+REJECTED = (ValueError, TypeCheckError)
 
 
 def with_variants(phases: int = 1, speeds: tuple[float, ...] = (1.0,)) -> SynthConfig:
@@ -112,7 +117,8 @@ def test_bad_variant_options_name_the_value(tmp_path: Path) -> None:
         with pytest.raises(ValueError, match=message):
             parse_speeds(text)
     for kw in ({"phases": 0}, {"phases": 1.5}, {"speeds": ()}, {"speeds": (2.1,)}):
-        with pytest.raises(ValueError, match=f"SynthConfig.{next(iter(kw))}"):
+        key = next(iter(kw))
+        with pytest.raises(REJECTED, match=f"SynthConfig.{key}|parameter '{key}'"):
             dataclasses.replace(CONFIG, **kw)
     assert with_variants(speeds=(1.2, 0.9)).speeds == (0.9, 1.2)  # canonical order
 

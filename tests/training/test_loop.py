@@ -24,8 +24,8 @@ from egopose.runs import (  # noqa: E402
     load_run,
     load_state_dict_into,
 )
-from egopose.training.schedule import learning_rate  # noqa: E402
 from egopose.training.loop import read_metrics, step_indices, step_mirror_flags, train  # noqa: E402
+from egopose.training.schedule import learning_rate  # noqa: E402
 
 
 def test_schedule_warmup_cosine_values() -> None:

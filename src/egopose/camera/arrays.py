@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 __all__ = [
+    "ArrayInput",
     "ArrayLike",
     "Coeffs",
     "Scalar",
@@ -28,11 +29,14 @@ __all__ = [
 ]
 
 ArrayLike = np.ndarray | Tensor
+# What the boundary accepts besides arrays: nested Python sequences and scalars (``np.float64``
+# is a ``float``). Only ``Tensor`` in stays a tensor out.
+ArrayInput = np.ndarray | Tensor | Sequence[Any] | float
 Coeffs = Sequence[float] | np.ndarray | Tensor
 Scalar = float | Tensor
 
 
-def as_tensor(x: ArrayLike | Sequence[float]) -> tuple[Tensor, bool]:
+def as_tensor(x: ArrayInput) -> tuple[Tensor, bool]:
     """``x`` as a floating tensor, and whether it came from numpy (or a Python sequence)."""
     if isinstance(x, Tensor):
         if not x.is_floating_point():
@@ -53,7 +57,7 @@ def array_boundary(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Let a torch function whose first argument is the array also take numpy (float64 out)."""
 
     @functools.wraps(fn)
-    def wrapper(x: ArrayLike, *args: Any, **kwargs: Any) -> Any:
+    def wrapper(x: ArrayInput, *args: Any, **kwargs: Any) -> Any:
         t, from_numpy = as_tensor(x)
         out = fn(t, *args, **kwargs)
         return to_numpy(out) if from_numpy else out

@@ -44,15 +44,16 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 import torch
-from jaxtyping import Bool, Float
+from jaxtyping import Bool, Float, Real
 from torch import Tensor
 
 from egopose.camera.arrays import ArrayLike, Coeffs, as_tensor, check_last_dim, to_numpy
@@ -67,6 +68,8 @@ __all__ = ["FisheyeCamera"]
 _VALID_SLACK_RAD = 1e-9
 # Grid on which the distortion polynomial's monotonicity is checked.
 _MONOTONIC_GRID = 4097
+# The dataclass fields, in the order they are validated.
+_FIELDS = ("width", "height", "fx", "fy", "cx", "cy", "k", "fov_deg")
 
 
 def _finite_float(name: str, value: Any) -> float:
@@ -83,6 +86,39 @@ def _positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value <= 0:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
+
+
+def _coefficients(value: Any) -> tuple[float, float, float, float]:
+    """Kannala–Brandt ``k`` as 4 finite floats; any sequence or array with 4 elements."""
+    k = np.asarray(value, dtype=object).reshape(-1)
+    if k.shape != (4,):
+        raise ValueError(f"k must hold 4 coefficients (k1..k4), got {value!r}")
+    k1, k2, k3, k4 = (_finite_float(f"k[{i}]", v) for i, v in enumerate(k))
+    return (k1, k2, k3, k4)
+
+
+def _normalized_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
+    """The given :class:`FisheyeCamera` fields validated and converted to their declared types.
+
+    One set of rules for the constructor (``__post_init__``) and :meth:`FisheyeCamera.from_dict`
+    (JSON gives lists and ints), checked in field order; the monotonicity of the distortion
+    polynomial is checked by the constructor.
+    """
+    out: dict[str, Any] = {}
+    for name in (n for n in _FIELDS if n in fields):
+        value = fields[name]
+        if name in ("width", "height"):
+            out[name] = _positive_int(name, value)
+        elif name == "k":
+            out[name] = _coefficients(value)
+        else:
+            x = _finite_float(name, value)
+            if name in ("fx", "fy") and x <= 0:
+                raise ValueError(f"{name} must be > 0 (pixels), got {x!r}")
+            if name == "fov_deg" and not 0.0 < x < 360.0:
+                raise ValueError(f"fov_deg must be in (0, 360) degrees, got {x!r}")
+            out[name] = x
+    return out
 
 
 def _slope_grid(k: tuple[float, ...], theta_end_rad: float) -> tuple[np.ndarray, np.ndarray]:
@@ -125,30 +161,15 @@ class FisheyeCamera:
     fov_deg: float = 180.0
 
     def __post_init__(self) -> None:
-        set_ = functools.partial(object.__setattr__, self)
-        set_("width", _positive_int("width", self.width))
-        set_("height", _positive_int("height", self.height))
-        for name in ("fx", "fy"):
-            value = _finite_float(name, getattr(self, name))
-            if value <= 0:
-                raise ValueError(f"{name} must be > 0 (pixels), got {value!r}")
-            set_(name, value)
-        for name in ("cx", "cy"):
-            set_(name, _finite_float(name, getattr(self, name)))
-        k = np.asarray(self.k, dtype=object).reshape(-1)
-        if k.shape != (4,):
-            raise ValueError(f"k must hold 4 coefficients (k1..k4), got {self.k!r}")
-        set_("k", tuple(_finite_float(f"k[{i}]", v) for i, v in enumerate(k)))
-        fov_deg = _finite_float("fov_deg", self.fov_deg)
-        if not 0.0 < fov_deg < 360.0:
-            raise ValueError(f"fov_deg must be in (0, 360) degrees, got {fov_deg!r}")
-        set_("fov_deg", fov_deg)
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        for name, value in _normalized_fields(fields).items():
+            object.__setattr__(self, name, value)
         theta, slope = _slope_grid(self.k, self.half_fov_rad)
         if not np.all(slope > 0):
             bad = float(np.degrees(theta[np.argmax(slope <= 0)]))
             raise ValueError(
                 f"k={self.k} gives a distortion polynomial that stops increasing at "
-                f"θ = {bad:.2f}° < fov_deg/2 = {fov_deg / 2:.2f}°; projection would not be "
+                f"θ = {bad:.2f}° < fov_deg/2 = {self.fov_deg / 2:.2f}°; projection would not be "
                 "invertible (lower fov_deg or fix k)"
             )
 
@@ -208,6 +229,7 @@ class FisheyeCamera:
         D_arr = np.asarray(D, dtype=np.float64).reshape(-1)
         if D_arr.shape != (4,):
             raise ValueError(f"D must hold 4 coefficients (k1..k4), got shape {np.shape(D)}")
+        k1, k2, k3, k4 = (float(v) for v in D_arr)
         return cls(
             width=width,
             height=height,
@@ -215,7 +237,7 @@ class FisheyeCamera:
             fy=K_arr[1, 1],
             cx=K_arr[0, 2],
             cy=K_arr[1, 2],
-            k=tuple(D_arr.tolist()),
+            k=(k1, k2, k3, k4),
             fov_deg=fov_deg,
         )
 
@@ -251,9 +273,7 @@ class FisheyeCamera:
             raise ValueError(f"unknown FisheyeCamera field(s): {unknown}")
         if missing := sorted(required - set(data)):
             raise ValueError(f"missing FisheyeCamera field(s): {missing}")
-        if "k" in data:
-            data["k"] = tuple(data["k"])
-        return cls(**data)
+        return cls(**_normalized_fields(data))
 
     def scaled(self, new_width: int, new_height: int) -> FisheyeCamera:
         """The same lens on a resampled image (pixel-centre rule: ``u' = (u + 0.5) s − 0.5``)."""
@@ -295,13 +315,25 @@ class FisheyeCamera:
 
     # ---- projection -----------------------------------------------------------------------
 
+    # numpy (or a Python sequence) in gives numpy out, a tensor in a tensor out (module
+    # docstring); the overloads say so to the type checker.
+
+    @overload
     def project(
-        self, p_cam: Float[ArrayLike, "*b 3"]
+        self, p_cam: Real[Tensor, "*b 3"]
+    ) -> tuple[Float[Tensor, "*b 2"], Bool[Tensor, "*b"]]: ...
+    @overload
+    def project(
+        self, p_cam: Real[np.ndarray, "*b 3"] | Sequence[Any]
+    ) -> tuple[Float[np.ndarray, "*b 2"], Bool[np.ndarray, "*b"]]: ...
+    def project(
+        self, p_cam: Real[ArrayLike, "*b 3"] | Sequence[Any]
     ) -> tuple[Float[ArrayLike, "*b 2"], Bool[ArrayLike, "*b"]]:
         """Project camera-frame points to pixels.
 
         Args:
-            p_cam: points (or ray directions) in the camera frame, shape ``(..., 3)``.
+            p_cam: points (or ray directions) in the camera frame, shape ``(..., 3)``; integer
+                arrays and nested lists are accepted.
 
         Returns:
             ``(uv, valid)``: pixels ``(..., 2)`` (computed for every point, differentiable) and
@@ -319,7 +351,13 @@ class FisheyeCamera:
         out = (uv, valid)
         return to_numpy(out) if from_numpy else out
 
-    def unproject(self, uv: Float[ArrayLike, "*b 2"]) -> Float[ArrayLike, "*b 3"]:
+    @overload
+    def unproject(self, uv: Real[Tensor, "*b 2"]) -> Float[Tensor, "*b 3"]: ...
+    @overload
+    def unproject(
+        self, uv: Real[np.ndarray, "*b 2"] | Sequence[Any]
+    ) -> Float[np.ndarray, "*b 3"]: ...
+    def unproject(self, uv: Real[ArrayLike, "*b 2"] | Sequence[Any]) -> Float[ArrayLike, "*b 3"]:
         """Unit rays in the camera frame through pixels ``uv`` (the inverse of :meth:`project`).
 
         Pixels outside the image circle still get a ray (along the largest ``θ`` the polynomial
@@ -332,7 +370,13 @@ class FisheyeCamera:
         rays = equidistant_unproject(m)
         return to_numpy(rays) if from_numpy else rays
 
-    def pixel_valid(self, uv: Float[ArrayLike, "*b 2"]) -> Bool[ArrayLike, "*b"]:
+    @overload
+    def pixel_valid(self, uv: Real[Tensor, "*b 2"]) -> Bool[Tensor, "*b"]: ...
+    @overload
+    def pixel_valid(
+        self, uv: Real[np.ndarray, "*b 2"] | Sequence[Any]
+    ) -> Bool[np.ndarray, "*b"]: ...
+    def pixel_valid(self, uv: Real[ArrayLike, "*b 2"] | Sequence[Any]) -> Bool[ArrayLike, "*b"]:
         """Whether pixels lie in the image rectangle and inside the image circle (``θ ≤ fov/2``)."""
         uv_t, from_numpy = as_tensor(uv)
         check_last_dim(uv_t, 2, "uv")

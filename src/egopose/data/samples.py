@@ -8,11 +8,13 @@ channels-first as the models take them (torch is imported only there).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from jaxtyping import Bool, Float, UInt8
 
 __all__ = ["Sample", "SampleBatch", "collate_samples"]
 
@@ -44,24 +46,24 @@ class Sample:
     source: str
     frame_index: int
     time_s: float
-    keypoints_body_m: np.ndarray
-    keypoints_cam_m: np.ndarray
-    f_body: np.ndarray
-    u_body: np.ndarray
-    T_world_cam: np.ndarray
-    T_world_body: np.ndarray
+    keypoints_body_m: Float[np.ndarray, "17 3"]
+    keypoints_cam_m: Float[np.ndarray, "17 3"]
+    f_body: Float[np.ndarray, "xyz=3"]
+    u_body: Float[np.ndarray, "xyz=3"]
+    T_world_cam: Float[np.ndarray, "4 4"]
+    T_world_body: Float[np.ndarray, "4 4"]
     cam_height_m: float
     g: float
-    uv: np.ndarray
-    in_fov: np.ndarray
-    visible: np.ndarray
-    hand_uv: np.ndarray
-    hand_in_fov: np.ndarray
-    hand_visible: np.ndarray
-    mask: np.ndarray | None = None
-    labels: np.ndarray | None = None
-    rgb: np.ndarray | None = None
-    motion: np.ndarray | None = None
+    uv: Float[np.ndarray, "17 2"]
+    in_fov: Bool[np.ndarray, "k=17"]
+    visible: Bool[np.ndarray, "k=17"]
+    hand_uv: Float[np.ndarray, "2 2"]
+    hand_in_fov: Bool[np.ndarray, "hand=2"]
+    hand_visible: Bool[np.ndarray, "hand=2"]
+    mask: Bool[np.ndarray, "h w"] | None = None
+    labels: UInt8[np.ndarray, "h w"] | None = None
+    rgb: UInt8[np.ndarray, "h w 3"] | None = None
+    motion: Float[np.ndarray, "13 window"] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,17 +93,25 @@ class SampleBatch:
     frame_indices: tuple[int, ...] = ()
 
 
+def _stack_field(samples: Sequence[Sample], name: str, dtype: Any = None) -> Any:
+    """Field ``name`` of every sample stacked into a tensor (``None`` if any sample lacks it).
+
+    Module level, not a closure: the jaxtyping test hook would re-decorate a closure per batch.
+    """
+    import torch
+
+    values = [getattr(s, name) for s in samples]
+    if any(v is None for v in values):
+        return None
+    t = torch.from_numpy(np.stack([np.asarray(v) for v in values]))
+    return t if dtype is None else t.to(dtype)
+
+
 def collate_samples(samples: Sequence[Sample]) -> SampleBatch:
     """Stack :class:`Sample` records into a :class:`SampleBatch` (``collate_fn`` for DataLoader)."""
     import torch
 
-    def stack(name: str, dtype: Any = None) -> Any:
-        values = [getattr(s, name) for s in samples]
-        if any(v is None for v in values):
-            return None
-        t = torch.from_numpy(np.stack([np.asarray(v) for v in values]))
-        return t if dtype is None else t.to(dtype)
-
+    stack = functools.partial(_stack_field, samples)
     rgb = stack("rgb")
     if rgb is not None:
         rgb = rgb.permute(0, 3, 1, 2).to(torch.float32).div_(255.0)

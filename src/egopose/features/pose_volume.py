@@ -267,6 +267,7 @@ def pose_volume(
         # p_cam = Rᵀ (p_body - p), as row vectors: (p_body - p) @ R.
         p_cam = (voxels - p[:, None, :]) @ R
         uv, valid = camera.project(p_cam)
+        assert isinstance(uv, Tensor) and isinstance(valid, Tensor)  # tensor in, tensor out
         # Nearest pixel centre (integers); valid pixels lie in [-0.5, W - 0.5], so clamp the edge.
         col = torch.floor(uv[..., 0] + 0.5).clamp_(0, width - 1).long()
         row = torch.floor(uv[..., 1] + 0.5).clamp_(0, height - 1).long()

@@ -7,6 +7,7 @@ Conventions: docs/conventions.md. Rotation matrices act on column vectors, ``p_a
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Float
 from scipy.spatial.transform import Rotation
 
 __all__ = [
@@ -24,7 +25,9 @@ __all__ = [
 ]
 
 
-def _basic_rotation(angle: np.ndarray | float, axis: int) -> np.ndarray:
+def _basic_rotation(
+    angle: Float[np.ndarray, "*b"] | float, axis: int
+) -> Float[np.ndarray, "*b 3 3"]:
     a = np.asarray(angle, dtype=np.float64)
     c, s = np.cos(a), np.sin(a)
     out = np.zeros((*a.shape, 3, 3))
@@ -37,41 +40,43 @@ def _basic_rotation(angle: np.ndarray | float, axis: int) -> np.ndarray:
     return out
 
 
-def rot_x(angle: np.ndarray | float) -> np.ndarray:
+def rot_x(angle: Float[np.ndarray, "*b"] | float) -> Float[np.ndarray, "*b 3 3"]:
     """Rotation by ``angle`` (rad) about +x; shape ``(*angle.shape, 3, 3)``."""
     return _basic_rotation(angle, 0)
 
 
-def rot_y(angle: np.ndarray | float) -> np.ndarray:
+def rot_y(angle: Float[np.ndarray, "*b"] | float) -> Float[np.ndarray, "*b 3 3"]:
     """Rotation by ``angle`` (rad) about +y (the world vertical)."""
     return _basic_rotation(angle, 1)
 
 
-def rot_z(angle: np.ndarray | float) -> np.ndarray:
+def rot_z(angle: Float[np.ndarray, "*b"] | float) -> Float[np.ndarray, "*b 3 3"]:
     """Rotation by ``angle`` (rad) about +z."""
     return _basic_rotation(angle, 2)
 
 
-def yaw_matrix(yaw: np.ndarray | float) -> np.ndarray:
+def yaw_matrix(yaw: Float[np.ndarray, "*b"] | float) -> Float[np.ndarray, "*b 3 3"]:
     """A rotation about the world up axis (+y); alias of :func:`rot_y` that names the intent."""
     return rot_y(yaw)
 
 
-def axis_angle_matrix(rotvec: np.ndarray) -> np.ndarray:
+def axis_angle_matrix(rotvec: Float[np.ndarray, "*b 3"]) -> Float[np.ndarray, "*b 3 3"]:
     """Rotation matrices from rotation vectors ``(..., 3)`` (axis times angle, rad)."""
     rotvec = np.asarray(rotvec, dtype=np.float64)
     flat = Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix()
     return flat.reshape(*rotvec.shape[:-1], 3, 3)
 
 
-def normalize(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+def normalize(v: Float[np.ndarray, "*b d"], eps: float = 1e-12) -> Float[np.ndarray, "*b d"]:
     """Unit vectors along the last axis; zero vectors stay zero."""
     v = np.asarray(v, dtype=np.float64)
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return v / np.maximum(n, eps)
 
 
-def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+def make_transform(
+    R: Float[np.ndarray, "*#b 3 3"], t: Float[np.ndarray, "*#b 3"]
+) -> Float[np.ndarray, "*#b 4 4"]:
     """Stack rotations ``(..., 3, 3)`` and translations ``(..., 3)`` into ``(..., 4, 4)``."""
     R = np.asarray(R, dtype=np.float64)
     t = np.asarray(t, dtype=np.float64)
@@ -83,7 +88,7 @@ def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return T
 
 
-def invert_transform(T_a_b: np.ndarray) -> np.ndarray:
+def invert_transform(T_a_b: Float[np.ndarray, "*b 4 4"]) -> Float[np.ndarray, "*b 4 4"]:
     """``T_b_a`` from ``T_a_b`` (rigid, exact: uses the transpose of the rotation)."""
     T_a_b = np.asarray(T_a_b, dtype=np.float64)
     R_b_a = np.swapaxes(T_a_b[..., :3, :3], -1, -2)
@@ -91,13 +96,15 @@ def invert_transform(T_a_b: np.ndarray) -> np.ndarray:
     return make_transform(R_b_a, t)
 
 
-def transform_points(T_a_b: np.ndarray, p_b: np.ndarray) -> np.ndarray:
+def transform_points(
+    T_a_b: Float[np.ndarray, "*#b 4 4"], p_b: Float[np.ndarray, "*#b 3"]
+) -> Float[np.ndarray, "*#b 3"]:
     """Apply ``T_a_b`` ``(..., 4, 4)`` to points ``p_b`` ``(..., 3)`` (broadcasting)."""
     T_a_b = np.asarray(T_a_b, dtype=np.float64)
     return np.einsum("...ij,...j->...i", T_a_b[..., :3, :3], p_b) + T_a_b[..., :3, 3]
 
 
-def relative_transforms(Ts_world_x: np.ndarray) -> np.ndarray:
+def relative_transforms(Ts_world_x: Float[np.ndarray, "n 4 4"]) -> Float[np.ndarray, "n 4 4"]:
     """Frame-to-frame motion ``T_{x(t-1)}_{x(t)}`` for a sequence ``(N, 4, 4)``.
 
     Row 0 is the identity (no previous frame). Row t maps points in frame t into frame t-1, so its
@@ -111,7 +118,11 @@ def relative_transforms(Ts_world_x: np.ndarray) -> np.ndarray:
     return out
 
 
-def slerp_matrices(R0: np.ndarray, R1: np.ndarray, w: np.ndarray) -> np.ndarray:
+def slerp_matrices(
+    R0: Float[np.ndarray, "*#b 3 3"],
+    R1: Float[np.ndarray, "*#b 3 3"],
+    w: Float[np.ndarray, "*#b"] | float,
+) -> Float[np.ndarray, "*#b 3 3"]:
     """Spherical interpolation between rotation matrices, vectorised.
 
     ``R0``, ``R1``: ``(..., 3, 3)``; ``w``: weights in [0, 1] broadcastable to the batch shape.

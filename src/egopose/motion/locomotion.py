@@ -147,9 +147,9 @@ def _locomotion(
         for j, (ta, tb) in enumerate(sws):
             (p0, h0), (p1, h1) = fp[j], fp[j + 1]
             dist = float(np.linalg.norm((p1 - p0)[[0, 2]]))
-            rel = float(np.clip(dist / stride_nom, 0.0, 1.0))
-            p_off = p_off_nom * rel
-            lift = lift_nom * max(rel, 0.4)
+            stride_frac = float(np.clip(dist / stride_nom, 0.0, 1.0))
+            p_off = p_off_nom * stride_frac
+            lift = lift_nom * max(stride_frac, 0.4)
             pre = (t >= (sws[j - 1][1] if j else -np.inf)) & (t < ta)
             pitch[pre] = p_off * ramp(t[pre], ta - t_heel, ta)
             m = (t >= ta) & (t < tb)
@@ -158,7 +158,7 @@ def _locomotion(
             toe[m] = p0 + (p1 - p0) * q[:, None]
             toe[m, 1] += lift * _skewed_bump(sn, LIFT_PEAK)
             yaw[m] = h0 + (h1 - h0) * q
-            pitch[m] = p_off * (1.0 - smootherstep(sn / HEEL_DROP)) - p_land * rel * bump(
+            pitch[m] = p_off * (1.0 - smootherstep(sn / HEEL_DROP)) - p_land * stride_frac * bump(
                 sn, 0.4, 1.0
             )
             contact[m] = False

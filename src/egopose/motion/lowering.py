@@ -59,6 +59,36 @@ def _stance_ankle(dims: BodyDims) -> np.ndarray:
     return stance_toe(dims) - dims.toe_offset_m
 
 
+def _move_hips(
+    ch: Channels, start: np.ndarray, goal: np.ndarray, wz: np.ndarray, wy: np.ndarray
+) -> None:
+    """Move ``Hips`` from ``start`` towards ``goal``: in x/z by weight ``wz``, in y by ``wy``."""
+    ch.hips_pos[:, 0] = start[0] + (goal[0] - start[0]) * wz
+    ch.hips_pos[:, 2] = start[2] + (goal[2] - start[2]) * wz
+    ch.hips_pos[:, 1] = start[1] + (goal[1] - start[1]) * wy
+
+
+def _bent_legs(
+    dims: BodyDims, h: float, shin: float, pitch: float, *, hip_on_thigh: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Left knee, left hip joint and the ``Hips`` goal (x = 0) for a pelvis lowered to ``h``.
+
+    The foot stays at its stance ankle and the shank leans forward by ``shin``; the hip joint's
+    height is that of ``Hips`` at ``h`` pitched by ``pitch``, kept within reach of the thigh.
+    ``hip_on_thigh``: place the hip joint at the knee height minus the clipped drop (squat)
+    rather than at the pelvis height (sit); the two differ when the drop is clipped.
+    """
+    A = _stance_ankle(dims)[0]
+    knee = A + dims.shank_m * np.array([0.0, np.cos(shin), np.sin(shin)])
+    hip_y = h + (rot_x(pitch) @ dims.upleg_offsets_m[0])[1]
+    dy = float(np.clip(knee[1] - hip_y, -0.9 * dims.thigh_m, 0.9 * dims.thigh_m))
+    y = knee[1] - dy if hip_on_thigh else hip_y
+    hip = np.array([A[0], y, knee[2] - np.sqrt(dims.thigh_m**2 - dy**2)])
+    goal = _hips_for_hip_joint(dims, 0, hip, pitch)
+    goal[0] = 0.0
+    return knee, hip, goal
+
+
 def _lowered(
     ctx: ActionContext,
     n: int,
@@ -81,9 +111,7 @@ def _lowered(
     start = ch.hips_pos[0].copy()
     wz = there_and_back(t, T, lambda x: ramp(x, 0.0, (1.0 - z_lead) * td))
     wy = there_and_back(t, T, lambda x: ramp(x, z_lead * td, td))
-    ch.hips_pos[:, 0] = start[0] + (hips_goal[0] - start[0]) * wz
-    ch.hips_pos[:, 2] = start[2] + (hips_goal[2] - start[2]) * wz
-    ch.hips_pos[:, 1] = start[1] + (hips_goal[1] - start[1]) * wy
+    _move_hips(ch, start, hips_goal, wz, wy)
     hold = there_and_back(t, T, lambda x: ramp(x, 0.0, td))
     lean = there_and_back(t, T, lambda x: bump(x, 0.0, td))
     ch.pelvis_pitch = pitch_goal * hold + 0.5 * lean_extra * lean
@@ -100,13 +128,7 @@ def sit(ctx: ActionContext, n: int, params: Mapping[str, Any]) -> ActionResult:
     h = float(param(params, "pelvis_height_m", lambda: rng.uniform(0.44, 0.49) * s))
     shin = D(float(param(params, "shin_angle_deg", lambda: rng.uniform(0.0, 12.0))))
     pitch, spine = D(-4.0), D(float(rng.uniform(4.0, 14.0)))
-    A = _stance_ankle(dims)[0]
-    knee = A + dims.shank_m * np.array([0.0, np.cos(shin), np.sin(shin)])
-    hip_y = h + (rot_x(pitch) @ dims.upleg_offsets_m[0])[1]
-    dy = float(np.clip(knee[1] - hip_y, -0.9 * dims.thigh_m, 0.9 * dims.thigh_m))
-    hip = np.array([A[0], hip_y, knee[2] - np.sqrt(dims.thigh_m**2 - dy**2)])
-    goal = _hips_for_hip_joint(dims, 0, hip, pitch)
-    goal[0] = 0.0
+    knee, hip, goal = _bent_legs(dims, h, shin, pitch, hip_on_thigh=False)
     td = 1.4 * ctx.subject.tempo
     ch, t, T, td = _lowered(
         ctx,
@@ -147,13 +169,7 @@ def squat(ctx: ActionContext, n: int, params: Mapping[str, Any]) -> ActionResult
     h = float(param(params, "pelvis_height_m", lambda: rng.uniform(0.37, 0.43) * s))
     shin = D(float(param(params, "shin_angle_deg", lambda: rng.uniform(30.0, 36.0))))
     pitch, spine = D(8.0), D(float(rng.uniform(20.0, 30.0)))
-    A = _stance_ankle(dims)[0]
-    knee = A + dims.shank_m * np.array([0.0, np.cos(shin), np.sin(shin)])
-    hip_y = h + (rot_x(pitch) @ dims.upleg_offsets_m[0])[1]
-    dy = float(np.clip(knee[1] - hip_y, -0.9 * dims.thigh_m, 0.9 * dims.thigh_m))
-    hip = np.array([A[0], knee[1] - dy, knee[2] - np.sqrt(dims.thigh_m**2 - dy**2)])
-    goal = _hips_for_hip_joint(dims, 0, hip, pitch)
-    goal[0] = 0.0
+    _, _, goal = _bent_legs(dims, h, shin, pitch, hip_on_thigh=True)
     td = 1.3 * ctx.subject.tempo
     ch, t, T, td = _lowered(
         ctx,
@@ -286,9 +302,7 @@ def kneel_one(ctx: ActionContext, n: int, params: Mapping[str, Any]) -> ActionRe
     ch.contact[:, k] = there_and_back(t, T, lambda x_: (x_ <= 0.0) | (x_ >= t_step)).astype(bool)
     wz = there_and_back(t, T, lambda x_: ramp(x_, 0.1 * t_step, t_step + 0.6 * t_low))
     wy = there_and_back(t, T, lambda x_: ramp(x_, 0.5 * t_step, t_step + t_low))
-    ch.hips_pos[:, 0] = start[0] + (goal[0] - start[0]) * wz
-    ch.hips_pos[:, 2] = start[2] + (goal[2] - start[2]) * wz
-    ch.hips_pos[:, 1] = start[1] + (goal[1] - start[1]) * wy
+    _move_hips(ch, start, goal, wz, wy)
     down = there_and_back(t, T, lambda x_: ramp(x_, 0.5 * t_step, t_step + t_low))
     ch.pelvis_pitch = pitch * down + D(12.0) * there_and_back(
         t, T, lambda x_: bump(x_, 0.3 * t_step, t_step + t_low)
@@ -329,9 +343,7 @@ def kneel_both(ctx: ActionContext, n: int, params: Mapping[str, Any]) -> ActionR
     wy = there_and_back(t, T, lambda x_: ramp(x_, 0.0, td))
     for i in range(2):
         ch.foot_pitch[:, i] = geo["foot_pitch"] * wp
-    ch.hips_pos[:, 0] = start[0] + (goal[0] - start[0]) * wz
-    ch.hips_pos[:, 2] = start[2] + (goal[2] - start[2]) * wz
-    ch.hips_pos[:, 1] = start[1] + (goal[1] - start[1]) * wy
+    _move_hips(ch, start, goal, wz, wy)
     ch.pelvis_pitch = D(15.0) * there_and_back(t, T, lambda x_: bump(x_, 0.0, td))
     ch.spine_pitch = D(10.0) * there_and_back(t, T, lambda x_: bump(x_, 0.0, td))
     held = there_and_back(t, T, lambda x_: ramp(x_, td, td + 0.5))

@@ -78,9 +78,17 @@ def _seeds(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     return np.random.default_rng(subject_ss), np.random.default_rng(sequence_ss)
 
 
+def _subject_and_rng(
+    seed: int, subject: SubjectParams | None
+) -> tuple[SubjectParams, np.random.Generator]:
+    """The performer (``subject``, else the one drawn for ``seed``) and the sequence's generator."""
+    subject_rng, rng = _seeds(seed)
+    return (sample_subject(subject_rng, seed=seed) if subject is None else subject), rng
+
+
 def subject_for_seed(seed: int) -> SubjectParams:
     """The subject :func:`generate_sequence` draws for ``seed``."""
-    return sample_subject(_seeds(seed)[0], seed=seed)
+    return _subject_and_rng(seed, None)[0]
 
 
 def _wrap(a: float) -> float:
@@ -134,9 +142,7 @@ def generate_script(
     specs = _normalise_script(script)
     if not specs:
         raise ValueError("script is empty")
-    subject_rng, rng = _seeds(seed)
-    if subject is None:
-        subject = sample_subject(subject_rng, seed=seed)
+    subject, rng = _subject_and_rng(seed, subject)
     plan: list[tuple[ActionSpec, int]] = []
     for j, spec in enumerate(specs):
         if gaps and j > 0 and spec.name != "idle" and specs[j - 1].name != "idle":
@@ -180,9 +186,7 @@ def generate_sequence(
     for a in pool:
         if a not in ACTION_FUNCTIONS:
             raise ValueError(f"unknown action {a!r}; known: {', '.join(ACTIONS)}")
-    subject_rng, rng = _seeds(seed)
-    if subject is None:
-        subject = sample_subject(subject_rng, seed=seed)
+    subject, rng = _subject_and_rng(seed, subject)
     total = max(2, int(round(duration_s * fps)))
     plan: list[tuple[ActionSpec, int]] = []
     used = 0

@@ -3,9 +3,9 @@
 camera files, video I/O) is :mod:`egopose.device`.
 """
 
+from egopose.runtime.backends import load_run_networks
 from egopose.runtime.latency import measure_latency
 from egopose.runtime.onnx_export import export_run
-from egopose.runtime.backends import load_run_networks
 from egopose.runtime.reposition import reposition_to_world
 from egopose.runtime.stream_config import EgoPose, StreamConfig
 from egopose.runtime.streaming import StreamingEstimator

@@ -15,12 +15,13 @@ Design (geometry in docs/conventions.md; height normalisation in :mod:`egopose.s
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Float
 
 from egopose.geometry import make_transform, normalize
 from egopose.skeleton.height import REFERENCE_HEIGHT_M, normalize_height
 from egopose.skeleton.keypoints import KEYPOINTS, LEFT_HIP, RIGHT_HIP
 from egopose.skeleton.rig_detection import estimate_head_axes, resolve_rig
-from egopose.skeleton.rig_mapping import RigMapping
+from egopose.skeleton.rig_mapping import Axis, RigMapping
 from egopose.skeleton.types import BodyPoses, Motion
 
 __all__ = [
@@ -37,8 +38,10 @@ _UP = np.array([0.0, 1.0, 0.0])
 
 
 def body_frames(
-    left_hip_m: np.ndarray, right_hip_m: np.ndarray, fallback_forward: np.ndarray | None = None
-) -> np.ndarray:
+    left_hip_m: Float[np.ndarray, "n 3"],
+    right_hip_m: Float[np.ndarray, "n 3"],
+    fallback_forward: Float[np.ndarray, "n 3"] | None = None,
+) -> Float[np.ndarray, "n 4 4"]:
     """Body-local frames ``Ts_world_body`` ``(N, 4, 4)`` from the hip keypoints ``(N, 3)``.
 
     Origin the hip centre; x the horizontal projection of right → left hip; y up; z = x × y.
@@ -71,8 +74,10 @@ def body_frames(
 
 
 def head_frames(
-    Rs_world_headjoint: np.ndarray, forward_local: np.ndarray, up_local: np.ndarray
-) -> np.ndarray:
+    Rs_world_headjoint: Float[np.ndarray, "n 3 3"],
+    forward_local: Axis | Float[np.ndarray, " 3"],
+    up_local: Axis | Float[np.ndarray, " 3"],
+) -> Float[np.ndarray, "n 3 3"]:
     """``Rs_world_head`` ``(N, 3, 3)``, columns ``[left, u, f]``, from the head joint's rotations.
 
     f = R · forward_local; u = R · up_local made orthogonal to f; left = u × f.
@@ -107,8 +112,10 @@ def body_poses(
         RigMappingError: the rig does not fit, listing the unmapped keypoints.
     """
     rig = resolve_rig(motion.skeleton, rig)
-    if rig.head_forward_local is None:
+    if rig.head_forward_local is None or rig.head_up_local is None:
         rig = estimate_head_axes(motion, rig)
+    # A RigMapping has both head axes or neither, and estimate_head_axes sets both.
+    assert rig.head_forward_local is not None and rig.head_up_local is not None
     normed, est = normalize_height(motion, rig, height_m=height_m)
     Rs, ps = normed.forward_kinematics()
     sk = normed.skeleton

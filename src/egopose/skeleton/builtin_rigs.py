@@ -15,33 +15,19 @@ from egopose.skeleton.rig_mapping import RigMapping, RigMappingError
 __all__ = ["BUILTIN_RIGS", "builtin_rig"]
 
 
-def _sided(left: dict[str, str], mirror: Callable[[str], str]) -> dict[str, str]:
-    """Left keypoints plus their right counterparts, named by ``mirror(left joint name)``."""
-    out = dict(left)
-    for k, v in left.items():
-        out["right_" + k.removeprefix("left_")] = mirror(v)
-    return out
-
-
 _LIMBS = ("shoulder", "elbow", "wrist", "hip", "knee", "ankle", "toe")
 
+
+def _limbs(left_joints: list[str], mirror: Callable[[str], str]) -> dict[str, str]:
+    """The limb keypoints: ``left_<limb>`` for ``_LIMBS`` in order, then each ``right_<limb>``
+    named by ``mirror(left joint name)``."""
+    left = dict(zip([f"left_{p}" for p in _LIMBS], left_joints, strict=True))
+    return {**left, **{"right_" + k.removeprefix("left_"): mirror(v) for k, v in left.items()}}
+
+
 # The MotionBuilder limb names that the CMU conversion and Mixamo share.
-_MOTIONBUILDER_LIMBS = _sided(
-    dict(
-        zip(
-            [f"left_{p}" for p in _LIMBS],
-            [
-                "LeftArm",
-                "LeftForeArm",
-                "LeftHand",
-                "LeftUpLeg",
-                "LeftLeg",
-                "LeftFoot",
-                "LeftToeBase",
-            ],
-            strict=True,
-        )
-    ),
+_MOTIONBUILDER_LIMBS = _limbs(
+    ["LeftArm", "LeftForeArm", "LeftHand", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"],
     lambda n: "Right" + n.removeprefix("Left"),
 )
 
@@ -76,15 +62,8 @@ _BANDAI = RigMapping(
         "head": "Head",
         "neck": "Neck",
         "spine": "Chest",
-        **_sided(
-            dict(
-                zip(
-                    [f"left_{p}" for p in _LIMBS],
-                    ["UpperArm_L", "LowerArm_L", "Hand_L"]
-                    + ["UpperLeg_L", "LowerLeg_L", "Foot_L", "Toes_L"],
-                    strict=True,
-                )
-            ),
+        **_limbs(
+            ["UpperArm_L", "LowerArm_L", "Hand_L", "UpperLeg_L", "LowerLeg_L", "Foot_L", "Toes_L"],
             lambda n: n.removesuffix("_L") + "_R",
         ),
     },
@@ -101,14 +80,8 @@ _DAZ = RigMapping(
         "head": "head",
         "neck": "neck",
         "spine": "chest",
-        **_sided(
-            dict(
-                zip(
-                    [f"left_{p}" for p in _LIMBS],
-                    ["lShldr", "lForeArm", "lHand", "lThigh", "lShin", "lFoot", "lToe"],
-                    strict=True,
-                )
-            ),
+        **_limbs(
+            ["lShldr", "lForeArm", "lHand", "lThigh", "lShin", "lFoot", "lToe"],
             lambda n: "r" + n.removeprefix("l"),
         ),
     },

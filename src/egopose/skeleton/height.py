@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from jaxtyping import Float
 
 from egopose.skeleton.rig_mapping import RigMapping
 from egopose.skeleton.types import Motion, Skeleton
@@ -87,7 +88,7 @@ def _bone_lengths_m(motion: Motion) -> np.ndarray:
 
 def _path_to_ancestor(skeleton: Skeleton, j: int, ancestor: int) -> list[int]:
     """Joints from ``j`` up to (excluding) ``ancestor``; raises if it is not an ancestor."""
-    out = []
+    out: list[int] = []
     while j != ancestor:
         if j < 0:
             raise ValueError(f"joint {skeleton.names[out[0]]!r} is not below {ancestor}")
@@ -117,7 +118,7 @@ def _common_ancestor(skeleton: Skeleton, joints: list[int]) -> int:
 
 
 def estimate_standing_height(
-    motion: Motion, rig: RigMapping, *, positions_m: np.ndarray | None = None
+    motion: Motion, rig: RigMapping, *, positions_m: Float[np.ndarray, "n j 3"] | None = None
 ) -> HeightEstimate:
     """Standing height from straightened chain lengths (module docstring, docs/skeleton.md).
 
@@ -171,7 +172,7 @@ def _descendants(skeleton: Skeleton, j: int) -> list[int]:
 
 
 def estimate_floor(
-    skeleton: Skeleton, rig: RigMapping, positions_m: np.ndarray, height_m: float
+    skeleton: Skeleton, rig: RigMapping, positions_m: Float[np.ndarray, "n j 3"], height_m: float
 ) -> float:
     """Height of the floor in the motion's world (module docstring)."""
     ankles = [skeleton.index(rig.keypoints[f"{s}_ankle"]) for s in ("left", "right")]

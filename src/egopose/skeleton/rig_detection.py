@@ -18,7 +18,7 @@ import numpy as np
 from egopose.geometry import normalize
 from egopose.skeleton.builtin_rigs import BUILTIN_RIGS, builtin_rig
 from egopose.skeleton.keypoints import KEYPOINTS
-from egopose.skeleton.rig_mapping import RigMapping, RigMappingError
+from egopose.skeleton.rig_mapping import Axis, RigMapping, RigMappingError
 from egopose.skeleton.types import Motion, Skeleton
 
 __all__ = ["detect_rig", "estimate_head_axes", "pattern_rig", "resolve_rig"]
@@ -180,6 +180,10 @@ def pattern_rig(skeleton: Skeleton) -> RigMapping:
 # -- head axes from data -----------------------------------------------------------------------
 
 
+def _axis_tuple(v: np.ndarray) -> Axis:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
 def estimate_head_axes(motion: Motion, rig: RigMapping) -> RigMapping:
     """Estimate the head joint's local forward/up axes from a motion.
 
@@ -209,7 +213,7 @@ def estimate_head_axes(motion: Motion, rig: RigMapping) -> RigMapping:
     u_local = normalize(u_local - np.dot(u_local, f_local) * f_local)
     return dataclasses.replace(
         rig,
-        head_forward_local=tuple(float(v) for v in f_local),
-        head_up_local=tuple(float(v) for v in u_local),
+        head_forward_local=_axis_tuple(f_local),
+        head_up_local=_axis_tuple(u_local),
         head_axes_estimated=True,
     )

@@ -58,13 +58,20 @@ class RigMappingError(ValueError):
         self.missing = missing
 
 
-def _axis(value: Any, field_name: str) -> Axis:
+def _axis_values(value: Any, field_name: str) -> Axis:
+    """``value`` as 3 finite floats (not normalised)."""
     try:
         v = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise RigMappingError(f"{field_name} must be 3 numbers, got {value!r}") from None
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise RigMappingError(f"{field_name} must be 3 finite numbers, got {value!r}")
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _axis(value: Any, field_name: str) -> Axis:
+    """``value`` as a unit vector of 3 floats."""
+    v = np.asarray(_axis_values(value, field_name))
     n = float(np.linalg.norm(v))
     if n < 1e-9:
         raise RigMappingError(f"{field_name} must be non-zero, got {value!r}")
@@ -204,7 +211,7 @@ class RigMapping:
                 missing=missing,
             )
         names = set(skeleton.names)
-        changes: dict[str, str | None] = {
+        changes: dict[str, Any] = {
             n: None for n in _OPTIONAL_JOINT_FIELDS if getattr(self, n) not in names | {None}
         }
         # A rig variant without the named fingertip/toe tip often still ends the wrist or toe in
@@ -251,8 +258,17 @@ class RigMapping:
             raise RigMappingError(f"{source}: field 'keypoints' must be an object keypoint → joint")
         if "head_axes_estimated" in data and not isinstance(data["head_axes_estimated"], bool):
             raise RigMappingError(f"{source}: field 'head_axes_estimated' must be true or false")
+        # JSON has no tuples and ints for floats: give the constructor its declared types.
+        fields = dict(data)
         try:
-            return cls(**data)
+            for k, v in fields["keypoints"].items():
+                if not isinstance(v, str) or not v:
+                    raise RigMappingError(f"keypoints.{k} must be a joint name string, got {v!r}")
+            axes = ("head_forward_local", "head_up_local")
+            if all(fields.get(name) is not None for name in axes):
+                for name in axes:
+                    fields[name] = _axis_values(fields[name], name)
+            return cls(**fields)
         except RigMappingError as exc:
             raise RigMappingError(f"{source}: {exc}", missing=exc.missing) from None
         except TypeError as exc:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from jaxtyping import Float
 
 from egopose.geometry import make_transform
 
@@ -29,7 +30,7 @@ class Skeleton:
 
     names: tuple[str, ...]
     parents: tuple[int, ...]
-    offsets_m: np.ndarray
+    offsets_m: Float[np.ndarray, "j 3"]
 
     def __post_init__(self) -> None:
         J = len(self.names)
@@ -75,8 +76,8 @@ class Motion:
     """
 
     skeleton: Skeleton
-    local_rotations: np.ndarray
-    local_translations_m: np.ndarray
+    local_rotations: Float[np.ndarray, "n j 3 3"]
+    local_translations_m: Float[np.ndarray, "n j 3"]
     fps: float
     source: str = ""
     meta: dict[str, Any] = field(default_factory=dict)
@@ -104,14 +105,18 @@ class Motion:
     def duration_s(self) -> float:
         return self.num_frames / self.fps
 
-    def forward_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
+    def forward_kinematics(
+        self,
+    ) -> tuple[Float[np.ndarray, "n j 3 3"], Float[np.ndarray, "n j 3"]]:
         """World rotations ``(N, J, 3, 3)`` and positions ``(N, J, 3)`` of every joint."""
         return forward_kinematics(self.skeleton, self.local_rotations, self.local_translations_m)
 
 
 def forward_kinematics(
-    skeleton: Skeleton, local_rotations: np.ndarray, local_translations_m: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+    skeleton: Skeleton,
+    local_rotations: Float[np.ndarray, "n j 3 3"],
+    local_translations_m: Float[np.ndarray, "n j 3"],
+) -> tuple[Float[np.ndarray, "n j 3 3"], Float[np.ndarray, "n j 3"]]:
     """Vectorised over frames: ``R_world_j = R_world_parent @ R_parent_j`` and
     ``p_world_j = p_world_parent + R_world_parent @ t_parent_j``.
     """
@@ -147,15 +152,15 @@ class BodyPoses:
         meta: provenance (source, original height, rig name, ...).
     """
 
-    keypoints_world_m: np.ndarray
-    Ts_world_body: np.ndarray
-    keypoints_body_m: np.ndarray
-    Rs_world_head: np.ndarray
-    p_world_head_m: np.ndarray
-    p_world_head_top_m: np.ndarray
+    keypoints_world_m: Float[np.ndarray, "n 17 3"]
+    Ts_world_body: Float[np.ndarray, "n 4 4"]
+    keypoints_body_m: Float[np.ndarray, "n 17 3"]
+    Rs_world_head: Float[np.ndarray, "n 3 3"]
+    p_world_head_m: Float[np.ndarray, "n 3"]
+    p_world_head_top_m: Float[np.ndarray, "n 3"]
     height_m: float
     fps: float
-    joints_world_m: np.ndarray | None = None
+    joints_world_m: Float[np.ndarray, "n j 3"] | None = None
     joint_names: tuple[str, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -164,13 +169,13 @@ class BodyPoses:
         return int(self.keypoints_world_m.shape[0])
 
     @property
-    def Ts_world_head(self) -> np.ndarray:
+    def Ts_world_head(self) -> Float[np.ndarray, "n 4 4"]:
         return make_transform(self.Rs_world_head, self.p_world_head_m)
 
     @property
-    def f_world(self) -> np.ndarray:
+    def f_world(self) -> Float[np.ndarray, "n 3"]:
         return self.Rs_world_head[..., :, 2]
 
     @property
-    def u_world(self) -> np.ndarray:
+    def u_world(self) -> Float[np.ndarray, "n 3"]:
         return self.Rs_world_head[..., :, 1]

@@ -218,7 +218,8 @@ def sample_skin_rgb(rng: np.random.Generator) -> tuple[float, float, float]:
     w = rng.uniform()
     rgb = (1 - w) * _SKIN_TONES_RGB[i] + w * _SKIN_TONES_RGB[i + 1]
     rgb = rgb * rng.uniform(0.92, 1.05) + rng.normal(0.0, 0.015, size=3)
-    return tuple(float(v) for v in np.clip(rgb, 0.0, 1.0))
+    r, g, b = (float(v) for v in np.clip(rgb, 0.0, 1.0))
+    return r, g, b
 
 
 def _hsv_to_rgb(h: float, s: float, v: float) -> np.ndarray:

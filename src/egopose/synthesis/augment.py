@@ -49,13 +49,11 @@ _LUMA = (0.299, 0.587, 0.114)
 
 
 def _range(name: str, value: object, lo: float, hi: float) -> tuple[float, float]:
-    ok = isinstance(value, tuple | list) and len(value) == 2
-    if ok:
-        a, b = (float(v) for v in value)  # type: ignore[union-attr]
-        ok = lo <= a <= b <= hi
-    if not ok:
-        raise ValueError(f"{name} must be (lo, hi) with {lo} <= lo <= hi <= {hi}, got {value!r}")
-    return (a, b)
+    if isinstance(value, tuple | list) and len(value) == 2:
+        a, b = (float(v) for v in value)
+        if lo <= a <= b <= hi:
+            return (a, b)
+    raise ValueError(f"{name} must be (lo, hi) with {lo} <= lo <= hi <= {hi}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -171,11 +169,11 @@ def photometric_augment(
         input pixels that are 0 in all channels (outside the fisheye circle) stay exactly 0.
         Computed in float32.
     """
-    is_tensor = isinstance(images, Tensor)
-    x = images.detach().cpu().numpy() if is_tensor else np.asarray(images)
+    device = images.device if isinstance(images, Tensor) else None
+    x = images.detach().cpu().numpy() if isinstance(images, Tensor) else np.asarray(images)
     if x.ndim != 4 or x.shape[-1] != 3 or not np.issubdtype(x.dtype, np.floating):
         raise ValueError(f"images must be float (B, H, W, 3), got {x.shape} {x.dtype}")
-    b, h, w, _ = x.shape
+    b, h, w = int(x.shape[0]), int(x.shape[1]), int(x.shape[2])
     c = config
 
     # All per-image parameters first, in a fixed order (the stream does not depend on content).
@@ -223,6 +221,6 @@ def photometric_augment(
             np.clip(img, 0.0, 1.0, out=out[i])
         out[i][black] = 0.0
     result = out.astype(x.dtype, copy=False)
-    if is_tensor:
-        return torch.from_numpy(result).to(images.device)
+    if device is not None:
+        return torch.from_numpy(result).to(device)
     return result

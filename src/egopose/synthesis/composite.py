@@ -25,10 +25,19 @@ def _numpy(x: np.ndarray | Tensor) -> np.ndarray:
     return x.detach().cpu().numpy() if isinstance(x, Tensor) else np.asarray(x)
 
 
+# One background per frame (or one for the batch), or a single ``(H, W, 3)`` shared by all.
+_Backgrounds = (
+    Float[Tensor, "#b h w 3"]
+    | Float[np.ndarray, "#b h w 3"]
+    | Float[Tensor, "h w 3"]
+    | Float[np.ndarray, "h w 3"]
+)
+
+
 def composite(
     fg_rgb: Float[Tensor, "b h w 3"] | Float[np.ndarray, "b h w 3"],
     mask: Bool[Tensor, "b h w"] | Bool[np.ndarray, "b h w"],
-    backgrounds: Float[Tensor, "b h w 3"] | Float[np.ndarray, "b h w 3"],
+    backgrounds: _Backgrounds,
     *,
     camera: FisheyeCamera,
     soft_edge: bool = False,

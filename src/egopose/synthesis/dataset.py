@@ -233,6 +233,7 @@ def build_dataset(
             bar.set_postfix_str(task.src.id, refresh=False)
 
     all_skipped = [dataclasses.asdict(s) for s in skipped] + late_skips
+    total_frames = int(sum(r["frames"] for r in records))
     manifest = {
         "format": storage.FORMAT_NAME,
         "format_version": storage.FORMAT_VERSION,
@@ -258,7 +259,7 @@ def build_dataset(
         "sequences": records,
         "skipped": all_skipped,
         "split": the_split.to_dict(),
-        "totals": {"sequences": len(records), "frames": int(sum(r["frames"] for r in records))},
+        "totals": {"sequences": len(records), "frames": total_frames},
     }
     manifest_path = out / manifest_name(shard)
     write_json_atomic(out / "splits.json", the_split.to_dict())
@@ -267,7 +268,7 @@ def build_dataset(
         out_dir=out,
         manifest_path=manifest_path,
         sequences=len(records),
-        frames=manifest["totals"]["frames"],
+        frames=total_frames,
         built=built,
         reused=reused,
         skipped=tuple(all_skipped),

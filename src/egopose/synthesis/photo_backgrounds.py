@@ -95,7 +95,7 @@ def remap_photo_to_fisheye(
     A photo much sharper than the fisheye near its centre is first shrunk with ``INTER_AREA``
     (anti-aliasing). Outside the photo the image is mirrored at its borders.
     """
-    photo = np.ascontiguousarray(photo_rgb, dtype=np.float32)
+    photo: np.ndarray = np.ascontiguousarray(photo_rgb, dtype=np.float32)
     if photo.ndim != 3 or photo.shape[2] != 3:
         raise ValueError(f"photo_rgb must be (h, w, 3), got shape {photo.shape}")
     ph, pw = photo.shape[:2]

@@ -92,6 +92,15 @@ class _RayTiles:
     tile_axis_quad: Tensor  # (6, T) products of the axes' components, as tile_quad
 
 
+# Module level, not closures: the jaxtyping test hook would re-decorate a closure per call.
+def _f32(x: np.ndarray, device: torch.device) -> Tensor:
+    return torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float32, device=device)
+
+
+def _to_cam(R_cw: np.ndarray, t_cw: np.ndarray, p_world: np.ndarray) -> np.ndarray:
+    return np.einsum("bpij,bpj->bpi", R_cw, p_world) + t_cw
+
+
 @functools.lru_cache(maxsize=16)
 def _ray_tiles(camera: FisheyeCamera, device: str, tile: int) -> _RayTiles:
     H, W = camera.height, camera.width
@@ -116,10 +125,7 @@ def _ray_tiles(camera: FisheyeCamera, device: str, tile: int) -> _RayTiles:
     ax, ay, az = dirs.T
     axis_quad = np.stack([ax * ax, ay * ay, az * az, 2 * ax * ay, 2 * ax * az, 2 * ay * az])
     dev = torch.device(device)
-
-    def f32(x: np.ndarray) -> Tensor:
-        return torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float32, device=dev)
-
+    f32 = functools.partial(_f32, device=dev)
     return _RayTiles(
         rays=f32(rays64),
         tile_rays=f32(np.moveaxis(members, -1, 0)),
@@ -319,12 +325,8 @@ def render_self_view(
     Ts_cam_world = np.linalg.inv(T)
     R_cw, t_cw = Ts_cam_world[:, None, :3, :3], Ts_cam_world[:, None, :3, 3]
 
-    def to_cam(p_world: np.ndarray) -> np.ndarray:
-        return np.einsum("bpij,bpj->bpi", R_cw, p_world) + t_cw
-
-    def f32(x: np.ndarray) -> Tensor:
-        return torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float32, device=dev)
-
+    to_cam = functools.partial(_to_cam, R_cw, t_cw)
+    f32 = functools.partial(_f32, device=dev)
     cap_a = f32(to_cam(prims.capsule_a_world_m[idx]))
     cap_b = f32(to_cam(prims.capsule_b_world_m[idx]))
     ell_c = f32(to_cam(prims.ellipsoid_center_world_m[idx]))

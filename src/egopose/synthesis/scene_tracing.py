@@ -155,6 +155,15 @@ def sample_camera_position(rng: np.random.Generator, room: Room) -> np.ndarray:
     return np.array([0.0, min(1.6, room.height_m - 0.2), 0.0])
 
 
+def _slab(
+    box: Sequence[float], o: np.ndarray, inv: Sequence[np.ndarray], k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Entry and exit ray parameters of the slab of ``box`` along axis ``k``."""
+    t0 = (box[k] - o[k]) * inv[k]
+    t1 = (box[k + 3] - o[k]) * inv[k]
+    return np.minimum(t0, t1), np.maximum(t0, t1)
+
+
 def _boxes_hit(
     d: np.ndarray, o: np.ndarray, boxes: Sequence[Sequence[float]], t: np.ndarray, pid: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -167,16 +176,12 @@ def _boxes_hit(
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = [1.0 / np.where(d[..., k] == 0, 1e-12, d[..., k]) for k in range(3)]
         for i, box in enumerate(boxes):
-            near, far, axis = None, None, None
-            for k in range(3):
-                t0 = (box[k] - o[k]) * inv[k]
-                t1 = (box[k + 3] - o[k]) * inv[k]
-                lo_k, hi_k = np.minimum(t0, t1), np.maximum(t0, t1)
-                if near is None:
-                    near, far, axis = lo_k, hi_k, np.zeros(t.shape, dtype=np.int8)
-                else:
-                    axis = np.where(lo_k > near, np.int8(k), axis)
-                    near, far = np.maximum(near, lo_k), np.minimum(far, hi_k)
+            near, far = _slab(box, o, inv, 0)
+            axis = np.zeros(t.shape, dtype=np.int8)
+            for k in (1, 2):
+                lo_k, hi_k = _slab(box, o, inv, k)
+                axis = np.where(lo_k > near, np.int8(k), axis)
+                near, far = np.maximum(near, lo_k), np.minimum(far, hi_k)
             hit = (far >= near) & (near > 1e-6) & (near < t)
             t[hit] = near[hit]
             pid[hit] = BOX
@@ -187,7 +192,7 @@ def _boxes_hit(
 
 def scene_ray_hits(
     rays_world: Float[np.ndarray, "*b 3"],
-    p_world_cam: np.ndarray,
+    p_world_cam: Float[np.ndarray, "xyz=3"] | Sequence[float],
     room: Room | None,
     boxes: Sequence[Sequence[float]] = (),
 ) -> tuple[
@@ -238,7 +243,7 @@ def room_plane_ids(
     camera: FisheyeCamera,
     room: Room,
     R_world_cam: Float[np.ndarray, "3 3"],
-    p_world_cam: np.ndarray,
+    p_world_cam: Float[np.ndarray, "xyz=3"] | Sequence[float],
 ) -> Int[np.ndarray, "h w"]:
     """Per pixel, the :data:`PLANE_NAMES` id of the room surface seen; ``-1`` off the circle.
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -55,6 +55,7 @@ NOMINAL_SURFACE_DISTANCE_M = 0.5
 _PATTERN_SHARPNESS = 4.0
 
 
+@runtime_checkable
 class RenderLike(Protocol):
     """What :func:`shade` reads from a render (``egopose.synthesis.render.RenderOutput``)."""
 
@@ -191,7 +192,7 @@ def shade(
     mask = _numpy(render.mask)
     if mask.ndim != 3 or mask.dtype != np.bool_:
         raise ValueError(f"render.mask must be (B, H, W) bool, got {mask.shape} {mask.dtype}")
-    b, h, w = mask.shape
+    b, h, w = (int(n) for n in mask.shape)
     labels = _numpy(render.labels)
     if getattr(render, "normals_cam", None) is None:
         raise ValueError("render.normals_cam is None: render with normals to shade")

@@ -331,16 +331,18 @@ def discover_sources(
     k_next = 0
     for spec in specs:
         if spec.kind == "bvh":
-            assert spec.path is not None
-            files = sorted(
-                spec.path.rglob("*.bvh"), key=lambda p: p.relative_to(spec.path).as_posix()
-            )
+            folder = spec.path
+            assert folder is not None
+            files = sorted(folder.rglob("*.bvh"), key=lambda p: p.relative_to(folder).as_posix())
             files = [f for f in files if f.is_file()]
             if not files:
-                raise SourceSpecError(f"--source {spec}: no *.bvh files under {spec.path}")
+                raise SourceSpecError(f"--source {spec}: no *.bvh files under {folder}")
             for path in files:
-                record = _bvh_record(path, spec.path, fps, manifest_cache)
-                (sequences if isinstance(record, SequenceSource) else skipped).append(record)
+                record = _bvh_record(path, folder, fps, manifest_cache)
+                if isinstance(record, SequenceSource):
+                    sequences.append(record)
+                else:
+                    skipped.append(record)
         else:
             lo, hi = PROCEDURAL_DURATION_S
             for k in range(k_next, k_next + spec.count):
@@ -360,7 +362,8 @@ def discover_sources(
                 )
             k_next += spec.count
     seen: dict[str, str] = {}
-    for rec in [*sequences, *skipped]:
+    records: list[SequenceSource | SkippedSource] = [*sequences, *skipped]
+    for rec in records:
         if rec.id in seen:
             raise SourceSpecError(
                 f"sequence id {rec.id!r} comes from both {seen[rec.id]} and {rec.source} "

@@ -192,6 +192,8 @@ def make_split(
     pinned = sorted(extra)
     ids = [i for i in ids if i not in extra]
     group_of = {i: (groups or {}).get(i, i) for i in ids}
+    train: list[str]
+    test: list[str]
     if not ids:  # all train-only
         train, test = [], []
     elif method == "paper":

@@ -130,7 +130,8 @@ def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], meta: Mapping[s
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path, "wb") as fh:
-        np.savez_compressed(fh, **out)
+        # numpy's stub types ``allow_pickle: bool``, which mypy matches ``**out`` against
+        np.savez_compressed(fh, **out)  # type: ignore[arg-type]
 
 
 def read_sequence_meta(path: Path) -> dict[str, Any] | None:

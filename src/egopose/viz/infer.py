@@ -16,6 +16,8 @@ world skeletons in 3D (world ``+y`` drawn up) beside a top-down ``x``-``z`` view
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 from matplotlib import colormaps
@@ -139,6 +141,14 @@ def _usable_points(pts: np.ndarray | None, valid: np.ndarray | None, dim: int) -
     return ok
 
 
+def _view_px(p: np.ndarray, *, origin: np.ndarray, scale: float, horizontal: int) -> np.ndarray:
+    """Screen pixels of body points in an orthographic view (x = ``p[horizontal]``, y = ``-p[1]``).
+
+    Module level, not a closure: the jaxtyping test hook would re-decorate a closure per call.
+    """
+    return origin + scale * np.stack([p[..., horizontal], -p[..., 1]], axis=-1)
+
+
 def _draw_body_view(
     panel: np.ndarray,
     kp: np.ndarray,
@@ -157,10 +167,7 @@ def _draw_body_view(
     H = panel.shape[0]
     s = H / (_ABOVE_M + _BELOW_M)
     origin = np.array([x0 + (width - 1) / 2, _ABOVE_M * s - 0.5])
-
-    def to_px(p: np.ndarray) -> np.ndarray:
-        return origin + s * np.stack([p[..., horizontal], -p[..., 1]], axis=-1)
-
+    to_px = functools.partial(_view_px, origin=origin, scale=s, horizontal=horizontal)
     for d in (np.array([4.0, 0.0]), np.array([0.0, 4.0])):  # a small cross at the hip centre
         cv2.line(panel, _fixed(origin - d), _fixed(origin + d), _GUIDE_RGB, 1, cv2.LINE_AA, _SHIFT)
     _put_text(panel, label, (x0 + 4, int(round(14 * font / 0.4))), _TEXT_RGB, font)
@@ -196,11 +203,20 @@ def _body_panel(
     half = H // 2
     thickness = max(1, int(round(H / 128)))
     radius = max(1, int(round(H / 128)))
-    common = {"thickness": thickness, "radius": radius, "font": font}
-    _draw_body_view(panel, kp, ok, vectors, x0=0, width=half, horizontal=0, label="front", **common)
-    _draw_body_view(
-        panel, kp, ok, vectors, x0=half, width=H - half, horizontal=2, label="side  fwd >", **common
-    )
+    for x0, width, horizontal, label in ((0, half, 0, "front"), (half, H - half, 2, "side  fwd >")):
+        _draw_body_view(
+            panel,
+            kp,
+            ok,
+            vectors,
+            x0=x0,
+            width=width,
+            horizontal=horizontal,
+            label=label,
+            thickness=thickness,
+            radius=radius,
+            font=font,
+        )
     cv2.line(panel, (half, 0), (half, H - 1), _GUIDE_RGB, 1)
     bottom = H - 6
     _put_text(panel, "R", (4, bottom), _RIGHT_RGB, font)
@@ -355,13 +371,13 @@ def trajectory_figure(
         path3 = np.stack([cams[:-1], cams[1:]], axis=1)[..., [0, 2, 1]]
         ax3.add_collection3d(Line3DCollection(path3, colors=seg_cols, linewidths=2.0, gid="path"))
         path2 = np.stack([cams[:-1], cams[1:]], axis=1)[..., [0, 2]]
-        ax2.add_collection(LineCollection(path2, colors=seg_cols, linewidths=2.0, gid="path"))
+        ax2.add_collection(LineCollection(list(path2), colors=seg_cols, linewidths=2.0, gid="path"))
     for k in frames:
         segs3, cols = _bone_segments(kps[k], (0, 2, 1))
         ax3.add_collection3d(Line3DCollection(segs3, colors=cols, linewidths=1.2, gid="skeleton"))
         segs2, cols = _bone_segments(kps[k], (0, 2))
         ax2.add_collection(
-            LineCollection(segs2, colors=cols, linewidths=0.9, alpha=0.7, gid="skeleton")
+            LineCollection(list(segs2), colors=cols, linewidths=0.9, alpha=0.7, gid="skeleton")
         )
     if frames:
         heads = kps[frames, HEAD]

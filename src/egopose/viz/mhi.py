@@ -175,10 +175,11 @@ def draw_side_view(ax: Axes, snap: SideViewSnapshot, *, arrow_m: float = 0.3) ->
     ax.plot(*head, "o", color=_CENTRE_COLOR, markersize=3)
     ax.plot(*snap.cam_m, "s", color="black", markersize=3)
     for vec, color in ((snap.f, _F_COLOR), (snap.u, _U_COLOR)):
+        tip = snap.cam_m + arrow_m * vec
         ax.annotate(
             "",
-            xy=snap.cam_m + arrow_m * vec,
-            xytext=snap.cam_m,
+            xy=(float(tip[0]), float(tip[1])),
+            xytext=(float(snap.cam_m[0]), float(snap.cam_m[1])),
             arrowprops={"arrowstyle": "->", "color": color, "linewidth": 1.6},
         )
     ax.axhline(0.0, color="#999999", linewidth=0.8)

@@ -50,6 +50,12 @@ def _part_overlay(rgb: np.ndarray, labels: np.ndarray, mask: np.ndarray) -> np.n
     return np.clip(img * (1 - alpha) + tint * alpha, 0, 1)
 
 
+def _body_to_plot(p: np.ndarray) -> np.ndarray:
+    # body (x left, y up, z forward) -> plot (forward, left, up) so "up" is the plot's z
+    p = np.asarray(p, dtype=np.float64)
+    return np.stack([p[..., 2], p[..., 0], p[..., 1]], axis=-1)
+
+
 def sample_figure(
     rgb: np.ndarray,
     mask: np.ndarray,
@@ -106,18 +112,13 @@ def sample_figure(
     ax3 = fig.add_subplot(grid[0, 2], projection="3d")
     kp = np.asarray(keypoints_body_m, dtype=np.float64)
 
-    def to_plot(p: np.ndarray) -> np.ndarray:
-        # body (x left, y up, z forward) -> plot (forward, left, up) so "up" is the plot's z
-        p = np.asarray(p, dtype=np.float64)
-        return np.stack([p[..., 2], p[..., 0], p[..., 1]], axis=-1)
-
-    kp_p = to_plot(kp)
+    kp_p = _body_to_plot(kp)
     for (i, j), (a, b) in zip(bone_indices(), BONES, strict=True):
         ax3.plot(*kp_p[[i, j]].T, color=_bone_color(a, b), linewidth=2.0)
-    cam = to_plot(cam_body_m)
+    cam = _body_to_plot(cam_body_m)
     ax3.scatter(*cam, color="black", marker="s", s=18)
     for vec, colour, name in ((f_body, _F_COLOR, "f"), (u_body, _U_COLOR, "u")):
-        d = to_plot(vec) * 0.35
+        d = _body_to_plot(vec) * 0.35
         ax3.quiver(*cam, *d, color=colour, linewidth=2.0, arrow_length_ratio=0.25)
         ax3.text(*(cam + d * 1.1), name, color=colour, fontsize=10)
     pts = np.vstack([kp_p, cam[None]])
