@@ -16,6 +16,7 @@ from egopose.camera.rig import (
     sample_mount_jitter,
 )
 from egopose.geometry import make_transform, rot_x, rot_y, transform_points
+from egopose.motion.bvh_loading import load_body_poses
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
 from egopose.skeleton.types import BodyPoses
 
@@ -229,11 +230,10 @@ def test_config_validation_names_the_field(field: str, value: float) -> None:
 
 
 def test_data_body_if_loader_ready(data_root) -> None:
-    loader = pytest.importorskip("egopose.motion.bvh_loading")
     path = data_root / "cmu_mocap" / "08" / "08_01.bvh"  # a short walk, head near level
     if not path.is_file():
         pytest.skip(f"{path} not found")
-    body = loader.load_body_poses(path, target_fps=30.0)
+    body = load_body_poses(path, target_fps=30.0)
     traj = head_camera(body)
     assert_rigid(traj.Ts_world_cam)
     assert traj.standing_cam_height_m == pytest.approx(body.height_m - 0.115 * body.height_m / 1.70)

@@ -11,6 +11,7 @@ from matplotlib.image import imread
 from typer.testing import CliRunner
 
 from egopose.cli import app
+from egopose.skeleton.bvh_reader import load_bvh
 
 FPS = 30
 N_FRAMES = 60
@@ -31,17 +32,7 @@ def tiny_bvh(tmp_path: Path) -> Path:
     return path
 
 
-def _loader_ready() -> bool:
-    try:
-        from egopose.motion.bvh_loading import load_body_poses  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def test_show_mhi_writes_a_readable_png(tiny_bvh: Path, tmp_path: Path) -> None:
-    if not _loader_ready():
-        pytest.skip("egopose.motion.bvh_loading.load_body_poses is not available yet")
     out = tmp_path / "figs" / "mhi.png"
     args = [
         "show",
@@ -70,8 +61,6 @@ def test_show_mhi_writes_a_readable_png(tiny_bvh: Path, tmp_path: Path) -> None:
 
 
 def test_show_mhi_start_past_the_end(tiny_bvh: Path, tmp_path: Path) -> None:
-    if not _loader_ready():
-        pytest.skip("egopose.motion.bvh_loading.load_body_poses is not available yet")
     out = tmp_path / "x.png"
     result = CliRunner().invoke(
         app, ["show", "mhi", "--source", str(tiny_bvh), "--out", str(out), "--start-s", "9"]
@@ -101,9 +90,6 @@ def test_show_mhi_procedural_takes_a_seed_not_a_count(tmp_path: Path) -> None:
 
 
 def test_show_mhi_procedural(tmp_path: Path) -> None:
-    motion = pytest.importorskip("egopose.motion")
-    if not hasattr(motion, "generate_sequence"):
-        pytest.skip("egopose.motion.generate_sequence is not available yet")
     out = tmp_path / "proc.png"
     result = CliRunner().invoke(
         app,
@@ -127,8 +113,7 @@ def test_show_mhi_procedural(tmp_path: Path) -> None:
 
 
 def test_tiny_bvh_round_trips_through_the_reader(tiny_bvh: Path) -> None:
-    bvh = pytest.importorskip("egopose.skeleton.bvh_reader")
-    motion = bvh.load_bvh(tiny_bvh)
+    motion = load_bvh(tiny_bvh)
     assert motion.num_frames == N_FRAMES
     assert motion.fps == pytest.approx(FPS)
     _, ps = motion.forward_kinematics()

@@ -201,5 +201,5 @@ def test_input_validation() -> None:
         motion_history_image(np.zeros((3, 3, 3)), HEIGHT_M, STAND_CAM_M)
     with pytest.raises(ValueError, match="height_m"):
         motion_history_image(wobbly_trajectory(0), 0.0, STAND_CAM_M)
-    with pytest.raises(ValueError, match="columns"):
+    with pytest.raises(REJECTED, match="columns"):
         mhi_windows(np.zeros((12, 4)), 3)

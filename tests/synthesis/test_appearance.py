@@ -191,7 +191,12 @@ def test_each_part_gets_its_material_colour() -> None:
 @pytest.mark.parametrize("pattern", ["stripes", "checks", "noise"])
 def test_patterns_mix_the_two_colours(pattern: str) -> None:
     m = Material(
-        pattern, (0.9, 0.9, 0.9), (0.1, 0.1, 0.1), period_m=0.05, axis=(1, 0, 0), axis2=(0, 1, 0)
+        pattern,
+        (0.9, 0.9, 0.9),
+        (0.1, 0.1, 0.1),
+        period_m=0.05,
+        axis=(1.0, 0.0, 0.0),
+        axis2=(0.0, 1.0, 0.0),
     )
     app = Appearance(m, m, m, m)
     cfg = ShadingConfig(ambient=(1.0, 1.0), intensity=(0.0, 0.0), tint=0.0)
@@ -219,7 +224,12 @@ def test_stripe_period_in_metres_on_a_plane() -> None:
         )[None],
     )
     m = Material(
-        "stripes", (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), period_m=0.1, axis=(1, 0, 0), axis2=(0, 1, 0)
+        "stripes",
+        (1.0, 1.0, 1.0),
+        (0.0, 0.0, 0.0),
+        period_m=0.1,
+        axis=(1.0, 0.0, 0.0),
+        axis2=(0.0, 1.0, 0.0),
     )
     cfg = ShadingConfig(ambient=(1.0, 1.0), intensity=(0.0, 0.0), tint=0.0)
     img = shade(render, Appearance(m, m, m, m), np.random.default_rng(0), camera=CAM, config=cfg)[

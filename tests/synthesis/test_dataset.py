@@ -302,7 +302,7 @@ def test_manifest_tsv_names_subjects_and_checks_hashes(tmp_path: Path) -> None:
         "file\tsubject\tsha256\n"
         f"a.bvh\tperformer7\t{sha}\nb.bvh\tunknown\t{sha}\nc.bvh\tx\t{'0' * 64}\n"
     )
-    seqs, skipped = discover_sources([parse_source_spec(f"bvh:{src}")], seed=0, fps=30)
+    seqs, skipped = discover_sources([parse_source_spec(f"bvh:{src}")], seed=0, fps=30.0)
     assert [s.subject for s in seqs] == ["mixamo:performer7", "mixamo:unknown"]
     assert [s.sha256 for s in seqs] == [sha, sha]
     assert len(skipped) == 1 and "differs from MANIFEST.tsv" in skipped[0].reason

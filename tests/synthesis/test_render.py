@@ -9,6 +9,8 @@ import torch
 
 from egopose.camera import FisheyeCamera, HeadRigConfig, head_camera, sample_mount_jitter
 from egopose.geometry import make_transform, rot_x, rot_y
+from egopose.motion.procedural import generate_sequence
+from egopose.skeleton.body import body_poses
 from egopose.skeleton.keypoints import KEYPOINTS
 from egopose.skeleton.types import BodyPoses
 from egopose.synthesis.body_model import build_primitives
@@ -315,11 +317,7 @@ def test_outputs_are_consistent() -> None:
 
 
 def test_renders_procedural_motion() -> None:
-    procedural = pytest.importorskip("egopose.motion.procedural")
-    body_mod = pytest.importorskip("egopose.skeleton.body")
-    if not hasattr(procedural, "generate_sequence"):
-        pytest.skip("egopose.motion.generate_sequence not available yet")
-    body = body_mod.body_poses(procedural.generate_sequence(5, 4.0))
+    body = body_poses(generate_sequence(5, 4.0))
     prims, Ts, out = render_body(body, body_shape_bank(2, seed=2)[1])
     fg = out.foreground_fraction.numpy()
     assert out.mask.shape == (body.num_frames, 256, 256)

@@ -81,7 +81,7 @@ def calibrate(
                 end_s,
                 height_m=height_m,
                 metric=metric,
-                up_method=up_method,  # type: ignore[arg-type]
+                up_method=up_method,
             )
     except (TrajectoryError, CalibrationError, ValueError) as exc:
         raise BadData(str(exc), hint=_hint(exc)) from exc

@@ -7,13 +7,17 @@ the figures into ``--out``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import typer
 
 from egopose.commands.errors import BadArgument, BadData
 from egopose.commands.options import Data, Sources, SplitMethod, TrainOnly, dataset_view
+
+if TYPE_CHECKING:
+    from egopose.evaluation.prediction import Predictor
 
 __all__ = ["BASELINES", "eval_command", "register"]
 
@@ -39,7 +43,7 @@ def _parse_run(text: str) -> tuple[str | None, Path]:
 
 def eval_command(
     ctx: typer.Context,
-    data: Data = ...,
+    data: Data,
     runs: list[str] = typer.Option(
         [],
         "--runs",
@@ -104,7 +108,7 @@ def eval_command(
         if len(dataset) == 0:
             raise ValueError(f"the {subset} side of {', '.join(map(str, data))} has no frames")
         masks: dict = {}  # shape-net masks, shared by runs on the same shape run
-        predictors: list = [
+        predictors: list[Predictor] = [
             load_baseline(path, name=name)
             if read_run_config(path).stage in BASELINE_STAGES
             else RunPredictor(
@@ -114,7 +118,10 @@ def eval_command(
         ]
         if wanted:
             train = SyntheticDataset([str(r) for r in data], "train", fields=(), **view)
-            makers = {"AllStand": all_stand, "AllSit": all_sit}
+            makers: dict[str, Callable[[SyntheticDataset], Predictor]] = {
+                "AllStand": all_stand,
+                "AllSit": all_sit,
+            }
             predictors += [makers[b](train) for b in wanted]
         scored = {rec["id"] for rec in dataset.records}
         for _, path in parsed:

@@ -8,13 +8,14 @@ by the configs the commands build (:func:`egopose.commands.errors.config_argumen
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, TypedDict
 
 import typer
 
 __all__ = [
     "Backend",
     "Data",
+    "DatasetView",
     "Device",
     "SplitMethod",
     "SplitMethodChoice",
@@ -68,12 +69,20 @@ Data = Annotated[
 ]
 
 
+class DatasetView(TypedDict):
+    """The ``SyntheticDataset`` view keywords (``split_method``, ``train_only``, ``sources``)."""
+
+    split_method: str | None
+    train_only: list[str] | None
+    sources: list[str] | None
+
+
 def dataset_view(
     split_method: str | None, train_only: list[str] | None, sources: list[str] | None
-) -> dict[str, object]:
+) -> DatasetView:
     """The ``SyntheticDataset`` view keywords of ``--split-method/--train-only/--sources``."""
-    return {
-        "split_method": split_method,
-        "train_only": list(train_only) if train_only else None,
-        "sources": list(sources) if sources else None,
-    }
+    return DatasetView(
+        split_method=split_method,
+        train_only=list(train_only) if train_only else None,
+        sources=list(sources) if sources else None,
+    )

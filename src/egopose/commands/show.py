@@ -8,8 +8,9 @@ window of it above skeleton snapshots of the same window (:func:`egopose.viz.mhi
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 import typer
@@ -17,6 +18,9 @@ import typer
 from egopose.commands.errors import BadArgument, BadData
 from egopose.commands.options import Data
 from egopose.skeleton.types import BodyPoses
+
+if TYPE_CHECKING:
+    from egopose.data import SyntheticDataset
 
 __all__ = ["register", "show_app"]
 
@@ -103,7 +107,7 @@ def show_mhi(
 
 @show_app.command("sample")
 def show_sample(
-    dataset: Data = ...,
+    dataset: Data,
     frame_index: int = typer.Option(0, "--frame-index", help="Frame index within the subset."),
     out: Path = typer.Option(..., "--out", help="PNG to write (atomically)."),
     subset: Subset = "all",
@@ -120,23 +124,31 @@ def show_sample(
         raise BadArgument(
             f"--frame-index {frame_index} is out of range for {len(ds)} frames ({subset})"
         )
-    fig = dataset_sample_figure(ds, frame_index)  # type: ignore[arg-type]
+    fig = dataset_sample_figure(ds, frame_index)
     written = save_figure(fig, out)
     typer.echo(f"wrote {written}")
 
 
-def _open_dataset(roots: list[Path], subset: str, **kw: object) -> object:
+def _open_dataset(
+    roots: list[Path],
+    subset: str,
+    *,
+    fields: Sequence[str] | None = None,
+    window: int | None = None,
+) -> SyntheticDataset:
     from egopose.data import DatasetError, SyntheticDataset
 
     try:
-        return SyntheticDataset(roots if len(roots) > 1 else roots[0], subset, **kw)  # type: ignore[arg-type]
+        return SyntheticDataset(
+            roots if len(roots) > 1 else roots[0], subset, fields=fields, window=window
+        )
     except (DatasetError, ValueError) as exc:
         raise BadData(str(exc), hint="give --data a folder written by 'egopose synth'") from exc
 
 
 @show_app.command("stats")
 def show_stats(
-    dataset: Data = ...,
+    dataset: Data,
     out: Path | None = typer.Option(
         None, "--out", help="Folder for stats.json and stats.png (default: the dataset folder)."
     ),
@@ -144,12 +156,11 @@ def show_stats(
 ) -> None:
     """Frames, sequences, keypoint and part visibility, and the g distribution (PNG + JSON)."""
     from egopose.atomic import write_json_atomic
-    from egopose.data import SyntheticDataset, dataset_statistics
+    from egopose.data import dataset_statistics
     from egopose.viz import save_figure
     from egopose.viz.sample import G_SEATED_MAX, G_STANDING_MIN, stats_figure
 
     ds = _open_dataset(dataset, subset, fields=("mask", "labels"))
-    assert isinstance(ds, SyntheticDataset)
     stats = dataset_statistics(ds, g_standing_min=G_STANDING_MIN, g_lowered_max=G_SEATED_MAX)
     folder = dataset[0] if out is None else out
     write_json_atomic(folder / "stats.json", stats)

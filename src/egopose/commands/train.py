@@ -8,13 +8,18 @@ run folder's last checkpoint. Under ``torchrun`` the same command trains with DD
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Annotated, Literal, cast
 
 import typer
 
 from egopose.commands.errors import BadArgument, BadData, config_arguments
 from egopose.commands.options import Data, Device, Sources, SplitMethod, TrainOnly, dataset_view
+
+if TYPE_CHECKING:
+    from egopose.runs import TrainConfig
+    from egopose.training.loop import TrainTask
 
 __all__ = ["register", "train_command"]
 
@@ -24,10 +29,13 @@ def register(app: typer.Typer) -> None:
 
 
 def train_command(
-    stage: str = typer.Argument(
-        ..., help="shape, stage1, stage2, or a baseline: xr_egopose, pd_egopose, head_only."
-    ),
-    data: Data = ...,
+    stage: Annotated[
+        str,
+        typer.Argument(
+            help="shape, stage1, stage2, or a baseline: xr_egopose, pd_egopose, head_only."
+        ),
+    ],
+    data: Data,
     out: Path = typer.Option(..., "--out", help="Run folder (created; a rerun resumes)."),
     preset: Literal["cpu", "paper"] = typer.Option("cpu", "--preset", help="Model and schedule."),
     max_steps: int | None = typer.Option(None, "--max-steps", help="Optimiser steps."),
@@ -85,7 +93,12 @@ def train_command(
         raise BadArgument("stage 2 needs --stage1-run RUN")
     if stage == "stage1" and variant == "stage1_rnn" and clip_frames < 1:
         raise BadArgument(f"--clip-frames must be >= 1, got {clip_frames}")
-    make_cfg = baseline_train_config if stage in BASELINE_STAGES else TrainConfig.preset
+    # ``ModelConfig.preset`` is both the str field and the classmethod that builds a preset
+    # (models/config.py); mypy sees only the field.
+    model_preset = cast("Callable[..., ModelConfig]", ModelConfig.preset)
+    make_cfg: Callable[..., TrainConfig] = (
+        baseline_train_config if stage in BASELINE_STAGES else TrainConfig.preset
+    )
     with config_arguments():
         cfg = make_cfg(
             stage,
@@ -104,8 +117,9 @@ def train_command(
         torch.manual_seed(cfg.seed)  # the initial weights
         subjects = list(val_subjects) if val_subjects else None
         view = dataset_view(split_method, train_only, sources)
+        task: TrainTask
         if stage == "shape":
-            model_cfg = ModelConfig.preset(preset, use_coord_maps=coord_maps)
+            model_cfg = model_preset(preset, use_coord_maps=coord_maps)
             tdata = open_training_data(
                 data,
                 fields=("mask", "rgb"),
@@ -122,7 +136,7 @@ def train_command(
             model_cfg = SPECS[stage].config()
             task = BaselineTask(stage, model_cfg, tdata, val_max_frames=cfg.val_max_frames)
         elif stage == "stage1":
-            model_cfg = ModelConfig.preset(preset, variant=variant)
+            model_cfg = model_preset(preset, variant=variant)
             fields = ("mask",) if gt_mask else ("rgb",) if shape_run is not None else ()
             tdata = open_training_data(
                 data,

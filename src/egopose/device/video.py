@@ -105,7 +105,7 @@ class VideoWriter:
         os.close(fd)
         self._tmp = Path(tmp)
         self.size = (int(size[0]), int(size[1]))
-        self._writer = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*codec), fps, size)
+        self._writer = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter.fourcc(*codec), fps, size)
         if not self._writer.isOpened():
             self._tmp.unlink(missing_ok=True)
             raise VideoError(f"{path}: OpenCV cannot write {codec} video here")

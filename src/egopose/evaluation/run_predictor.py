@@ -26,6 +26,7 @@ import torch
 
 from egopose.data import SyntheticDataset
 from egopose.evaluation.prediction import Prediction, by_sequence, check_indices
+from egopose.models import Stage1RNN
 from egopose.runs.config import RunConfig
 from egopose.runs.inputs import stage1_camera, volume_input
 from egopose.runs.networks import load_networks
@@ -104,9 +105,7 @@ class RunPredictor:
         self.progress = progress
         self.stage = self.config.stage
         self.cfg1 = self.nets.cfg1
-        self.stage1_dir = (
-            self.run_dir if self.stage == "stage1" else self.nets.config.upstream_run("stage1").path
-        )  # type: ignore[union-attr]
+        self.stage1_dir = self.nets.stage1_dir
         shape_ref = self.stage1_config.upstream_run("shape")
         self.shape_dir = None if shape_ref is None else shape_ref.path
         self.shape_sha256 = None if shape_ref is None else shape_ref.sha256
@@ -206,8 +205,8 @@ class RunPredictor:
             if rnn:
                 for s, pos in groups.items():
                     local = idx[pos] - starts[s]
-                    out = self._rnn_sequence(pool, int(pool_start[s]), int(local.max()) + 1, bar)
-                    kp[pos], f[pos], u[pos] = (o[local] for o in out)
+                    seq = self._rnn_sequence(pool, int(pool_start[s]), int(local.max()) + 1, bar)
+                    kp[pos], f[pos], u[pos] = (o[local] for o in seq)
             else:
                 pool_idx = np.concatenate(
                     [idx[p] - starts[s] + pool_start[s] for s, p in groups.items()]
@@ -238,14 +237,15 @@ class RunPredictor:
         """Stage1RNN over pool frames ``first … first + length - 1`` in order, carrying the
         GRU state across chunks of ``batch_size`` frames."""
         inputs = self._pose_inputs(pool.camera)
+        stage1 = self.nets.stage1
+        assert isinstance(stage1, Stage1RNN)
         hidden = None
         parts: list[tuple[np.ndarray, ...]] = []
         for a in range(0, length, self.batch_size):
             rows = np.arange(first + a, first + min(a + self.batch_size, length))
             pb = inputs.build(pool.batch(rows), 1, pool.width)
-            out, hidden = self.nets.stage1.forward_with_state(
-                pb.mhi[None], pb.shape_input[None], hidden
-            )
+            assert pb.mhi is not None and pb.shape_input is not None  # both branches
+            out, hidden = stage1.forward_with_state(pb.mhi[None], pb.shape_input[None], hidden)
             parts.append(tuple(t[0].double().numpy() for t in (out.keypoints, out.f, out.u)))
             bar.update(len(rows))
         return [np.concatenate([p[k] for p in parts]) for k in range(3)]

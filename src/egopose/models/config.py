@@ -26,21 +26,16 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, Protocol, get_args, overload
 
 from egopose.features.motion_history import HEIGHT_ROW
 
-__all__ = ["PRESETS", "VARIANTS", "ModelConfig"]
+__all__ = ["PRESETS", "VARIANTS", "ModelConfig", "Variant"]
 
 PRESETS: tuple[str, ...] = ("paper", "cpu")
-VARIANTS: tuple[str, ...] = (
-    "full",
-    "motion_only",
-    "shape_only",
-    "no_height",
-    "stage1_rnn",
-    "hand_map",
-)
+Variant = Literal["full", "motion_only", "shape_only", "no_height", "stage1_rnn", "hand_map"]
+"""The ablation variants (module docstring)."""
+VARIANTS: tuple[str, ...] = get_args(Variant)
 
 SHAPE_NET_STAGES = 4
 """Stride-2 stages of the shape net (features at 1/2 … 1/16): the image side must divide by 16."""
@@ -48,6 +43,24 @@ SHAPE_FEATURE_STAGES = 4
 """Stride-2 stages of the shape feature net: the mask side must divide by 16."""
 VOLUME_NET_STAGES = 4
 """Stride-2 stages of the 3D CNN (41 → 21 → 11 → 6 → 3 voxels per side; any size works)."""
+
+
+if TYPE_CHECKING:
+
+    class _PresetBuilder(Protocol):
+        def __call__(self, name: str, /, **overrides: Any) -> ModelConfig: ...
+
+    class _PresetField:
+        """Type-only: ``ModelConfig.preset`` builds a preset, ``cfg.preset`` is its name."""
+
+        @overload
+        def __get__(self, obj: None, owner: type[ModelConfig]) -> _PresetBuilder: ...
+        @overload
+        def __get__(self, obj: ModelConfig, owner: type[ModelConfig]) -> str: ...
+        def __get__(
+            self, obj: ModelConfig | None, owner: type[ModelConfig]
+        ) -> _PresetBuilder | str: ...
+        def __set__(self, obj: ModelConfig, value: str) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -85,8 +98,13 @@ class ModelConfig:
         stage2_hidden: hidden width of the stage-2 regressor.
     """
 
-    preset: str = "paper"
-    variant: str = "full"
+    if TYPE_CHECKING:
+        # ``preset`` is both a str field and the classmethod that builds a preset (see below the
+        # class); a descriptor is how the type system spells a name that differs per access.
+        preset: _PresetField = _PresetField()
+    else:
+        preset: str = "paper"
+    variant: Variant = "full"
     image_size: int = 256
     use_coord_maps: bool = True
     mhi_window: int = 30
@@ -218,7 +236,9 @@ class ModelConfig:
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"ModelConfig.from_dict: unknown field(s) {unknown}")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        values: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in data.items()
+        }
         return _preset(cls, values.pop("preset", "paper"), **values)
 
 
@@ -248,8 +268,9 @@ def _preset(cls: type[ModelConfig], name: str, **overrides: Any) -> ModelConfig:
 # The API names both the field (``cfg.preset == "cpu"``) and the constructor
 # (``ModelConfig.preset("cpu")``) ``preset``. A classmethod set on the class after the dataclass is
 # built serves both: the generated ``__init__`` already holds the field's default, and an
-# instance's own attribute shadows a non-data descriptor such as a classmethod.
-ModelConfig.preset = classmethod(_preset)  # type: ignore[assignment,method-assign]
+# instance's own attribute shadows a non-data descriptor such as a classmethod. (The type checker
+# sees the type-only ``_PresetField`` instead, hence the ignore.)
+ModelConfig.preset = classmethod(_preset)  # type: ignore[assignment]
 
 _PRESET_VALUES: dict[str, dict[str, Any]] = {
     "paper": {},

@@ -39,16 +39,17 @@ class MotionFeatureNet(nn.Module):
             ``motion_feature_dim``, ``variant``).
     """
 
+    row_mask: Float[Tensor, "r 1"]
+
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
         c1, c2 = cfg.motion_net_widths
-        pool = {"kernel_size": 2, "stride": 2, "ceil_mode": True}
         self.conv = nn.Sequential(
             conv_stage(1, c1, stride=1),
-            nn.MaxPool2d(**pool),
+            nn.MaxPool2d(kernel_size=2, stride=2, ceil_mode=True),
             conv_stage(c1, c2, stride=1),
-            nn.MaxPool2d(**pool),
+            nn.MaxPool2d(kernel_size=2, stride=2, ceil_mode=True),
         )
         rows = math.ceil(math.ceil(cfg.mhi_rows / 2) / 2)
         cols = math.ceil(math.ceil(cfg.mhi_window / 2) / 2)

@@ -76,6 +76,8 @@ class ShapeNet(nn.Module):
         cfg: the model config (``image_size``, ``use_coord_maps``, ``shape_net_*`` widths).
     """
 
+    coords: Float[Tensor, "1 2 h w"]
+
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg

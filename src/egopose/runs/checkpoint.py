@@ -80,10 +80,10 @@ def _restore_optimizer(
     params = [p for g in optimizer.param_groups for p in g["params"]]
     state: dict[int, dict[str, Any]] = {}
     for name, value in tensors.items():
-        _, idx, key = name.split(".", 2)
-        state.setdefault(int(idx), {})[key] = value
-    for idx, extra in meta.get("scalars", {}).items():
-        state.setdefault(int(idx), {}).update(extra)
+        _, index, key = name.split(".", 2)
+        state.setdefault(int(index), {})[key] = value
+    for index, extra in meta.get("scalars", {}).items():
+        state.setdefault(int(index), {}).update(extra)
     for idx, st in state.items():
         if idx >= len(params):
             raise CheckpointError(f"{path}: optimizer state for parameter {idx} of {len(params)}")
@@ -150,15 +150,16 @@ def save_checkpoint(
         save_tensors_atomic(tmp / MODEL_NAME, model.state_dict(), step)
         opt_tensors, opt_meta = _optimizer_tensors(optimizer)
         save_tensors_atomic(tmp / OPTIMIZER_NAME, opt_tensors, step)
+        sha256 = {
+            MODEL_NAME: sha256_file(tmp / MODEL_NAME),
+            OPTIMIZER_NAME: sha256_file(tmp / OPTIMIZER_NAME),
+        }
         state = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
             "step": step,
             "optimizer": opt_meta,
-            "sha256": {
-                MODEL_NAME: sha256_file(tmp / MODEL_NAME),
-                OPTIMIZER_NAME: sha256_file(tmp / OPTIMIZER_NAME),
-            },
+            "sha256": sha256,
         }
         write_json_atomic(tmp / STATE_NAME, state)
         if final.exists():
@@ -169,7 +170,7 @@ def save_checkpoint(
         raise
     shutil.copyfile(final / MODEL_NAME, run_dir / f".{MODEL_NAME}.tmp")
     os.replace(run_dir / f".{MODEL_NAME}.tmp", run_dir / MODEL_NAME)
-    config = dataclasses.replace(run_config, step=step, weights_sha256=state["sha256"][MODEL_NAME])
+    config = dataclasses.replace(run_config, step=step, weights_sha256=sha256[MODEL_NAME])
     write_json_atomic(run_dir / CONFIG_NAME, config.to_dict())
     for _, old in checkpoint_dirs(run_dir)[:-keep] if keep > 0 else []:
         shutil.rmtree(old, ignore_errors=True)

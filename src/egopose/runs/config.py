@@ -173,7 +173,7 @@ class DatasetIdentity:
             val_subjects=tuple(data.get("val_subjects", ())),
             train_frames=int(data.get("train_frames", 0)),
             val_frames=int(data.get("val_frames", 0)),
-            head_to_camera_m=tuple(data["head_to_camera_m"]),  # type: ignore[arg-type]
+            head_to_camera_m=tuple(data["head_to_camera_m"]),
             split=None
             if split is None
             else SplitIdentity(
@@ -247,6 +247,10 @@ class RunConfig:
         if self.stage in STAGES:
             if not isinstance(self.model, ModelConfig):
                 raise ValueError(f"RunConfig.model of a {self.stage} run must be a ModelConfig")
+        elif isinstance(self.model, ModelConfig):
+            raise ValueError(
+                f"RunConfig.model of a {self.stage} run must be a mapping (the baseline's config)"
+            )
         else:
             object.__setattr__(self, "model", MappingProxyType(dict(self.model)))
         if self.mask_source is not None and self.mask_source not in MASK_SOURCES:

@@ -13,19 +13,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import torch
 
 from egopose.camera import FisheyeCamera
-from egopose.models import ModelConfig, ShapeNet, Stage2, build_stage1
+from egopose.models import ModelConfig, ShapeNet, Stage1, Stage1RNN, Stage2, build_stage1
 from egopose.runs.config import MODEL_NAME, RunConfig
 from egopose.runs.folder import load_run, read_run_config, verify_upstream
 from egopose.runs.tensors import load_state_dict_into
 
 __all__ = ["RunNetworks", "load_networks", "load_shape_net", "load_stage1"]
 
+_M = TypeVar("_M", bound=torch.nn.Module)
 
-def _frozen(module: torch.nn.Module, weights: dict, source: Path) -> torch.nn.Module:
+
+def _frozen(module: _M, weights: dict[str, torch.Tensor], source: Path) -> _M:
     load_state_dict_into(module, weights, source=source / MODEL_NAME)
     return module.eval().requires_grad_(False)
 
@@ -38,7 +41,7 @@ def load_shape_net(run_dir: Path) -> tuple[ShapeNet, RunConfig]:
     return net, config
 
 
-def load_stage1(run_dir: Path) -> tuple[torch.nn.Module, RunConfig]:
+def load_stage1(run_dir: Path) -> tuple[Stage1 | Stage1RNN, RunConfig]:
     """The trained stage-1 network of a ``stage1`` run (eval mode, frozen) and its config."""
     config, weights = load_run(run_dir, stage="stage1")
     net = build_stage1(config.model_config)
@@ -68,7 +71,7 @@ class RunNetworks:
     stage: str
     cfg1: ModelConfig
     shape_net: ShapeNet | None
-    stage1: torch.nn.Module
+    stage1: Stage1 | Stage1RNN
     stage2: Stage2 | None
     camera: FisheyeCamera
     head_to_camera_m: tuple[float, float, float]
@@ -79,6 +82,15 @@ class RunNetworks:
     @property
     def is_rnn(self) -> bool:
         return self.cfg1.variant == "stage1_rnn"
+
+    @property
+    def stage1_dir(self) -> Path:
+        """The stage-1 run's folder: ``run_dir`` itself unless this is a stage-2 run."""
+        if self.stage == "stage1" or self.config is None:
+            return self.run_dir
+        ref1 = self.config.upstream_run("stage1")
+        assert ref1 is not None, "load_networks verified the stage-1 run of a stage-2 run"
+        return ref1.path
 
 
 def load_networks(run_dir: Path, *, shape_net: bool = True) -> RunNetworks:

@@ -11,6 +11,7 @@ from typing import Any, Protocol
 import torch
 from torch import Tensor
 
+from egopose.models import Stage1RNN
 from egopose.runs.networks import RunNetworks, load_networks
 
 __all__ = ["Networks", "TorchNetworks", "load_run_networks"]
@@ -28,7 +29,7 @@ def load_run_networks(run_dir: Path) -> RunNetworks:
             rendered ones (``--gt-mask``: no shape net to predict it).
     """
     nets = load_networks(Path(run_dir))
-    stage1_dir = nets.run_dir if nets.stage == "stage1" else nets.config.upstream_run("stage1").path  # type: ignore[union-attr]
+    stage1_dir = nets.stage1_dir
     if nets.cfg1.variant == "hand_map":
         raise ValueError(
             f"{stage1_dir}: the hand_map variant needs hand pixels per frame; streaming from "
@@ -85,10 +86,11 @@ class TorchNetworks:
     def stage1(
         self, mhi: Tensor | None, shape_input: Tensor | None, hidden: Any
     ) -> tuple[Tensor, Tensor, Tensor, Tensor | None, Any]:
-        if self.rnn:
+        if isinstance(self.net1, Stage1RNN):  # ``self.rnn``
             assert mhi is not None and shape_input is not None
             out, hidden = self.net1.forward_with_state(mhi[:, None], shape_input[:, None], hidden)
             mf = out.motion_feature
+            assert mf is not None  # stage1_rnn has both branches
             return out.keypoints[:, 0], out.f[:, 0], out.u[:, 0], mf[:, 0], hidden
         out = self.net1(mhi, shape_input)
         return out.keypoints, out.f, out.u, out.motion_feature, None

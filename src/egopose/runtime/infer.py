@@ -331,7 +331,9 @@ def infer_video(
         for row in rows:
             fh.write(json.dumps(_jsonable(row)) + "\n")
     with atomic_open(out / "poses.npz", "wb") as fh:
-        np.savez(fh, **arrays)
+        # numpy's stub types ``allow_pickle: bool`` beside ``**kwds``; mypy checks the arrays
+        # against it (the keyword is not passed: numpy < 2.1 would store it as an array).
+        np.savez(fh, **arrays)  # type: ignore[arg-type]
     fig = trajectory_figure(
         arrays["T_world_cam"][:, :3, 3],
         arrays["keypoints_world_m"],
@@ -343,6 +345,7 @@ def infer_video(
     save_figure(fig, out / "trajectory.png")
 
     latency = arrays["latency_ms"][np.isfinite(arrays["latency_ms"])]
+    outputs = [p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()]
     summary = {
         "video": str(video),
         "video_info": info,
@@ -371,9 +374,8 @@ def infer_video(
             "median": float(np.median(latency)) if latency.size else None,
             "p99": float(np.percentile(latency, 99)) if latency.size else None,
         },
-        "outputs": sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()),
+        "outputs": sorted({*outputs, "summary.json"}),
     }
-    summary["outputs"] = sorted({*summary["outputs"], "summary.json"})
     write_json_atomic(out / "summary.json", _jsonable(summary))
     return summary
 

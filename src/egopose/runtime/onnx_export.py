@@ -30,6 +30,7 @@ import json
 import logging
 import tempfile
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,7 @@ import torch
 from torch import Tensor, nn
 
 from egopose.atomic import write_json_atomic
+from egopose.models import Stage1, Stage1RNN
 from egopose.runs.networks import RunNetworks
 from egopose.runtime.backends import load_run_networks
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
@@ -62,18 +64,18 @@ OPSET = 18
 class _Stage1Graph(nn.Module):
     """Stage 1 with only the inputs its variant uses, and plain tuple outputs."""
 
-    def __init__(self, net: nn.Module, inputs: tuple[str, ...], rnn: bool) -> None:
+    def __init__(self, net: Stage1 | Stage1RNN, inputs: tuple[str, ...]) -> None:
         super().__init__()
         self.net = net
         self.inputs = inputs
-        self.rnn = rnn
 
     def forward(self, *args: Tensor) -> tuple[Tensor, ...]:
         named = dict(zip(self.inputs, args, strict=True))
-        if self.rnn:
+        if isinstance(self.net, Stage1RNN):
             out, hidden = self.net.forward_with_state(
                 named["mhi"], named["shape_input"], named["hidden"]
             )
+            assert out.motion_feature is not None  # stage1_rnn has both branches
             return out.keypoints, out.f, out.u, out.motion_feature, hidden
         out = self.net(named.get("mhi"), named.get("shape_input"))
         outs = (out.keypoints, out.f, out.u)
@@ -165,7 +167,7 @@ def graph_specs(nets: RunNetworks) -> list[GraphSpec]:
         outs += ("motion_feature",)
     if nets.is_rnn:
         outs += ("hidden_out",)
-    s1 = _Stage1Graph(nets.stage1, tuple(ex["stage1"]), nets.is_rnn)
+    s1 = _Stage1Graph(nets.stage1, tuple(ex["stage1"]))
     specs.append(GraphSpec("stage1", s1, ex["stage1"], outs, not nets.is_rnn))
     if nets.stage2 is not None:
         s2 = _Stage2Graph(nets.stage2, nets.stage2.uses_motion)
@@ -347,12 +349,14 @@ class OnnxNetworks:
             # Sessions hold the graphs in memory, so the folder can go.
             return cls(Path(tmp) / "onnx", device=device, expected_sha256=nets.weights_sha256)
 
-    def run(self, name: str, feeds: dict[str, Tensor | None]) -> list[np.ndarray]:
+    def run(self, name: str, feeds: Mapping[str, Tensor | None]) -> list[np.ndarray]:
         """Run graph ``name`` on the named inputs it has (others are ignored)."""
-        arrays = {
-            k: np.ascontiguousarray(feeds[k].detach().cpu().numpy(), dtype=np.float32)  # type: ignore[union-attr]
-            for k in self.inputs[name]
-        }
+        arrays = {}
+        for k in self.inputs[name]:
+            x = feeds[k]
+            if x is None:
+                raise ValueError(f"ONNX graph {name!r} needs input {k!r}, got None")
+            arrays[k] = np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float32)
         return self.sessions[name].run(None, arrays)
 
     def shape_logits(self, rgb: Tensor) -> Tensor:

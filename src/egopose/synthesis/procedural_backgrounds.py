@@ -122,7 +122,9 @@ def _floor_albedo(rng: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.
         plank_len = rng.uniform(0.8, 2.0)
         col = np.floor(along / plank_len + 0.37 * row)
         shade = 0.8 + 0.35 * _hash01(row, col, rng.uniform())
-        grain = _sample_tile(tileable_noise(rng, cutoff_cycles=12), along * 0.1, across, width * 4)
+        grain = _sample_tile(
+            tileable_noise(rng, cutoff_cycles=12.0), along * 0.1, across, width * 4
+        )
         rgb = base[None, None] * (shade + 0.06 * grain)[..., None]
         return np.where(seam[..., None], 0.55 * base, rgb)
     return base[None, None] * (1.0 + 0.12 * noise)[..., None]
@@ -192,7 +194,7 @@ def _room_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarray:
     box_colors = np.stack(
         [_random_rgb(rng, (0.1, 0.7), (0.15, 0.8)) for _ in range(max(len(room.boxes), 1))]
     )
-    box_noise = _sample_tile(tileable_noise(rng, cutoff_cycles=10), a, b, 1.0)
+    box_noise = _sample_tile(tileable_noise(rng, cutoff_cycles=10.0), a, b, 1.0)
     box_rgb = box_colors[np.maximum(box_idx, 0)] * (1.0 + 0.08 * box_noise)[..., None]
     rgb = np.where((pid == BOX)[..., None], box_rgb, rgb)
 
@@ -237,7 +239,7 @@ def _outdoor_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarra
 
     ground_rgb = _random_rgb(rng, (0.1, 0.6), (0.2, 0.7))
     g_noise = _sample_tile(tileable_noise(rng), a, b, rng.uniform(1.0, 4.0))
-    g_fine = _sample_tile(tileable_noise(rng, cutoff_cycles=16), a, b, rng.uniform(0.3, 1.0))
+    g_fine = _sample_tile(tileable_noise(rng, cutoff_cycles=16.0), a, b, rng.uniform(0.3, 1.0))
     # Texture fades with distance (it would alias near the horizon).
     detail = np.exp(-t_finite / 12.0)
     ground = ground_rgb[None, None] * (1.0 + (0.15 * g_noise + 0.1 * g_fine) * detail)[..., None]
@@ -254,7 +256,7 @@ def _outdoor_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarra
     with np.errstate(divide="ignore", invalid="ignore"):
         cloud_h = 1.0 / np.maximum(rays_world[..., 1], 0.05)
         clouds = _sample_tile(
-            tileable_noise(rng, cutoff_cycles=4),
+            tileable_noise(rng, cutoff_cycles=4.0),
             (rays_world[..., 0] * cloud_h).astype(np.float32),
             (rays_world[..., 2] * cloud_h).astype(np.float32),
             rng.uniform(2.0, 6.0),
@@ -272,13 +274,13 @@ def _outdoor_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarra
 
 def _shapes_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarray:
     h, w = camera.height, camera.width
-    c0, c1 = _random_rgb(rng, (0, 0.8), (0.1, 0.9)), _random_rgb(rng, (0, 0.8), (0.1, 0.9))
+    c0, c1 = _random_rgb(rng, (0.0, 0.8), (0.1, 0.9)), _random_rgb(rng, (0.0, 0.8), (0.1, 0.9))
     ang = rng.uniform(0, 2 * np.pi)
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     s = ((xx - w / 2) * np.cos(ang) + (yy - h / 2) * np.sin(ang)) / max(h, w) + 0.5
     img = np.ascontiguousarray(c0 + (c1 - c0) * np.clip(s, 0, 1)[..., None], dtype=np.float32)
     for _ in range(int(rng.integers(5, 25))):
-        color = tuple(float(v) for v in _random_rgb(rng, (0, 1), (0, 1)))
+        color = tuple(float(v) for v in _random_rgb(rng, (0.0, 1.0), (0.0, 1.0)))
         kind = rng.integers(3)
         cx, cy = (int(v) for v in rng.integers(0, [w, h]))
         size = int(rng.integers(max(w // 30, 2), max(w // 3, 3)))
@@ -300,7 +302,7 @@ def _texture_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarra
     img = np.zeros((h, w, 3), dtype=np.float32)
     for cutoff, weight in ((3.0, 1.0), (8.0, 0.5), (20.0, 0.25)):
         noise = cv2.resize(tileable_noise(rng, cutoff_cycles=cutoff), (w, h))
-        img += weight * noise[..., None] * _random_rgb(rng, (0, 1), (0.2, 1))
+        img += weight * noise[..., None] * _random_rgb(rng, (0.0, 1.0), (0.2, 1.0))
     img = 0.5 + 0.15 * img
     if rng.uniform() < 0.5:
         ang, period = rng.uniform(0, np.pi), rng.uniform(4, 40)

@@ -139,7 +139,9 @@ def mirror_uv(uv: np.ndarray, cx: float, *, swap: bool = True) -> np.ndarray:
     """``(..., K, 2)`` keypoint pixels of the mirrored frame: ``u' = 2 c_x - u``, and the rows
     reordered by :data:`MIRRORED_KEYPOINT_ORDER` (``swap=True``, K = 17) or, for the
     ``(..., 2, 2)`` left/right hand pixels, swapped (``swap=True``, K = 2)."""
-    out = np.array(uv, dtype=np.float64 if np.asarray(uv).dtype == np.float64 else np.float32)
+    out: np.ndarray = np.array(
+        uv, dtype=np.float64 if np.asarray(uv).dtype == np.float64 else np.float32
+    )
     out[..., 0] = 2.0 * cx - out[..., 0]
     if swap:
         out = mirror_flags(out, axis=-2)

@@ -281,7 +281,6 @@ class FramePool:
         ``rgb=False`` leaves the composites out (``FrameBatch.rgb`` is ``None``), for tasks whose
         image inputs were computed from them beforehand.
         """
-        want_rgb = rgb
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         flip = np.zeros(len(idx), bool) if mirror is None else np.asarray(mirror, bool).reshape(-1)
         if flip.shape != idx.shape:
@@ -292,7 +291,7 @@ class FramePool:
         hand_uv, hand_vis = self.hand_uv[idx], self.hand_visible[idx]
         motion = None if self.motion is None else self.motion[idx]
         mask = None if self.mask_bits is None else self._masks(idx)
-        rgb = None if self.rgb_jpeg is None or not want_rgb else self._rgb(idx)
+        rgb_u8 = None if self.rgb_jpeg is None or not rgb else self._rgb(idx)
         if flip.any():
             kp, f, u = kp.copy(), f.copy(), u.copy()
             kp[flip] = augment.mirror_keypoints(kp[flip])
@@ -306,8 +305,8 @@ class FramePool:
                 motion[flip] = augment.mirror_mhi(motion[flip])
             if mask is not None:
                 mask[flip] = augment.mirror_image(mask[flip], cx, channels_last=False)
-            if rgb is not None:
-                rgb[flip] = augment.mirror_image(rgb[flip], cx, channels_last=True)
+            if rgb_u8 is not None:
+                rgb_u8[flip] = augment.mirror_image(rgb_u8[flip], cx, channels_last=True)
         return FrameBatch(
             keypoints_body_m=torch.from_numpy(np.ascontiguousarray(kp)),
             f_body=torch.from_numpy(np.ascontiguousarray(f)),
@@ -319,7 +318,7 @@ class FramePool:
             pool=self.name,
             motion=None if motion is None else torch.from_numpy(np.ascontiguousarray(motion)),
             mask=None if mask is None else torch.from_numpy(mask),
-            rgb=None if rgb is None else rgb_to_tensor(rgb),
+            rgb=None if rgb_u8 is None else rgb_to_tensor(rgb_u8),
         )
 
 

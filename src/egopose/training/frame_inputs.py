@@ -182,12 +182,13 @@ class PoseInputs:
             if batch.mirrored.any():
                 flat[batch.mirrored] = flat[batch.mirrored][..., ::-1]
             return torch.from_numpy(np.ascontiguousarray(flat))
-        assert self.shape_net is not None and batch.rgb is not None
-        rgb = resize_rgb(batch.rgb, self.shape_net.cfg.image_size)
+        shape_net = self.shape_net
+        assert shape_net is not None and batch.rgb is not None
+        rgb = resize_rgb(batch.rgb, shape_net.cfg.image_size)
 
         def compute(rows: np.ndarray) -> list[np.ndarray]:
             with torch.no_grad():
-                pred = self.shape_net.predict_mask(rgb[torch.from_numpy(rows)]).numpy()
+                pred = shape_net.predict_mask(rgb[torch.from_numpy(rows)]).numpy()
             return list(np.packbits(pred.reshape(len(rows), -1), axis=1))
 
         bits = np.stack(self._masks.get(batch, compute))

@@ -65,15 +65,24 @@ PLOT_NAME = "metrics.png"
 
 
 class TrainTask(Protocol):
-    """What :func:`train` needs from a stage (see egopose.training.stages)."""
+    """What :func:`train` needs from a stage (the ``*_task`` modules, the baselines' tasks)."""
 
-    model: torch.nn.Module
-    """The trainable module (unwrapped); frozen upstream networks live inside the task."""
-    num_train: int
-    """Frames in the training pool (the epoch length)."""
-    run_config: RunConfig
-    """The run's config without ``train``/``code`` (the loop adds them); stored in
-    ``config.json`` and checked on resume."""
+    # Read-only properties, so a task may hold a narrower module type (Stage1, ShapeNet, ...).
+    @property
+    def model(self) -> torch.nn.Module:
+        """The trainable module (unwrapped); frozen upstream networks live inside the task."""
+        ...
+
+    @property
+    def num_train(self) -> int:
+        """Frames in the training pool (the epoch length)."""
+        ...
+
+    @property
+    def run_config(self) -> RunConfig:
+        """The run's config without ``train``/``code`` (the loop adds them); stored in
+        ``config.json`` and checked on resume."""
+        ...
 
     def train_batch(self, indices: np.ndarray, mirror: np.ndarray, device: torch.device) -> Any:
         """The batch of training frames ``indices``, mirrored where ``mirror`` is True."""

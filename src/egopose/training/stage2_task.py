@@ -129,7 +129,8 @@ class Stage2Task:
         frames = pool.batch(indices, mirror, rgb=self.inputs.needs_rgb)
         pb = self.inputs.build(frames, 1, pool.width)
 
-        assert pb.mask is not None
+        mask = pb.mask
+        assert mask is not None
         n = self.cfg.volume_size
 
         def compute(rows: np.ndarray) -> list[tuple[Any, ...]]:
@@ -140,7 +141,7 @@ class Stage2Task:
                     None if pb.shape_input is None else pb.shape_input[r],
                 )
             R, p = stage1_camera(out.keypoints, out.f, out.u, self.inputs.head_to_camera_m)
-            volume = volume_input(pb.mask[r], R, p, self.inputs.mask_camera, self.cfg)
+            volume = volume_input(mask[r], R, p, self.inputs.mask_camera, self.cfg)
             bits = np.packbits(volume.numpy().reshape(len(rows), -1) > 0.5, axis=1)
             mf = out.motion_feature
             return [
@@ -174,7 +175,7 @@ class Stage2Task:
         def mv(x: torch.Tensor | None) -> torch.Tensor | None:
             return None if x is None else x.to(device)
 
-        return _Stage2Batch(mv(b.volume), mv(b.motion_feature), b.kp1.to(device),
+        return _Stage2Batch(b.volume.to(device), mv(b.motion_feature), b.kp1.to(device),
                             b.f1.to(device), b.u1.to(device), t)  # fmt: skip
 
     def train_batch(self, indices: np.ndarray, mirror: np.ndarray, device: torch.device) -> Any:
