@@ -65,10 +65,12 @@ app = typer.Typer(
 )
 
 
-def _version(value: bool) -> None:
+def _version(value: bool) -> bool:
+    # An option callback's return value becomes the option's value: hand ``value`` back.
     if value:
         typer.echo(f"egopose {__version__}")
         raise typer.Exit()
+    return value
 
 
 @app.callback()

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from jaxtyping import TypeCheckError
 from scipy.spatial.transform import Rotation
 
 from egopose.device import (
@@ -61,7 +62,7 @@ def test_tum_up_axis_z_camera_looking_along_x(tmp_path: Path) -> None:
 
 def test_tum_ns_timestamps_and_T_device_cam(tmp_path: Path) -> None:
     (tmp_path / "t.txt").write_text("1500000000 0 0 0 0 0 0 1\n2500000000 1 0 0 0 0 0 1\n")
-    T_dc = make_transform(np.eye(3), [0.0, 0.0, 0.1])
+    T_dc = make_transform(np.eye(3), np.array([0.0, 0.0, 0.1]))
     traj = read_tum(tmp_path / "t.txt", timestamp_unit="ns", T_device_cam=T_dc)
     np.testing.assert_allclose(traj.timestamps_s, [1.5, 2.5])
     np.testing.assert_allclose(traj.p_world_cam, [[0, 0, 0.1], [1, 0, 0.1]], atol=1e-12)
@@ -115,15 +116,17 @@ def test_aria_round_trip_and_axes(tmp_path: Path) -> None:
 
 def test_aria_uses_the_files_gravity(tmp_path: Path) -> None:
     # A world whose gravity is along -y_file: up is already +y, nothing should rotate.
-    T = make_transform(R_ZUP_LOOK_X, [1.0, 2.0, 3.0])
+    T = make_transform(R_ZUP_LOOK_X, np.array([1.0, 2.0, 3.0]))
     (tmp_path / "c.csv").write_text(ARIA_HEADER + "\n" + _aria_row(5, T, (0.0, -9.81, 0.0)) + "\n")
     traj = read_aria_mps(tmp_path / "c.csv")
     np.testing.assert_allclose(traj.Ts_world_cam[0], T, atol=1e-12)
 
 
 def test_aria_camera_looking_along_x_with_T_device_cam(tmp_path: Path) -> None:
-    T_dev = make_transform(R_ZUP_LOOK_X, [0.0, 0.0, 1.6])
-    T_device_rgb = make_transform(np.eye(3), [0.0, 0.05, 0.0])  # 5 cm below the device origin
+    T_dev = make_transform(R_ZUP_LOOK_X, np.array([0.0, 0.0, 1.6]))
+    T_device_rgb = make_transform(
+        np.eye(3), np.array([0.0, 0.05, 0.0])
+    )  # 5 cm below the device origin
     (tmp_path / "c.csv").write_text(
         ARIA_HEADER + "\n" + _aria_row(0, T_dev, (0.0, 0.0, -9.81)) + "\n"
     )
@@ -208,7 +211,8 @@ def test_colmap_malformed(tmp_path: Path) -> None:
 def test_read_trajectory_dispatch(tmp_path: Path) -> None:
     (tmp_path / "t.txt").write_text("0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n")
     assert read_trajectory(tmp_path / "t.txt", "tum").num_frames == 2
-    with pytest.raises(ValueError, match="unknown trajectory format 'kitti'"):
+    # Under the jaxtyping import hook the Literal annotation rejects it first (TypeCheckError).
+    with pytest.raises((ValueError, TypeCheckError), match="'kitti'"):
         read_trajectory(tmp_path / "t.txt", "kitti")
 
 
@@ -216,7 +220,7 @@ def test_interpolate_slerp_lerp_and_range_error() -> None:
     R1 = Rotation.from_rotvec([0.0, 0.0, np.pi / 2]).as_matrix()
     traj = Trajectory(
         np.array([0.0, 2.0]),
-        np.stack([np.eye(4), make_transform(R1, [2.0, 0.0, 0.0])]),
+        np.stack([np.eye(4), make_transform(R1, np.array([2.0, 0.0, 0.0]))]),
         source="mem",
     )
     mid = traj.interpolate([0.5])

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from jaxtyping import TypeCheckError
 from scipy.spatial.transform import Rotation
 
 from egopose.evaluation.metrics import (
@@ -23,6 +24,9 @@ from egopose.evaluation.metrics import (
 from egopose.skeleton.keypoints import KEYPOINTS, LOWER_BODY, UPPER_BODY
 
 PARTS = ["background", "head", "torso", "left_hand", "right_hand", "left_foot"]
+# Under the jaxtyping import hook (pytest --jaxtyping-packages) a wrong shape is caught at the call
+# (TypeCheckError, naming the parameter) before the metric's own ValueError.
+REJECTED = (ValueError, TypeCheckError)
 
 
 def _poses(n: int, seed: int = 0) -> np.ndarray:
@@ -83,7 +87,7 @@ def test_angles() -> None:
     a = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 2.0], [1.0, 1.0, 0], [0.0, 0, 0]])
     b = np.array([[0, 3.0, 0], [0, 1.0, 0], [0, 0, -1.0], [1.0, 0, 0], [1.0, 0, 0]])
     np.testing.assert_allclose(angle_deg(a, b), [90.0, 0.0, 180.0, 45.0, 90.0], atol=1e-9)
-    with pytest.raises(ValueError, match=r"a: want shape \(N, 3\)"):
+    with pytest.raises(REJECTED, match=r"a: want shape \(N, 3\)|parameter 'a'"):
         angle_deg(np.zeros((2, 2)), np.zeros((2, 3)))
 
 

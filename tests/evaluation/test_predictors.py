@@ -47,9 +47,9 @@ def _standing(n: int) -> dict[str, np.ndarray]:
 def test_all_stand_scores_zero_on_its_own_pose() -> None:
     arrays = _standing(10)
     ds = _PoseOnlyDataset(arrays)
-    stand = all_stand(ds)  # type: ignore[arg-type]
+    stand = all_stand(ds)
     assert isinstance(stand, Predictor) and stand.name == "AllStand"
-    pred = stand.predict(ds, np.arange(10))  # type: ignore[arg-type]
+    pred = stand.predict(ds, np.arange(10))
     e = frame_errors(pred.keypoints, pred.f, pred.u, arrays["keypoints_body_m"],
                      arrays["f_body"], arrays["u_body"])  # fmt: skip
     np.testing.assert_allclose(e.keypoints_cm, 0.0, atol=1e-5)
@@ -62,14 +62,14 @@ def test_all_stand_uses_only_standing_frames_and_the_train_side() -> None:
     arrays = _standing(4)
     arrays["keypoints_body_m"][3] += 1.0
     arrays["g"][3] = 0.5  # a crouched frame is left out
-    stand = all_stand(_PoseOnlyDataset(arrays))  # type: ignore[arg-type]
+    stand = all_stand(_PoseOnlyDataset(arrays))
     np.testing.assert_allclose(stand.keypoints, arrays["keypoints_body_m"][0], atol=1e-6)
     with pytest.raises(ValueError, match="train side"):
-        all_stand(_PoseOnlyDataset(arrays, side="test"))  # type: ignore[arg-type]
+        all_stand(_PoseOnlyDataset(arrays, side="test"))
 
 
 def test_all_sit_falls_back_to_the_procedural_sit_action() -> None:
-    sit = all_sit(_PoseOnlyDataset(_standing(5)))  # type: ignore[arg-type]
+    sit = all_sit(_PoseOnlyDataset(_standing(5)))
     assert sit.info["from"] == "procedural sit action" and sit.info["frames"] > 20
     kp, f, u, n = procedural_sit_pose()
     np.testing.assert_allclose(sit.keypoints, kp)
@@ -84,7 +84,7 @@ def test_all_sit_from_enough_lowered_train_frames() -> None:
     arrays = _standing(6)
     arrays["g"][:3] = 0.5
     arrays["keypoints_body_m"][:3] = 0.25
-    sit = all_sit(_PoseOnlyDataset(arrays), min_frames=3)  # type: ignore[arg-type]
+    sit = all_sit(_PoseOnlyDataset(arrays), min_frames=3)
     assert sit.info == {"from": "train split", "rule": "g < 0.75", "frames": 3}
     np.testing.assert_allclose(sit.keypoints, 0.25)
 
@@ -102,7 +102,7 @@ def test_prediction_shapes_are_checked_and_constant_tiles() -> None:
     with pytest.raises(ValueError, match="Prediction.f"):
         Prediction(np.zeros((2, 17, 3)), np.zeros((3, 3)), np.zeros((2, 3)))
     c = ConstantPredictor("C", np.ones((17, 3)), np.array([0, 0, 1.0]), np.array([0, 1.0, 0]))
-    p = c.predict(_PoseOnlyDataset(_standing(3)), np.array([2, 0]))  # type: ignore[arg-type]
+    p = c.predict(_PoseOnlyDataset(_standing(3)), np.array([2, 0]))
     assert len(p) == 2 and p.keypoints.sum() == 2 * 51
 
 

@@ -6,8 +6,14 @@ import dataclasses
 import json
 
 import pytest
+from jaxtyping import TypeCheckError
 
 from egopose.models import PRESETS, VARIANTS, ModelConfig
+
+# Under the jaxtyping import hook (pytest --jaxtyping-packages) a value outside a field's type (a
+# variant not in the Literal, an int for a bool) is caught by the generated __init__
+# (TypeCheckError, listing the fields) before __post_init__'s ValueError.
+REJECTED = (ValueError, TypeCheckError)
 
 
 def test_presets_differ_where_documented() -> None:
@@ -63,7 +69,7 @@ def test_from_dict_missing_fields_take_preset_values() -> None:
     ],
 )
 def test_invalid_values_name_the_field(overrides: dict, field: str) -> None:
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(REJECTED, match=field):
         ModelConfig.preset("cpu", **overrides)
 
 

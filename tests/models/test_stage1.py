@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from jaxtyping import TypeCheckError
 
 from egopose.models import (
     VARIANTS,
@@ -15,6 +16,9 @@ from egopose.models import (
 )
 
 CPU = ModelConfig.preset("cpu")
+# Under the jaxtyping import hook (pytest --jaxtyping-packages) a wrong shape is caught at the
+# call (TypeCheckError, naming the parameter) before the network's own ValueError.
+REJECTED = (ValueError, TypeCheckError)
 
 
 def _inputs(cfg: ModelConfig, b: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -122,7 +126,7 @@ def test_rnn_shapes_and_factory() -> None:
     assert out.keypoints.shape == (2, 5, 17, 3)
     assert out.f.shape == out.u.shape == (2, 5, 3)
     assert out.motion_feature is not None and out.motion_feature.shape == (2, 5, 512)
-    with pytest.raises(ValueError, match="Stage1RNN shape_input"):
+    with pytest.raises(REJECTED, match="shape_input"):
         net(_seq(2, 5)[0], _seq(2, 4)[1])
 
 

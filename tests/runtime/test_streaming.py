@@ -91,7 +91,9 @@ def offline(nets: RunNetworks, images: np.ndarray, Ts: np.ndarray, cfg: StreamCo
         kp = nets.stage2(vol[:, None], mf, kp)
     world = np.stack(
         [
-            reposition_to_world(kp[i].double().numpy(), R[i].double(), p[i].double(), Ts[i])[0]
+            reposition_to_world(
+                kp[i].double().numpy(), R[i].double().numpy(), p[i].double().numpy(), Ts[i]
+            )[0]
             for i in range(len(Ts))
         ]
     )

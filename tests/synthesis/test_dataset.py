@@ -81,9 +81,11 @@ def test_resume_is_a_no_op_and_a_config_change_rebuilds(tmp_path: Path) -> None:
     # A half-written temporary file from an interrupted run is ignored by readers and resume.
     stale = out / "sequences" / ".procedural-00001.abc.npz.tmp"
     stale.write_bytes(b"partial")
+    atomic_tmp = out / "sequences" / ".procedural-00001.npz.lk3hn6w0.tmp"  # egopose.atomic's
+    atomic_tmp.write_bytes(b"partial")
     assert len(SyntheticDataset(out, "all")) == 36
     assert build(out, ["procedural:3"]).reused == 3
-    assert not stale.exists()  # an unsharded run cleans up after an interrupted one
+    assert not stale.exists() and not atomic_tmp.exists()  # an unsharded run cleans up
     # A changed content config rebuilds every sequence; the split alone does not.
     assert build(out, ["procedural:3"], split="by-subject").reused == 3
     changed = build(

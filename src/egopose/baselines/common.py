@@ -1,4 +1,5 @@
-"""What the three baselines share: output heads, the output type, clip / window indexing.
+"""What the three baselines share: the config base, output heads, the output type, clip / window
+indexing.
 
 Every baseline ends like the paper's stage 1 (:mod:`egopose.models.stage1`): fully connected heads
 for the 17 keypoints in the body-local frame (m) and the head's forward / up vectors ``f``, ``u``
@@ -6,22 +7,53 @@ in the body-local frame, trained with :func:`egopose.losses.total_loss` (stage 1
 ``L_o``, ``L_s``; no ``L_c``). ``f`` and ``u`` are returned unnormalised, as stage 1's are (``L_o``
 pulls them to unit, orthogonal vectors; angle metrics do not depend on the norm). Geometry:
 docs/conventions.md.
+
+A baseline's network config is a frozen dataclass deriving :class:`BaselineConfig`, which gives
+the ``to_dict``/``from_dict`` pair of the run folder's ``config.json`` and the int checks of
+``__post_init__``.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
+from collections.abc import Iterable, Mapping
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
 from jaxtyping import Float, Int
 from torch import Tensor, nn
 
 from egopose.models.blocks import mlp
-from egopose.skeleton.keypoints import KEYPOINTS
+from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
-__all__ = ["BaselineOutput", "PoseHeads", "window_frame_indices"]
+__all__ = ["BaselineConfig", "BaselineOutput", "PoseHeads", "window_frame_indices"]
 
-NUM_KEYPOINTS = len(KEYPOINTS)
+# A TypeVar, not typing.Self: beartype (the test suite's hook) checks Self only inside a class
+# it decorates as a whole.
+_Config = TypeVar("_Config", bound="BaselineConfig")
+
+
+class BaselineConfig:
+    """Base of the baselines' frozen dataclass configs: JSON round trip and validation helpers."""
+
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]  # a dataclass subclass's
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls: type[_Config], data: Mapping[str, Any]) -> _Config:
+        """The config saved by :meth:`to_dict`; unknown keys are an error (named)."""
+        unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} fields {unknown}")
+        return cls(**data)
+
+    def _check_positive_ints(self, names: Iterable[str]) -> None:
+        for name in names:
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"{type(self).__name__}.{name} must be an int >= 1, got {v!r}")
 
 
 class BaselineOutput(NamedTuple):

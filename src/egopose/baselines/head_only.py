@@ -28,15 +28,13 @@ keypoints in the body-local frame and the head's ``f``/``u``; trained with the p
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from jaxtyping import Float
 from torch import Tensor, nn
 
-from egopose.baselines.common import BaselineOutput, PoseHeads
+from egopose.baselines.common import BaselineConfig, BaselineOutput, PoseHeads
 from egopose.models.blocks import check_shape
 
 __all__ = [
@@ -52,7 +50,7 @@ FEATURES_PER_FRAME = 12
 
 
 @dataclass(frozen=True)
-class HeadOnlyConfig:
+class HeadOnlyConfig(BaselineConfig):
     """Sizes of :class:`HeadOnly`.
 
     Attributes:
@@ -67,24 +65,11 @@ class HeadOnlyConfig:
     layers: int = 3
 
     def __post_init__(self) -> None:
-        for name in ("window", "hidden", "layers"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
-                raise ValueError(f"HeadOnlyConfig.{name} must be an int >= 1, got {v!r}")
+        self._check_positive_ints(("window", "hidden", "layers"))
 
     @property
     def feature_dim(self) -> int:
         return FEATURES_PER_FRAME * self.window
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> HeadOnlyConfig:
-        unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
-        if unknown:
-            raise ValueError(f"unknown HeadOnlyConfig fields {unknown}")
-        return cls(**data)
 
 
 def canonical_frames(Ts_world_cam: Float[np.ndarray, "*b 4 4"]) -> Float[np.ndarray, "*b 4 4"]:

@@ -25,15 +25,13 @@ motion history image's own padding rule). Training, validation and prediction us
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from typing import Any
 
 import torch.nn.functional as F
 from jaxtyping import Float
 from torch import Tensor, nn
 
-from egopose.baselines.common import BaselineOutput, PoseHeads
+from egopose.baselines.common import BaselineConfig, BaselineOutput, PoseHeads
 from egopose.features.motion_history import NUM_MHI_ROWS
 from egopose.models.blocks import check_shape, conv_stage
 
@@ -41,7 +39,7 @@ __all__ = ["PDEgoPose", "PDEgoPoseConfig", "enlarge_mhi"]
 
 
 @dataclass(frozen=True)
-class PDEgoPoseConfig:
+class PDEgoPoseConfig(BaselineConfig):
     """Sizes of :class:`PDEgoPose`.
 
     Attributes:
@@ -64,24 +62,13 @@ class PDEgoPoseConfig:
     clip_frames: int = 8
 
     def __post_init__(self) -> None:
-        for name in ("window", "width", "feature_dim", "rnn_hidden", "hidden", "clip_frames"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
-                raise ValueError(f"PDEgoPoseConfig.{name} must be an int >= 1, got {v!r}")
+        self._check_positive_ints(
+            ("window", "width", "feature_dim", "rnn_hidden", "hidden", "clip_frames")
+        )
         for name in ("enlarged_rows", "enlarged_cols"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 8 and v % 8 == 0):
                 raise ValueError(f"PDEgoPoseConfig.{name} must be a multiple of 8, got {v!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> PDEgoPoseConfig:
-        unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
-        if unknown:
-            raise ValueError(f"unknown PDEgoPoseConfig fields {unknown}")
-        return cls(**data)
 
 
 def enlarge_mhi(

@@ -13,18 +13,24 @@ head ``f``/``u`` (docs/conventions.md).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 import torch
 
-from egopose.baselines.tasks import BASELINE_STAGES, SPECS, BaselineSpec, sequence_arrays
+from egopose.baselines.common import BaselineConfig
+from egopose.baselines.tasks import (
+    BASELINE_STAGES,
+    SPECS,
+    BaselineSpec,
+    InputFrames,
+    sequence_arrays,
+)
 from egopose.camera import FisheyeCamera
 from egopose.data import SyntheticDataset
+from egopose.evaluation.prediction import Prediction
 from egopose.runs import MODEL_NAME, CheckpointError, load_run, load_state_dict_into
-
-if TYPE_CHECKING:
-    from egopose.evaluation.prediction import Prediction
+from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
 __all__ = ["BaselinePredictor", "load_baseline"]
 
@@ -43,8 +49,8 @@ class BaselinePredictor:
 
     def __init__(
         self,
-        spec: BaselineSpec,
-        cfg: object,
+        spec: BaselineSpec[Any],
+        cfg: BaselineConfig,
         model: torch.nn.Module,
         *,
         name: str | None = None,
@@ -62,11 +68,9 @@ class BaselinePredictor:
 
     def predict(self, dataset: SyntheticDataset, indices: np.ndarray) -> Prediction:
         """Estimates for the flat frame ``indices`` of ``dataset`` (in the order given)."""
-        from egopose.evaluation.prediction import Prediction  # evaluation may import baselines
-
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         camera = FisheyeCamera.from_dict(dataset.manifest["camera"])
-        kp = np.zeros((len(idx), 17, 3), np.float32)
+        kp = np.zeros((len(idx), NUM_KEYPOINTS, 3), np.float32)
         f = np.zeros((len(idx), 3), np.float32)
         u = np.zeros((len(idx), 3), np.float32)
         located = np.array([dataset.locate(int(i)) for i in idx], np.int64).reshape(-1, 2)
@@ -76,8 +80,8 @@ class BaselinePredictor:
             for chunk in np.array_split(rows, max(1, -(-len(rows) // self.batch_size))):
                 frames = located[chunk, 1]
                 zeros = np.zeros(len(chunk), np.int64)
-                inputs = self.spec.inputs(self.cfg, arrays, frames, zeros,
-                                          np.zeros(len(chunk), bool), camera)  # fmt: skip
+                frames_in = InputFrames(arrays, frames, zeros, np.zeros(len(chunk), bool), camera)
+                inputs = self.spec.inputs(self.cfg, frames_in)
                 with torch.no_grad():
                     out = self.model(inputs.to(self.device))
                 k, fv, uv = out[:3]
@@ -108,7 +112,7 @@ def load_baseline(
             f"{', '.join(BASELINE_STAGES)}"
         )
     spec = SPECS[stage]
-    cfg = spec.config.from_dict(dict(config.model))
+    cfg = spec.config.from_dict(config.baseline_model)
     model = spec.network(cfg)
     load_state_dict_into(model, weights, source=Path(run_dir) / MODEL_NAME)
     return BaselinePredictor(spec, cfg, model, name=name, batch_size=batch_size, device=device)

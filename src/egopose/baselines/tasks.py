@@ -3,7 +3,8 @@
 Design. One :class:`BaselineSpec` per baseline says what it is: its run-folder stage name
 (``xr_egopose``, ``pd_egopose``, ``head_only``), its column name in the paper's table, its config
 and network classes, the per-frame arrays it reads from a sequence (:func:`sequence_arrays`) and
-how those become the network's input for some frames (``inputs``, mirrored where flagged). The
+how those become the network's input for some frames (``inputs`` of an :class:`InputFrames`,
+mirrored where flagged). The
 same two functions build the inputs in training, in validation and in the predictor
 (:mod:`egopose.baselines.predictor`), so a baseline is scored exactly as it is trained.
 
@@ -25,15 +26,14 @@ sagittal plane). Geometry: docs/conventions.md.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import torch
 
-from egopose.baselines.common import BaselineOutput, window_frame_indices
+from egopose.baselines.common import BaselineConfig, BaselineOutput, window_frame_indices
 from egopose.baselines.head_only import HeadOnly, HeadOnlyConfig, head_trajectory_features
 from egopose.baselines.pd_egopose import PDEgoPose, PDEgoPoseConfig
 from egopose.baselines.xr_egopose import (
@@ -47,26 +47,57 @@ from egopose.data import SyntheticDataset
 from egopose.data.sequence_arrays import SequenceArrays
 from egopose.features import mhi_windows
 from egopose.losses import LossWeights, PoseTarget, total_loss
-from egopose.runs.config import RunConfig
+from egopose.runs.config import BASELINE_STAGES, BaselineStage, RunConfig
 from egopose.runs.train_config import TrainConfig
 from egopose.training import augment
 from egopose.training.data import FramePool, TrainingData
-from egopose.training.metrics import pose_metrics
+from egopose.training.metrics import (
+    MetricSums,
+    evenly,
+    pose_metrics,
+    validate_pools,
+    validation_chunks,
+)
 
 __all__ = [
     "BASELINE_STAGES",
     "SPECS",
     "BaselineSpec",
     "BaselineTask",
+    "InputFrames",
     "baseline_train_config",
     "sequence_arrays",
 ]
 
-VAL_BATCH = 64
+C = TypeVar("C", bound=BaselineConfig)
+
+
+@dataclass(frozen=True, eq=False)
+class InputFrames:
+    """The frames a baseline input is built for, and what it is built from.
+
+    Attributes:
+        arrays: per-frame arrays (:func:`sequence_arrays`: one sequence's, or a pool's end to end).
+        frames: ``(N,)`` indices into ``arrays``.
+        first: ``(N,)`` the index of each frame's sequence start in ``arrays``.
+        mirror: ``(N,)`` mirror flags.
+        camera: the camera of the frames.
+    """
+
+    arrays: dict[str, np.ndarray]
+    frames: np.ndarray
+    first: np.ndarray
+    mirror: np.ndarray
+    camera: FisheyeCamera
+
+    def windows(self, name: str, length: int) -> np.ndarray:
+        """``(N, length, ...)``: ``arrays[name]`` over the ``length`` frames ending at each frame
+        (:func:`~egopose.baselines.common.window_frame_indices`; a fresh array)."""
+        return self.arrays[name][window_frame_indices(self.frames, self.first, length)]
 
 
 @dataclass(frozen=True)
-class BaselineSpec:
+class BaselineSpec(Generic[C]):
     """What one baseline is (see the module docstring).
 
     Attributes:
@@ -76,72 +107,49 @@ class BaselineSpec:
         network: the ``nn.Module`` class, built from a config.
         arrays: the per-frame sequence arrays it reads (``mhi_windows``: the motion history
             windows of ``config.window`` columns).
-        inputs: ``(cfg, arrays, frames, first_frames, mirror, camera) -> Tensor``, the network
-            input of ``frames`` (indices into ``arrays``; ``first_frames`` their sequences' first
-            frame).
+        inputs: ``(cfg, frames) -> Tensor``, the network input of :class:`InputFrames`.
         clip: frames per estimate the network runs over (``(B, L, ...)`` in, outputs ``(B, L)``;
             the estimate is the last), or 1 for a per-frame network.
     """
 
-    stage: str
+    stage: BaselineStage
     name: str
-    config: type
-    network: type
+    config: type[C]
+    network: Callable[[C], torch.nn.Module]
     arrays: tuple[str, ...]
-    inputs: Callable[..., torch.Tensor]
-    clip: Callable[[Any], int]
+    inputs: Callable[[C, InputFrames], torch.Tensor]
+    clip: Callable[[C], int]
 
 
-def _xr_inputs(
-    cfg: XREgoPoseConfig,
-    arrays: dict[str, np.ndarray],
-    frames: np.ndarray,
-    first: np.ndarray,
-    mirror: np.ndarray,
-    camera: FisheyeCamera,
-) -> torch.Tensor:
-    uv, visible = arrays["uv"][frames].copy(), arrays["visible"][frames].copy()
-    if mirror.any():
-        uv[mirror] = augment.mirror_uv(uv[mirror], camera.cx)
-        visible[mirror] = augment.mirror_flags(visible[mirror])
+def _xr_inputs(cfg: XREgoPoseConfig, x: InputFrames) -> torch.Tensor:
+    uv, visible = x.arrays["uv"][x.frames].copy(), x.arrays["visible"][x.frames].copy()
+    if x.mirror.any():
+        uv[x.mirror] = augment.mirror_uv(uv[x.mirror], x.camera.cx)
+        visible[x.mirror] = augment.mirror_flags(visible[x.mirror])
     return keypoint_heatmaps(
         torch.from_numpy(uv),
         torch.from_numpy(visible),
-        image_size=camera.width,
+        image_size=x.camera.width,
         size=cfg.heatmap_size,
         sigma_px=cfg.sigma_px,
     )
 
 
-def _pd_inputs(
-    cfg: PDEgoPoseConfig,
-    arrays: dict[str, np.ndarray],
-    frames: np.ndarray,
-    first: np.ndarray,
-    mirror: np.ndarray,
-    camera: FisheyeCamera,
-) -> torch.Tensor:
-    windows = arrays["mhi_windows"][window_frame_indices(frames, first, cfg.clip_frames)]
-    if mirror.any():
-        windows[mirror] = augment.mirror_mhi(windows[mirror])
+def _pd_inputs(cfg: PDEgoPoseConfig, x: InputFrames) -> torch.Tensor:
+    windows = x.windows("mhi_windows", cfg.clip_frames)
+    if x.mirror.any():
+        windows[x.mirror] = augment.mirror_mhi(windows[x.mirror])
     return torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32))
 
 
-def _head_inputs(
-    cfg: HeadOnlyConfig,
-    arrays: dict[str, np.ndarray],
-    frames: np.ndarray,
-    first: np.ndarray,
-    mirror: np.ndarray,
-    camera: FisheyeCamera,
-) -> torch.Tensor:
-    Ts = arrays["Ts_world_cam"][window_frame_indices(frames, first, cfg.window)].astype(np.float64)
-    if mirror.any():
-        Ts[mirror] = augment.mirror_trajectory(Ts[mirror])
+def _head_inputs(cfg: HeadOnlyConfig, x: InputFrames) -> torch.Tensor:
+    Ts = x.windows("Ts_world_cam", cfg.window).astype(np.float64)
+    if x.mirror.any():
+        Ts[x.mirror] = augment.mirror_trajectory(Ts[x.mirror])
     return torch.from_numpy(head_trajectory_features(Ts).astype(np.float32))
 
 
-SPECS: dict[str, BaselineSpec] = {
+SPECS: dict[str, BaselineSpec[Any]] = {
     s.stage: s
     for s in (
         BaselineSpec("xr_egopose", "xr-egopose", XREgoPoseConfig, XREgoPose,
@@ -152,10 +160,12 @@ SPECS: dict[str, BaselineSpec] = {
                      ("Ts_world_cam",), _head_inputs, lambda cfg: 1),
     )
 }  # fmt: skip
-BASELINE_STAGES: tuple[str, ...] = tuple(SPECS)
+assert tuple(SPECS) == BASELINE_STAGES, "one spec per baseline stage of egopose.runs"
 
 
-def sequence_arrays(seq: SequenceArrays, spec: BaselineSpec, cfg: Any) -> dict[str, np.ndarray]:
+def sequence_arrays(
+    seq: SequenceArrays, spec: BaselineSpec[Any], cfg: Any
+) -> dict[str, np.ndarray]:
     """The per-frame arrays ``spec`` reads from one sequence file."""
     out = {}
     for name in spec.arrays:
@@ -186,7 +196,9 @@ class _Batch:
 class _PoolArrays:
     """A pool's input arrays, in the pool's frame order, and each frame's sequence start."""
 
-    def __init__(self, dataset: SyntheticDataset, pool: FramePool, spec: BaselineSpec, cfg: Any):
+    def __init__(
+        self, dataset: SyntheticDataset, pool: FramePool, spec: BaselineSpec[Any], cfg: Any
+    ) -> None:
         position = {sid: s for s, sid in enumerate(dataset.sequence_ids)}
         parts: dict[str, list[np.ndarray]] = {name: [] for name in spec.arrays}
         firsts, base = [], 0
@@ -237,7 +249,7 @@ class BaselineTask:
         self.val_max_frames = val_max_frames
         self.weights = LossWeights()
         self.run_config = RunConfig(
-            stage=stage,  # type: ignore[arg-type]
+            stage=spec.stage,
             method=spec.name,
             model=model_cfg.to_dict(),
             dataset=data.info,
@@ -250,8 +262,9 @@ class BaselineTask:
         pa = self.pool_arrays[pool.name]
         frames = np.asarray(frames, np.int64)
         mirror = np.asarray(mirror, bool)
-        inputs = self.spec.inputs(self.cfg, pa.arrays, frames, pa.first[frames], mirror,
-                                  self.camera)  # fmt: skip
+        inputs = self.spec.inputs(
+            self.cfg, InputFrames(pa.arrays, frames, pa.first[frames], mirror, self.camera)
+        )
         if self.clip > 1:
             target_frames = window_frame_indices(frames, pa.first[frames], self.clip).reshape(-1)
             target_mirror = np.repeat(mirror, self.clip)
@@ -285,15 +298,8 @@ class BaselineTask:
         return loss, terms
 
     def _score(self, model: torch.nn.Module, pool: FramePool, device: torch.device) -> dict:
-        n = len(pool)
-        if n <= self.val_max_frames:
-            idx = np.arange(n)
-        else:
-            idx = np.linspace(0, n - 1, self.val_max_frames).round().astype(np.int64)
-        sums: dict[str, float] = {}
-        for chunk in np.array_split(idx, max(1, math.ceil(len(idx) / VAL_BATCH))):
-            if not len(chunk):
-                continue
+        sums = MetricSums()
+        for chunk in validation_chunks(evenly(len(pool), self.val_max_frames)):
             batch = self._batch(pool, chunk, np.zeros(len(chunk), bool), device)
             loss, _ = self.loss(model, batch)
             out = self._forward(model, batch)
@@ -301,12 +307,8 @@ class BaselineTask:
             last = slice(self.clip - 1, None, self.clip)  # the estimated frame of each clip
             m = pose_metrics(out.keypoints[last], t.keypoints_body_m[last], out.f[last],
                              out.u[last], t.f_body[last], t.u_body[last])  # fmt: skip
-            sums["loss"] = sums.get("loss", 0.0) + float(loss) * len(chunk)
-            for name, v in m.items():
-                sums[name] = sums.get(name, 0.0) + float(v.sum())
-        return {k: v / max(len(idx), 1) for k, v in sums.items()}
+            sums.add(float(loss), m)
+        return sums.means()
 
     def validate(self, model: torch.nn.Module, device: torch.device) -> dict[str, float]:
-        val = self._score(model, self.data.val, device)
-        train = self._score(model, self.data.train, device)
-        return {**val, "train_mpjpe_cm": train["mpjpe_cm"]}
+        return validate_pools(lambda pool: self._score(model, pool, device), self.data, "mpjpe_cm")

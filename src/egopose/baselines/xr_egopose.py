@@ -21,16 +21,15 @@ Pixels follow the pixel-centre rule of docs/conventions.md (centres at integer c
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 from jaxtyping import Bool, Float
 from torch import Tensor, nn
 
-from egopose.baselines.common import NUM_KEYPOINTS, BaselineOutput, PoseHeads
+from egopose.baselines.common import BaselineConfig, BaselineOutput, PoseHeads
 from egopose.models.blocks import check_shape, conv_stage
+from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
 __all__ = [
     "XREgoPose",
@@ -41,7 +40,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class XREgoPoseConfig:
+class XREgoPoseConfig(BaselineConfig):
     """Sizes of :class:`XREgoPose`.
 
     Attributes:
@@ -64,26 +63,13 @@ class XREgoPoseConfig:
         s = self.heatmap_size
         if not (isinstance(s, int) and s >= 8 and s & (s - 1) == 0):
             raise ValueError(f"XREgoPoseConfig.heatmap_size must be a power of two >= 8, got {s!r}")
-        for name in ("width", "embedding_dim", "hidden"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
-                raise ValueError(f"XREgoPoseConfig.{name} must be an int >= 1, got {v!r}")
+        self._check_positive_ints(("width", "embedding_dim", "hidden"))
         if not self.sigma_px > 0:
             raise ValueError(f"XREgoPoseConfig.sigma_px must be > 0, got {self.sigma_px!r}")
         if not self.heatmap_weight >= 0:
             raise ValueError(
                 f"XREgoPoseConfig.heatmap_weight must be >= 0, got {self.heatmap_weight!r}"
             )
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> XREgoPoseConfig:
-        unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
-        if unknown:
-            raise ValueError(f"unknown XREgoPoseConfig fields {unknown}")
-        return cls(**data)
 
 
 def keypoint_heatmaps(

@@ -14,6 +14,7 @@ _MODULES = (
     "show",
     "motion",
     "synth",
+    "check",
     "train",
     "eval",
     "calibrate",

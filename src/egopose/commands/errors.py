@@ -113,6 +113,7 @@ _DATA_ERRORS = (
     ("egopose.device", "CalibrationError", "see docs/trajectories.md"),
     ("egopose.device", "CameraFileError", "docs/runtime.md describes the camera JSON"),
     ("egopose.device", "VideoError", "check that OpenCV/FFmpeg can play the video"),
+    ("egopose.data.manifest", "DamagedSequenceError", ""),  # its message says what to do
     ("egopose.data.manifest", "DatasetError", "give a folder written by 'egopose synth'"),
     ("egopose.runs", "CheckpointError", "give a run written by 'egopose train'"),
     ("egopose.synthesis.dataset", "SynthError", ""),
@@ -147,6 +148,9 @@ def report(exc: BaseException) -> tuple[int, str] | None:
     if isinstance(exc, click.exceptions.ClickException):
         return exc.exit_code, error_line(exc.format_message())
     if isinstance(exc, typer.Abort):
+        if isinstance(exc.__cause__, EOFError):  # click takes any EOFError for a user's abort
+            what = f"a file ends early ({exc.__cause__ or 'EOFError'})"
+            return EXIT_BAD_DATA, error_line(what, hint="rerun with --debug to see which")
         return EXIT_BAD_DATA, error_line("aborted")
     if isinstance(exc, FileNotFoundError):
         name = exc.filename if exc.filename is not None else ""

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import typer
+from typer import _click as click
 
 from egopose.commands.errors import BadArgument, BadData
 from egopose.commands.options import Data, Sources, SplitMethod, TrainOnly, dataset_view
@@ -42,7 +43,9 @@ def _parse_run(text: str) -> tuple[str | None, Path]:
 
 
 def eval_command(
-    ctx: typer.Context,
+    # typer passes its (vendored) click Context; ``typer.Context`` only marks the parameter and
+    # is not the class of the object passed, which the test suite's type-check hook refuses.
+    ctx: click.Context,
     data: Data,
     runs: list[str] = typer.Option(
         [],

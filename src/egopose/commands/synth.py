@@ -114,3 +114,5 @@ def synth(
         )
     for s in report.skipped:
         typer.echo(f"skipped {s['source']}: {s['reason']}", err=True)
+    for d in report.damaged:
+        typer.echo(f"rebuilt damaged {d['file']}: {d['problem']}", err=True)

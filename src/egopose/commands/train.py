@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Literal, cast
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import typer
 
@@ -93,9 +93,6 @@ def train_command(
         raise BadArgument("stage 2 needs --stage1-run RUN")
     if stage == "stage1" and variant == "stage1_rnn" and clip_frames < 1:
         raise BadArgument(f"--clip-frames must be >= 1, got {clip_frames}")
-    # ``ModelConfig.preset`` is both the str field and the classmethod that builds a preset
-    # (models/config.py); mypy sees only the field.
-    model_preset = cast("Callable[..., ModelConfig]", ModelConfig.preset)
     make_cfg: Callable[..., TrainConfig] = (
         baseline_train_config if stage in BASELINE_STAGES else TrainConfig.preset
     )
@@ -119,7 +116,7 @@ def train_command(
         view = dataset_view(split_method, train_only, sources)
         task: TrainTask
         if stage == "shape":
-            model_cfg = model_preset(preset, use_coord_maps=coord_maps)
+            model_cfg = ModelConfig.preset(preset, use_coord_maps=coord_maps)
             tdata = open_training_data(
                 data,
                 fields=("mask", "rgb"),
@@ -136,7 +133,7 @@ def train_command(
             model_cfg = SPECS[stage].config()
             task = BaselineTask(stage, model_cfg, tdata, val_max_frames=cfg.val_max_frames)
         elif stage == "stage1":
-            model_cfg = model_preset(preset, variant=variant)
+            model_cfg = ModelConfig.preset(preset, variant=variant)
             fields = ("mask",) if gt_mask else ("rgb",) if shape_run is not None else ()
             tdata = open_training_data(
                 data,

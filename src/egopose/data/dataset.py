@@ -13,6 +13,13 @@ time), kept in a small LRU cache of sequences, and sliced per frame, so reading 
 per member and sequence. Only the members the requested ``fields`` need are inflated: the pose
 arrays are always read; ``"mask"``, ``"labels"`` and ``"rgb"`` (JPEG decode) are opt-in.
 
+Damage. A sequence file is checked against its manifest record when it is first opened (its
+size and sha256, where recorded: one read of the file per process, ~400 MB/s), and a file
+that is missing, empty, truncated, altered or fails a CRC-32 check is refused, not skipped:
+reading it raises :class:`~egopose.data.manifest.DamagedSequenceError` naming the
+file (a skipped sequence would silently change the training set and the test scores);
+``egopose check`` lists every damaged sequence at once, ``egopose synth`` rebuilds them.
+
 Motion windows are cut at read time from the stored ``(N, 13)`` motion history columns with
 :func:`egopose.features.mhi_windows` (causal, padded "standing still" before the first frame),
 never across sequences.
@@ -29,11 +36,12 @@ from typing import Any
 
 import numpy as np
 
-from egopose.data.manifest import DatasetError, load_manifest
+from egopose.data.manifest import DamagedSequenceError, DatasetError, load_manifest
 from egopose.data.samples import Sample
 from egopose.data.sequence_arrays import SequenceArrays
 from egopose.data.split_views import resplit
 from egopose.features import mhi_windows
+from egopose.synthesis.integrity import file_digest
 from egopose.synthesis.sources import ids_of_sources
 
 __all__ = ["FIELDS", "SPLIT_SIDES", "SyntheticDataset", "TorchFrames"]
@@ -138,6 +146,7 @@ class SyntheticDataset:
         self._cache_size = int(cache_sequences)
         self._cache: OrderedDict[int, SequenceArrays] = OrderedDict()
         self._windows: dict[int, np.ndarray] = {}
+        self._verified: set[int] = set()
 
     # -- pickling for DataLoader workers: the cache stays behind.
     def __getstate__(self) -> dict[str, Any]:
@@ -171,15 +180,46 @@ class SyntheticDataset:
         if s in self._cache:
             self._cache.move_to_end(s)
             return self._cache[s]
+        rec = self.records[s]
+        if s not in self._verified:
+            self._verify_bytes(s)
         seq = SequenceArrays(self._paths[s])
-        if seq.meta.get("config_hash") != self.records[s]["config_hash"]:
-            raise DatasetError(f"{self._paths[s]}: config hash differs from the manifest's record")
+        if seq.meta.get("config_hash") != rec["config_hash"]:
+            seq.close()
+            raise DamagedSequenceError(
+                f"{self._paths[s]}: config hash differs from the manifest's record "
+                "(a file of another build; 'egopose synth' again rebuilds it)"
+            )
+        if seq.num_frames != int(rec["frames"]):
+            seq.close()
+            raise DamagedSequenceError(
+                f"{self._paths[s]}: holds {seq.num_frames} frames, the manifest says "
+                f"{rec['frames']} (run 'egopose check --data DATASET')"
+            )
         self._cache[s] = seq
         while len(self._cache) > self._cache_size:
             evicted, old = self._cache.popitem(last=False)
             old.close()
             self._windows.pop(evicted, None)
         return seq
+
+    def _verify_bytes(self, s: int) -> None:
+        """The file's size and sha256 against its record, once per sequence and process."""
+        path, rec = self._paths[s], self.records[s]
+        if "file_sha256" in rec and path.is_file():
+            digest, nbytes = file_digest(path)
+            if digest != rec["file_sha256"]:
+                if nbytes == 0:
+                    what = "empty file (0 bytes)"
+                elif rec.get("file_bytes", nbytes) != nbytes:
+                    what = f"{nbytes} bytes, the manifest says {rec['file_bytes']} (truncated?)"
+                else:
+                    what = "its sha256 differs from the manifest's (a changed byte)"
+                raise DamagedSequenceError(
+                    f"{path}: damaged sequence file: {what} (run 'egopose check --data "
+                    "DATASET'; 'egopose synth' again rebuilds it)"
+                )
+        self._verified.add(s)
 
     def _motion(self, s: int, frame: int) -> np.ndarray | None:
         if self.window is None:

@@ -4,19 +4,43 @@ Design. A sequence file is a compressed ``.npz`` opened with ``allow_pickle=Fals
 unpickled); a member is inflated the first time it is asked for and kept. The metadata
 (``meta_json``) is read on opening; masks are unpacked and JPEG frames decoded per frame
 (:mod:`egopose.synthesis.storage`).
+
+A file that cannot be read as one (missing, empty, truncated, a flipped byte that fails a
+member's CRC-32, a member of the wrong shape) raises
+:class:`~egopose.data.manifest.DamagedSequenceError` naming the file and what is wrong, on
+opening or on the first read of the member concerned; never numpy's ``EOFError`` (which the
+command line would take for a user's abort) or a bare ``BadZipFile``.
 """
 
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from egopose.data.manifest import DamagedSequenceError
 from egopose.synthesis import storage
+from egopose.synthesis.integrity import MEMBER_SHAPES
 
 __all__ = ["SequenceArrays"]
+
+_READ_ERRORS = (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, zlib.error)
+_HINT = "run 'egopose check --data DATASET'; 'egopose synth' again rebuilds it"
+
+
+def _damaged(path: Path, what: str) -> DamagedSequenceError:
+    return DamagedSequenceError(f"{path}: damaged sequence file: {what} ({_HINT})")
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, EOFError):
+        return f"ends early ({exc or 'no data'})"
+    text = str(exc).strip("'\"") or type(exc).__name__
+    return f"{type(exc).__name__}: {text}" if isinstance(exc, KeyError) else text
 
 
 class SequenceArrays:
@@ -24,9 +48,21 @@ class SequenceArrays:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        self._npz = np.load(self.path, allow_pickle=False)
-        self.meta: dict[str, Any] = json.loads(self._npz["meta_json"].tobytes().decode("utf-8"))
-        self.height, self.width = (int(v) for v in self.meta["image_size"])
+        if not self.path.is_file():
+            raise _damaged(self.path, "missing")
+        if self.path.stat().st_size == 0:
+            raise _damaged(self.path, "empty file (0 bytes)")
+        try:
+            self._npz = np.load(self.path, allow_pickle=False)
+        except _READ_ERRORS as exc:
+            raise _damaged(self.path, f"not a readable .npz ({_reason(exc)})") from None
+        try:
+            self.meta: dict[str, Any] = json.loads(self._npz["meta_json"].tobytes().decode("utf-8"))
+            self.height, self.width = (int(v) for v in self.meta["image_size"])
+            int(self.meta["num_frames"])
+        except (*_READ_ERRORS, TypeError) as exc:
+            self._npz.close()
+            raise _damaged(self.path, f"meta_json unreadable ({_reason(exc)})") from None
         self._arrays: dict[str, np.ndarray] = {}
 
     @property
@@ -37,7 +73,17 @@ class SequenceArrays:
         if name not in self._arrays:
             if name not in storage.SEQUENCE_ARRAYS:
                 raise KeyError(f"no array {name!r} in a sequence file")
-            self._arrays[name] = self._npz[name]
+            try:
+                array = self._npz[name]
+            except _READ_ERRORS as exc:
+                raise _damaged(self.path, f"array {name!r}: {_reason(exc)}") from None
+            lead = MEMBER_SHAPES[name][0]
+            want = {"N": self.num_frames, "N1": self.num_frames + 1}.get(str(lead))
+            if want is not None and (array.ndim == 0 or array.shape[0] != want):
+                raise _damaged(
+                    self.path, f"array {name!r} has shape {array.shape}, want {want} rows"
+                )
+            self._arrays[name] = array
         return self._arrays[name]
 
     def mask(self, frame: int | slice) -> np.ndarray:

@@ -132,7 +132,7 @@ class Calibration:
     segment_s: tuple[float, float]
 
     @property
-    def R_ours_slam(self) -> np.ndarray:
+    def R_ours_slam(self) -> Float[np.ndarray, "3 3"]:
         """``(3, 3)`` the rotation part of :attr:`T_ours_slam`."""
         return self.T_ours_slam[:3, :3] / self.scale
 

@@ -95,10 +95,10 @@ def read_colmap_images(
         entries.sort(key=lambda e: e[0])
     vals = np.array([e[1] for e in entries]).reshape(-1, 7)
     lines_a = np.array([e[2] for e in entries], dtype=int)
-    if pattern is not None:
-        times_s = np.array([e[3] for e in entries])
+    if fps is not None:  # exactly one of fps and timestamp_regex (checked above)
+        times_s = np.arange(len(entries)) / float(fps)
     else:
-        times_s = np.arange(len(entries)) / float(fps)  # type: ignore[arg-type]
+        times_s = np.array([e[3] for e in entries])
     R_cam_world = (
         quat_rotations(path, vals[:, [1, 2, 3, 0]], lines_a) if len(vals) else np.zeros((0, 3, 3))
     )

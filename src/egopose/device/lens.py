@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from jaxtyping import Float32, Shaped
 
 from egopose.camera import FisheyeCamera
 
@@ -39,8 +40,8 @@ class LensRemap:
     source: FisheyeCamera
     target: FisheyeCamera
     prescale: int
-    map_x: np.ndarray
-    map_y: np.ndarray
+    map_x: Float32[np.ndarray, "h w"]
+    map_y: Float32[np.ndarray, "h w"]
     coverage: float
 
     @classmethod
@@ -63,7 +64,7 @@ class LensRemap:
         coverage = float(ok.sum() / max(int(inside.sum()), 1))
         return cls(source, target, prescale, map_x, map_y, coverage)
 
-    def __call__(self, image: np.ndarray) -> np.ndarray:
+    def __call__(self, image: np.ndarray) -> Shaped[np.ndarray, "h w c"]:
         """``(H_s, W_s, C)`` source image → ``(H_t, W_t, C)`` target image (same dtype)."""
         import cv2
 

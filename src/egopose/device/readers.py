@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Literal, get_args
 
@@ -21,7 +22,7 @@ FORMATS: tuple[str, ...] = get_args(TrajectoryFormat)
 
 def read_trajectory(path: str | Path, format: TrajectoryFormat, **kwargs: object) -> Trajectory:
     """Dispatch to the reader of ``format`` (one of :data:`FORMATS`), passing ``kwargs``."""
-    readers = {
+    readers: dict[str, Callable[..., Trajectory]] = {
         "tum": read_tum,
         "aria": read_aria_mps,
         "colmap": read_colmap_images,
@@ -29,4 +30,4 @@ def read_trajectory(path: str | Path, format: TrajectoryFormat, **kwargs: object
     }
     if format not in readers:
         raise ValueError(f"unknown trajectory format {format!r}; known: {', '.join(FORMATS)}")
-    return readers[format](path, **kwargs)  # type: ignore[operator]
+    return readers[format](path, **kwargs)

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from jaxtyping import Float
+from jaxtyping import Float, Int
 from scipy.spatial.transform import Rotation
 
 from egopose.geometry import make_transform, slerp_matrices
@@ -110,7 +110,7 @@ class Trajectory:
         return int(self.timestamps_s.shape[0])
 
     @property
-    def p_world_cam(self) -> np.ndarray:
+    def p_world_cam(self) -> Float[np.ndarray, "n 3"]:
         """``(N, 3)`` camera positions."""
         return self.Ts_world_cam[:, :3, 3]
 
@@ -169,7 +169,7 @@ def _check_T_device_cam(T_device_cam: np.ndarray | None) -> np.ndarray:
     return T
 
 
-def world_rotation(up_axis: UpAxis) -> np.ndarray:
+def world_rotation(up_axis: UpAxis) -> Float[np.ndarray, "3 3"]:
     """The rotation from a world whose up is ``up_axis`` into ours (``None``: kept as it is)."""
     if up_axis is None or up_axis == "y":
         return np.eye(3)
@@ -181,16 +181,16 @@ def world_rotation(up_axis: UpAxis) -> np.ndarray:
 def finish_trajectory(
     path: Path,
     fmt: str,
-    times_s: np.ndarray,
-    Rs_file_device: np.ndarray,
-    ps_file_device: np.ndarray,
-    R_ours_file: np.ndarray,
+    times_s: Float[np.ndarray, " n"],
+    Rs_file_device: Float[np.ndarray, "n 3 3"],
+    ps_file_device: Float[np.ndarray, "n 3"],
+    R_ours_file: Float[np.ndarray, "3 3"],
     T_device_cam: np.ndarray | None,
     *,
     metric: bool,
     gravity_aligned: bool,
     notes: str,
-    lines: np.ndarray,
+    lines: Int[np.ndarray, " n"],
 ) -> Trajectory:
     """The checked :class:`Trajectory` ``T_ours_file @ T_file_device @ T_device_cam`` of parsed
     rows (``lines``: their 1-based line numbers, for the messages)."""
@@ -218,7 +218,7 @@ def finish_trajectory(
 
 def parse_floats(
     path: Path, lineno: int, fields: Sequence[str], want: int, what: str
-) -> np.ndarray:
+) -> Float[np.ndarray, " k"]:
     """The first ``want`` fields of a row as finite floats, or a :class:`TrajectoryError`."""
     if len(fields) < want:
         raise TrajectoryError(
@@ -233,7 +233,9 @@ def parse_floats(
     return values
 
 
-def quat_rotations(path: Path, quats_xyzw: np.ndarray, lines: np.ndarray) -> np.ndarray:
+def quat_rotations(
+    path: Path, quats_xyzw: Float[np.ndarray, "n 4"], lines: Int[np.ndarray, " n"]
+) -> Float[np.ndarray, "n 3 3"]:
     """Rotation matrices of unit scalar-last quaternions; a non-unit one names its line."""
     norms = np.linalg.norm(quats_xyzw, axis=1)
     bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-3)

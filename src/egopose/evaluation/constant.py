@@ -8,8 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from egopose.data import SyntheticDataset
-from egopose.evaluation.prediction import Prediction, check_indices
+from egopose.evaluation.prediction import PoseArrays, Prediction, check_indices
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
 __all__ = ["ConstantPredictor", "all_sit", "all_stand", "head_pose", "procedural_sit_pose"]
@@ -32,7 +31,7 @@ class ConstantPredictor:
     u: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
 
-    def predict(self, dataset: SyntheticDataset, indices: np.ndarray) -> Prediction:
+    def predict(self, dataset: PoseArrays, indices: np.ndarray) -> Prediction:
         n = len(check_indices(dataset, indices))
         return Prediction(
             np.broadcast_to(self.keypoints, (n, NUM_KEYPOINTS, 3)).astype(np.float64),
@@ -58,7 +57,7 @@ def head_pose(f: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return fm, um / np.linalg.norm(um)
 
 
-def all_stand(train: SyntheticDataset, *, g_min: float = 0.95) -> ConstantPredictor:
+def all_stand(train: PoseArrays, *, g_min: float = 0.95) -> ConstantPredictor:
     """AllStand: the mean body-local keypoints of the train frames with ``g >= g_min``
     (standing: the camera at least ``g_min`` of its standing height), with their mean head pose
     (:func:`head_pose`).
@@ -104,7 +103,7 @@ def procedural_sit_pose(
 
 
 def all_sit(
-    train: SyntheticDataset, *, g_max: float = 0.75, min_frames: int = 100, seed: int = 0
+    train: PoseArrays, *, g_max: float = 0.75, min_frames: int = 100, seed: int = 0
 ) -> ConstantPredictor:
     """AllSit: the mean body-local keypoints of the train frames with ``g < g_max`` (lowered:
     sitting, squatting, kneeling) and their mean head pose; when the train side has fewer than

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from jaxtyping import Bool, Float
+from jaxtyping import Bool, Float, Int
 
 from egopose.skeleton.keypoints import KEYPOINTS, LOWER_BODY, NUM_KEYPOINTS, UPPER_BODY
 
@@ -144,7 +144,7 @@ def pa_mpjpe_cm(
 
 def visibility_classes(
     part_visible: Bool[np.ndarray, "n p"], part_names: Sequence[str]
-) -> np.ndarray:
+) -> Int[np.ndarray, " n"]:
     """The visibility class of every frame (module docstring), as an index into
     :data:`VISIBILITY_CLASSES`.
 
@@ -170,13 +170,13 @@ def visibility_classes(
 class FrameErrors:
     """Per-frame errors of one method (all ``(N,)`` but ``per_keypoint_cm``, ``(N, 17)``)."""
 
-    keypoints_cm: np.ndarray
-    head_f_deg: np.ndarray
-    head_u_deg: np.ndarray
-    pa_mpjpe_cm: np.ndarray
-    upper_cm: np.ndarray
-    lower_cm: np.ndarray
-    per_keypoint_cm: np.ndarray
+    keypoints_cm: Float[np.ndarray, " n"]
+    head_f_deg: Float[np.ndarray, " n"]
+    head_u_deg: Float[np.ndarray, " n"]
+    pa_mpjpe_cm: Float[np.ndarray, " n"]
+    upper_cm: Float[np.ndarray, " n"]
+    lower_cm: Float[np.ndarray, " n"]
+    per_keypoint_cm: Float[np.ndarray, "n 17"]
 
     def __len__(self) -> int:
         return int(self.keypoints_cm.shape[0])

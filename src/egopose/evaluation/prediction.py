@@ -21,7 +21,27 @@ import numpy as np
 from egopose.data import SyntheticDataset
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
-__all__ = ["Prediction", "Predictor", "by_sequence", "check_indices", "evenly_spaced"]
+__all__ = [
+    "PoseArrays",
+    "Prediction",
+    "Predictor",
+    "by_sequence",
+    "check_indices",
+    "evenly_spaced",
+]
+
+
+@runtime_checkable
+class PoseArrays(Protocol):
+    """What the constant baselines read of a dataset side (a
+    :class:`~egopose.data.SyntheticDataset` is one): its name, its frame count and whole
+    per-frame arrays by name."""
+
+    side: str
+
+    def __len__(self) -> int: ...
+
+    def array(self, name: str) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -56,13 +76,13 @@ class Prediction:
 
 @runtime_checkable
 class Predictor(Protocol):
-    """A method of the benchmark table.
+    """A method of the benchmark table."""
 
-    Attributes:
-        name: the method's column name (the paper's, e.g. ``"FullModel"``).
-    """
-
-    name: str
+    @property
+    def name(self) -> str:
+        """The method's column name (the paper's, e.g. ``"FullModel"``); read-only here, so a
+        frozen dataclass's field fits."""
+        ...
 
     def predict(self, dataset: SyntheticDataset, indices: np.ndarray) -> Prediction:
         """Estimates for the flat frame ``indices`` of ``dataset`` (in the order given)."""
@@ -85,7 +105,7 @@ def by_sequence(dataset: SyntheticDataset, indices: np.ndarray) -> dict[int, np.
     return {int(s): np.flatnonzero(seq == s) for s in np.unique(seq)}
 
 
-def check_indices(dataset: SyntheticDataset, indices: Any) -> np.ndarray:
+def check_indices(dataset: PoseArrays, indices: Any) -> np.ndarray:
     idx = np.asarray(indices, dtype=np.int64).reshape(-1)
     if idx.size and (idx.min() < 0 or idx.max() >= len(dataset)):
         raise IndexError(f"frame indices outside [0, {len(dataset)}) of the {dataset.side} side")

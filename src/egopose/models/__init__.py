@@ -5,7 +5,7 @@ Layers, sizes and costs of every network at both presets: docs/models.md. Geomet
 docs/conventions.md.
 """
 
-from egopose.models.config import PRESETS, VARIANTS, ModelConfig
+from egopose.models.config import PRESETS, VARIANTS, ModelConfig, Variant
 from egopose.models.motion_net import MotionFeatureNet
 from egopose.models.shape_net import (
     ShapeFeatureNet,
@@ -29,6 +29,7 @@ __all__ = [
     "Stage1Output",
     "Stage1RNN",
     "Stage2",
+    "Variant",
     "build_stage1",
     "coordinate_maps",
     "hand_heatmaps",

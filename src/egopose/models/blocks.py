@@ -15,7 +15,7 @@ only. No block has data-dependent control flow.
 
 from __future__ import annotations
 
-from torch import Tensor, nn
+from torch import SymInt, Tensor, nn
 
 __all__ = ["check_shape", "conv_bn_relu", "conv_stage", "mlp"]
 
@@ -60,8 +60,9 @@ def mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d_in, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, d_out))
 
 
-def check_shape(x: Tensor, expected: tuple[int | None, ...], name: str) -> None:
-    """Raise a ValueError naming ``name`` when ``x.shape`` does not match (``None``: any size)."""
+def check_shape(x: Tensor, expected: tuple[int | SymInt | None, ...], name: str) -> None:
+    """Raise a ValueError naming ``name`` when ``x.shape`` does not match (``None``: any size;
+    sizes are symbolic while ``torch.export`` traces, hence ``SymInt``)."""
     if x.ndim != len(expected) or any(
         e is not None and s != e for s, e in zip(x.shape, expected, strict=True)
     ):

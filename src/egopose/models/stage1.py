@@ -76,8 +76,8 @@ class Stage1Features(nn.Module):
         )
 
     def forward(
-        self, mhi: Tensor | None, shape_input: Tensor | None
-    ) -> tuple[Float[Tensor, "b d"], Tensor | None]:
+        self, mhi: Float[Tensor, "b r t"] | None, shape_input: Float[Tensor, "b c s s"] | None
+    ) -> tuple[Float[Tensor, "b d"], Float[Tensor, "b m"] | None]:
         """Fused feature ``(B, out_dim)`` and the motion feature (``None`` without the branch).
 
         Args:
@@ -113,7 +113,9 @@ class _Heads(nn.Module):
         self.f = mlp(d_in, cfg.head_vector_hidden, 3)
         self.u = mlp(d_in, cfg.head_vector_hidden, 3)
 
-    def forward(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    def forward(
+        self, x: Float[Tensor, "*b d"]
+    ) -> tuple[Float[Tensor, "*b 17 3"], Float[Tensor, "*b 3"], Float[Tensor, "*b 3"]]:
         kp = self.keypoints(x)
         return kp.reshape(*kp.shape[:-1], NUM_KEYPOINTS, 3), self.f(x), self.u(x)
 
@@ -134,7 +136,9 @@ class Stage1(nn.Module):
         self.features = Stage1Features(cfg)
         self.heads = _Heads(cfg, self.features.out_dim)
 
-    def forward(self, mhi: Tensor | None, shape_input: Tensor | None) -> Stage1Output:
+    def forward(
+        self, mhi: Float[Tensor, "b r t"] | None, shape_input: Float[Tensor, "b c s s"] | None
+    ) -> Stage1Output:
         """Stage-1 estimates for ``(B, mhi_rows, mhi_window)`` and ``(B, C, S, S)`` inputs."""
         fused, motion_feature = self.features(mhi, shape_input)
         keypoints, f, u = self.heads(fused)
@@ -159,12 +163,17 @@ class Stage1RNN(nn.Module):
         self.gru = nn.GRU(self.features.out_dim, cfg.rnn_hidden, batch_first=True)
         self.heads = _Heads(cfg, cfg.rnn_hidden)
 
-    def forward(self, mhi: Tensor, shape_input: Tensor) -> Stage1Output:
+    def forward(
+        self, mhi: Float[Tensor, "b l r t"], shape_input: Float[Tensor, "b l c s s"]
+    ) -> Stage1Output:
         """Stage-1 estimates for every frame of the sequences (GRU state starts at zero)."""
         return self.forward_with_state(mhi, shape_input, None)[0]
 
     def forward_with_state(
-        self, mhi: Tensor, shape_input: Tensor, hidden: Tensor | None
+        self,
+        mhi: Float[Tensor, "b l r t"],
+        shape_input: Float[Tensor, "b l c s s"],
+        hidden: Float[Tensor, "1 b h"] | None,
     ) -> tuple[Stage1Output, Float[Tensor, "1 b h"]]:
         """Like :meth:`forward`, from GRU state ``hidden`` (``(1, B, rnn_hidden)``, ``None`` =
         zeros); also returns the state after the last frame."""

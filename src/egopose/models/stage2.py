@@ -64,7 +64,7 @@ class Stage2(nn.Module):
 
     def forward(
         self,
-        volume: Float[Tensor, "b 1 n n n"],
+        volume: Float[Tensor, "b 1 n n n"] | Float[Tensor, "b n n n"],
         motion_feature: Float[Tensor, "b d"] | None,
         kp_stage1: Float[Tensor, "b 17 3"],
     ) -> Float[Tensor, "b 17 3"]:

@@ -34,7 +34,7 @@ from typing import Any, Literal, get_args
 
 from egopose.camera import FisheyeCamera
 from egopose.losses import LossWeights
-from egopose.models import ModelConfig
+from egopose.models import ModelConfig, Variant
 from egopose.runs.tensors import FORMAT, CheckpointError
 from egopose.runs.train_config import STAGES, TrainConfig
 
@@ -274,7 +274,18 @@ class RunConfig:
         return self.model
 
     @property
-    def variant(self) -> str | None:
+    def baseline_model(self) -> Mapping[str, Any]:
+        """The network config of a baseline run, as the mapping its config class reads.
+
+        Raises:
+            CheckpointError: a paper-stage run (its config is :attr:`model_config`).
+        """
+        if isinstance(self.model, ModelConfig):
+            raise CheckpointError(f"a {self.stage!r} run has a ModelConfig, not a baseline's")
+        return self.model
+
+    @property
+    def variant(self) -> Variant | None:
         """The model variant of a paper-stage run (``None`` for baselines)."""
         return self.model.variant if isinstance(self.model, ModelConfig) else None
 

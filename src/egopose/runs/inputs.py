@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 import torch.nn.functional as F
-from jaxtyping import Bool, Float
+from jaxtyping import Bool, Float, UInt8
 from torch import Tensor
 
 from egopose.camera import FisheyeCamera
@@ -50,7 +50,7 @@ __all__ = [
 ]
 
 
-def rgb_to_tensor(frames: np.ndarray) -> Float[Tensor, "b 3 h w"]:
+def rgb_to_tensor(frames: UInt8[np.ndarray, "b h w 3"]) -> Float[Tensor, "b 3 h w"]:
     """``uint8 (B, H, W, 3)`` RGB frames → ``(B, 3, H, W)`` float32 in [0, 1] (``/ 255``)."""
     return torch.from_numpy(frames).permute(0, 3, 1, 2).to(torch.float32).div_(255.0)
 
@@ -88,10 +88,10 @@ def shape_input(
     cfg: ModelConfig,
     mask: Bool[Tensor, "b n n"] | None,
     *,
-    hand_uv: Tensor | None = None,
-    hand_visible: Tensor | None = None,
+    hand_uv: Float[Tensor, "b 2 2"] | None = None,
+    hand_visible: Bool[Tensor, "b 2"] | None = None,
     image_px: int | None = None,
-) -> Tensor | None:
+) -> Float[Tensor, "b c s s"] | None:
     """Stage 1's shape input: ``(B, C, S, S)``, or ``None`` for a variant without the branch.
 
     ``hand_map``: the hand heat maps of ``hand_uv``/``hand_visible`` (pixels of an

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import torch
 from torch import Tensor
@@ -47,6 +47,7 @@ def load_run_networks(run_dir: Path) -> RunNetworks:
     return nets
 
 
+@runtime_checkable  # checked at run time under the test suite's jaxtyping/beartype hook
 class Networks(Protocol):
     """What the estimator calls per frame; tensors in, tensors out (CPU or the device).
 

@@ -28,8 +28,17 @@ use one torch thread each, the in-process path too, so float reductions are the 
 
 Resume: a sequence whose file exists and whose recorded ``config_hash`` (the content config,
 the sequence id, the source file's sha256 and, for a variant, its phase and speed) matches is
-not rebuilt. ``phases`` and ``speeds`` choose *which* sequences exist, not what any one holds,
-so they are left out of the content config: changing them builds only the new variants.
+not rebuilt, provided the file is undamaged: its sha256 equals the ``file_sha256`` this shard's
+previous manifest records for it (without one: a file of an interrupted run, or of a build made
+before hashes were recorded, its structure and every member's CRC-32 are checked,
+:mod:`egopose.synthesis.integrity`); a damaged file is rebuilt and reported in
+:attr:`BuildReport.damaged`.
+
+Failures while writing (disk full) raise :class:`SynthError` naming the file; every file is
+written atomically, so the previous sequence files and manifest stay as they were.
+
+``phases`` and ``speeds`` choose *which* sequences exist, not what any one holds, so they are
+left out of the content config: changing them builds only the new variants.
 
 Geometry follows docs/conventions.md: keypoints in the body-local frame, ``f``/``u`` the camera's
 axes in that frame, ``T_world_cam`` in the OpenCV camera convention, pixel centres at integers.
@@ -87,6 +96,27 @@ class BuildReport:
     skipped: tuple[dict[str, str], ...]
     seconds: float
     phases_limited: dict[str, str] = dataclasses.field(default_factory=dict)
+    damaged: tuple[dict[str, str], ...] = ()
+    """``{"id", "file", "problem"}`` of every reused-candidate file found damaged and rebuilt."""
+
+
+def _recorded_hashes(manifest_path: Path) -> dict[str, tuple[str, str]]:
+    """``id -> (config_hash, file_sha256)`` of the previous manifest at ``manifest_path``
+    (empty when it is missing, unreadable or records no hashes: the files are then checked by
+    structure and CRC instead)."""
+    try:
+        previous = storage.read_json(manifest_path)
+        records = previous["sequences"]
+        return {
+            r["id"]: (r["config_hash"], r["file_sha256"])
+            for r in records
+            if isinstance(r, dict) and isinstance(r.get("file_sha256"), str)
+        }
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+
+
+_INTACT = "the previous files are intact; free some space and rerun: finished sequences are kept"
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -200,16 +230,25 @@ def build_dataset(
     if count == 1:
         # An unsharded run owns the folder: drop temporaries an interrupted run left behind
         # (sharded runs may share the folder with running shards, so they leave them).
-        for stale in seq_dir.glob(".*.npz.tmp"):
-            stale.unlink(missing_ok=True)
+        # (``egopose.atomic`` names them ``.<name>.<random>.tmp``.)
+        stale = [*seq_dir.glob(".*.npz.*tmp"), *out.glob(f".{manifest_name(shard)}.*.tmp")]
+        for path in [*stale, *out.glob(".splits.json.*.tmp")]:
+            path.unlink(missing_ok=True)
     content = content_config(config, backend)
     mine = [s for i, s in enumerate(sequences) if i % count == index]
-    tasks = [
-        SequenceTask(s, config, backend, seq_dir / f"{s.id}.npz", sequence_config_hash(content, s))
-        for s in mine
-    ]
+    manifest_path = out / manifest_name(shard)
+    recorded = _recorded_hashes(manifest_path)
+    tasks = []
+    for s in mine:
+        config_hash = sequence_config_hash(content, s)
+        hash_then, file_sha256 = recorded.get(s.id, (None, None))
+        file_sha256 = file_sha256 if hash_then == config_hash else None
+        tasks.append(
+            SequenceTask(s, config, backend, seq_dir / f"{s.id}.npz", config_hash, file_sha256)
+        )
     records: list[dict[str, Any]] = []
     late_skips: list[dict[str, str]] = []
+    damaged: list[dict[str, str]] = []
     built = reused = 0
     total = sum(
         min(s.estimated_frames, config.max_frames_per_sequence or s.estimated_frames) for s in mine
@@ -225,6 +264,12 @@ def build_dataset(
                     {"id": result["id"], "source": result["source"], "reason": result["skipped"]}
                 )
                 continue
+            if "write_error" in result:
+                raise SynthError(f"{result['write_error']} ({_INTACT})")
+            if "damaged" in result:
+                damaged.append(
+                    {"id": task.src.id, "file": str(task.path), "problem": result.pop("damaged")}
+                )
             if result.pop("reused"):
                 reused += 1
             else:
@@ -261,9 +306,12 @@ def build_dataset(
         "split": the_split.to_dict(),
         "totals": {"sequences": len(records), "frames": total_frames},
     }
-    manifest_path = out / manifest_name(shard)
-    write_json_atomic(out / "splits.json", the_split.to_dict())
-    write_json_atomic(manifest_path, manifest)
+    for path, data in ((out / "splits.json", the_split.to_dict()), (manifest_path, manifest)):
+        try:
+            write_json_atomic(path, data)
+        except OSError as exc:
+            reason = exc.strerror or str(exc)
+            raise SynthError(f"{path}: could not write: {reason} ({_INTACT})") from exc
     return BuildReport(
         out_dir=out,
         manifest_path=manifest_path,
@@ -274,4 +322,5 @@ def build_dataset(
         skipped=tuple(all_skipped),
         seconds=time.perf_counter() - t0,
         phases_limited=limited,
+        damaged=tuple(damaged),
     )

@@ -8,7 +8,9 @@ variants exist, the backend's name, the file format and the package version).
 file and its manifest record, so a resumed build keeps exactly the files whose content would
 not change. A hash is the sha256 of the sorted-key JSON text of :func:`egopose.atomic.to_jsonable`
 of its key (:func:`json_sha256`). :func:`sequence_identity` names a sequence and its source in
-both the sequence file's metadata and the manifest; :func:`manifest_record` is its manifest entry.
+both the sequence file's metadata and the manifest; :func:`manifest_record` is its manifest entry,
+with the sha256 and size of the sequence file (the ``sha256`` of the identity is the *source*
+file's).
 """
 
 from __future__ import annotations
@@ -103,14 +105,18 @@ def sequence_identity(src: SequenceSource) -> dict[str, Any]:
 
 
 def manifest_record(
-    src: SequenceSource, frames: int, path: Path, config_hash: str
+    src: SequenceSource, frames: int, path: Path, config_hash: str, digest: tuple[str, int]
 ) -> dict[str, Any]:
-    """A sequence's entry in the manifest's ``sequences`` list."""
+    """A sequence's entry in the manifest's ``sequences`` list; ``digest`` is the sequence
+    file's ``(sha256, size in bytes)`` (``file_sha256``, ``file_bytes``: what ``egopose check``
+    and a resumed build verify the file against)."""
     return {
         **sequence_identity(src),
         "frames": int(frames),
         "file": f"sequences/{path.name}",
         "config_hash": config_hash,
+        "file_sha256": digest[0],
+        "file_bytes": int(digest[1]),
     }
 
 

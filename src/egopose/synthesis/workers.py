@@ -1,12 +1,17 @@
 """Running a build's sequences: in-process, or in a spawn pool of worker processes.
 
 Design. A :class:`SequenceTask` is everything one sequence needs (its source, the config, the
-backend, its file and its config hash); it pickles, so a ``spawn`` pool can run it.
-:func:`run_task` keeps a sequence file whose recorded ``config_hash`` matches and otherwise
-renders and writes it (atomically); it returns the sequence's manifest record, or the reason it
-was skipped. :func:`iter_results` yields the results in task order. Every process renders with
-one torch thread (the in-process path too, for the time of the build), so float reductions,
-and therefore the bytes written, do not depend on the number of workers.
+backend, its file, its config hash and the file's sha256 as the previous manifest recorded it);
+it pickles, so a ``spawn`` pool can run it. :func:`run_task` keeps a sequence file whose
+``config_hash`` matches and that passes :func:`~egopose.synthesis.integrity.check_sequence_file`
+(its sha256 against the recorded one; without one, its structure and every member's CRC), and
+otherwise renders and writes it (atomically); it returns the sequence's manifest record (with the
+file's sha256 and size), the reason it was skipped, or, when the file cannot be written (disk
+full), a ``write_error`` naming the file; the previous file is then untouched. A file rebuilt
+because it was damaged is named in the result's ``damaged``. :func:`iter_results` yields the
+results in task order. Every process renders with one torch thread (the in-process path too,
+for the time of the build), so float reductions, and therefore the bytes written, do not
+depend on the number of workers.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Any
 from egopose.synthesis import storage
 from egopose.synthesis.backend import SynthBackend
 from egopose.synthesis.config import SynthConfig
+from egopose.synthesis.integrity import check_sequence_file, file_digest
 from egopose.synthesis.provenance import manifest_record
 from egopose.synthesis.sequence import SkipSequence, synthesize_sequence
 from egopose.synthesis.sources import SequenceSource
@@ -29,28 +35,39 @@ __all__ = ["SequenceTask", "iter_results", "run_task"]
 
 @dataclass(frozen=True)
 class SequenceTask:
-    """One sequence to build: ``path`` is its file, ``config_hash`` what that file must record."""
+    """One sequence to build: ``path`` is its file, ``config_hash`` what that file must record,
+    ``file_sha256`` its hash in the previous manifest (``None``: not recorded there)."""
 
     src: SequenceSource
     config: SynthConfig
     backend: SynthBackend
     path: Path
     config_hash: str
+    file_sha256: str | None = None
 
 
-def _existing(task: SequenceTask) -> dict[str, Any] | None:
-    """The manifest record of the task's file when it exists with the task's config hash."""
+def _existing(task: SequenceTask) -> tuple[dict[str, Any] | None, str | None]:
+    """``(manifest record, None)`` when the task's file exists with the task's config hash and
+    is undamaged; ``(None, what is wrong)`` when it exists damaged; ``(None, None)`` when it is
+    missing or holds other content (it is rebuilt either way)."""
     if not task.path.is_file():
-        return None
+        return None, None
     meta = storage.read_sequence_meta(task.path)
-    if meta is None or meta.get("config_hash") != task.config_hash:
-        return None
-    return manifest_record(task.src, int(meta["num_frames"]), task.path, task.config_hash)
+    if meta is not None and meta.get("config_hash") != task.config_hash:
+        return None, None
+    size = (task.config.image_size, task.config.image_size)
+    check = check_sequence_file(
+        task.path, sha256=task.file_sha256, config_hash=task.config_hash, image_size=size
+    )
+    if not check.ok or check.frames is None or check.sha256 is None or check.nbytes is None:
+        return None, "; ".join(check.problems) or "unreadable"
+    digest = (check.sha256, check.nbytes)
+    return manifest_record(task.src, check.frames, task.path, task.config_hash, digest), None
 
 
 def run_task(task: SequenceTask, progress: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Build (or reuse) one sequence; returns its manifest record, or ``{"skipped": reason}``."""
-    done = _existing(task)
+    done, damage = _existing(task)
     if done is not None:
         return {**done, "reused": True}
     try:
@@ -58,11 +75,20 @@ def run_task(task: SequenceTask, progress: Callable[[int], None] | None = None) 
     except SkipSequence as exc:
         return {"id": task.src.id, "source": task.src.source, "skipped": str(exc)}
     meta["config_hash"] = task.config_hash
-    storage.write_sequence(task.path, arrays, meta)
+    try:
+        storage.write_sequence(task.path, arrays, meta)
+        digest = file_digest(task.path)
+    except OSError as exc:
+        return {"id": task.src.id, "write_error": f"{task.path}: could not write: {_reason(exc)}"}
     return {
-        **manifest_record(task.src, meta["num_frames"], task.path, task.config_hash),
+        **manifest_record(task.src, meta["num_frames"], task.path, task.config_hash, digest),
         "reused": False,
+        **({"damaged": damage} if damage else {}),
     }
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc) or type(exc).__name__
 
 
 def _init_worker(threads: int) -> None:

@@ -36,7 +36,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -64,6 +64,7 @@ METRICS_NAME = "metrics.jsonl"
 PLOT_NAME = "metrics.png"
 
 
+@runtime_checkable  # checked at run time under the test suite's jaxtyping/beartype hook
 class TrainTask(Protocol):
     """What :func:`train` needs from a stage (the ``*_task`` modules, the baselines' tasks)."""
 

@@ -18,7 +18,7 @@ from egopose.models import ModelConfig, ShapeNet
 from egopose.runs.config import RunConfig
 from egopose.runs.inputs import resize_mask, resize_rgb
 from egopose.training.data import FrameBatch, FramePool, TrainingData
-from egopose.training.metrics import VAL_BATCH, evenly
+from egopose.training.metrics import VAL_BATCH, evenly, validate_pools
 
 __all__ = ["ShapeTask"]
 
@@ -70,6 +70,4 @@ class ShapeTask:
         return {"loss": sum(losses) / max(n, 1), "iou": inter / union if union else 1.0}
 
     def validate(self, model: torch.nn.Module, device: torch.device) -> dict[str, float]:
-        val = self._score(model, self.data.val, device)
-        train = self._score(model, self.data.train, device)
-        return {**val, "train_iou": train["iou"]}
+        return validate_pools(lambda pool: self._score(model, pool, device), self.data, "iou")

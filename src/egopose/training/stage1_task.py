@@ -10,7 +10,6 @@ recorded with its weights' sha256 (:func:`egopose.runs.folder.upstream_ref`).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,13 @@ from egopose.training.frame_inputs import (
     pose_batch_to,
     precompute_shape_masks,
 )
-from egopose.training.metrics import VAL_BATCH, evenly, pose_metrics
+from egopose.training.metrics import (
+    MetricSums,
+    evenly,
+    pose_metrics,
+    validate_pools,
+    validation_chunks,
+)
 
 __all__ = ["Stage1Task"]
 
@@ -117,24 +122,15 @@ class Stage1Task:
     def _score(self, model: torch.nn.Module, pool: FramePool, device: torch.device) -> dict:
         starts_all = pool.clip_starts(self.clip)
         starts = starts_all[evenly(len(starts_all), max(1, self.val_max_frames // self.clip))]
-        sums: dict[str, float] = {}
-        n = 0
-        for chunk in np.array_split(starts, max(1, math.ceil(len(starts) / VAL_BATCH))):
-            if not len(chunk):
-                continue
+        sums = MetricSums()
+        for chunk in validation_chunks(starts):
             batch = pose_batch_to(self._batch(pool, chunk, np.zeros(len(chunk), bool)), device)
             out = flat_clips(model(batch.mhi, batch.shape_input), batch.clip)
             loss, _ = total_loss(out, batch.target, self.inputs.weights, stage=1)
             t = batch.target
             m = pose_metrics(out.keypoints, t.keypoints_body_m, out.f, out.u, t.f_body, t.u_body)
-            k = len(t.keypoints_body_m)
-            sums["loss"] = sums.get("loss", 0.0) + float(loss) * k
-            for name, v in m.items():
-                sums[name] = sums.get(name, 0.0) + float(v.sum())
-            n += k
-        return {k: v / max(n, 1) for k, v in sums.items()}
+            sums.add(float(loss), m)
+        return sums.means()
 
     def validate(self, model: torch.nn.Module, device: torch.device) -> dict[str, float]:
-        val = self._score(model, self.data.val, device)
-        train = self._score(model, self.data.train, device)
-        return {**val, "train_mpjpe_cm": train["mpjpe_cm"]}
+        return validate_pools(lambda pool: self._score(model, pool, device), self.data, "mpjpe_cm")

@@ -35,7 +35,13 @@ from egopose.training.frame_inputs import (
     pose_batch_to,
     precompute_shape_masks,
 )
-from egopose.training.metrics import VAL_BATCH, evenly, pose_metrics
+from egopose.training.metrics import (
+    MetricSums,
+    evenly,
+    pose_metrics,
+    validate_pools,
+    validation_chunks,
+)
 
 __all__ = ["Stage2Task"]
 
@@ -195,25 +201,18 @@ class Stage2Task:
         return total_loss(pred, batch.target, self.inputs.weights, stage=2)
 
     def _score(self, model: torch.nn.Module, pool: FramePool, device: torch.device) -> dict:
-        idx = evenly(len(pool), self.val_max_frames)
-        sums: dict[str, float] = {}
-        for chunk in np.array_split(idx, max(1, math.ceil(len(idx) / VAL_BATCH))):
-            if not len(chunk):
-                continue
+        sums = MetricSums()
+        for chunk in validation_chunks(evenly(len(pool), self.val_max_frames)):
             b = self._device_batch(pool, chunk, np.zeros(len(chunk), bool), device)
             loss, _ = self.loss(model, b)
             kp2 = model(b.volume, b.motion_feature, b.kp1)
             gt = b.target.keypoints_body_m
-            sums["loss"] = sums.get("loss", 0.0) + float(loss) * len(chunk)
-            sums["mpjpe_cm"] = sums.get("mpjpe_cm", 0.0) + float(
-                pose_metrics(kp2, gt)["mpjpe_cm"].sum()
-            )
-            sums["stage1_mpjpe_cm"] = sums.get("stage1_mpjpe_cm", 0.0) + float(
-                pose_metrics(b.kp1, gt)["mpjpe_cm"].sum()
-            )
-        return {k: v / max(len(idx), 1) for k, v in sums.items()}
+            errors = {
+                "mpjpe_cm": pose_metrics(kp2, gt)["mpjpe_cm"],
+                "stage1_mpjpe_cm": pose_metrics(b.kp1, gt)["mpjpe_cm"],
+            }
+            sums.add(float(loss), errors)
+        return sums.means()
 
     def validate(self, model: torch.nn.Module, device: torch.device) -> dict[str, float]:
-        val = self._score(model, self.data.val, device)
-        train = self._score(model, self.data.train, device)
-        return {**val, "train_mpjpe_cm": train["mpjpe_cm"]}
+        return validate_pools(lambda pool: self._score(model, pool, device), self.data, "mpjpe_cm")
