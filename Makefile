@@ -1,5 +1,6 @@
 # Quick start: `make demo` (set up + run the end-to-end demo), `make test` (set up + run the tests).
-# Both create .venv when it is absent and install egopose with its dev extras. A CPU torch is
+# Both create .venv when it is absent and install egopose with its dev extras; `make test` runs
+# `make lint` first (ruff check, ruff format --check, mypy on src/). A CPU torch is
 # installed first when the venv has none, so `torch>=2.4` never pulls a CUDA build (on the project
 # machines `pip install torch==2.13.0` takes a local CPU wheel; override with TORCH_SPEC=...).
 
@@ -27,6 +28,7 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/mypy
 
 format: $(STAMP)
 	$(BIN)/ruff check --fix src tests benchmarks

@@ -341,4 +341,6 @@ def demo_command(
         )
     except ValueError as exc:  # the root command reports it as a bad argument (exit 2)
         raise typer.BadParameter(str(exc)) from exc
+    if out.exists() and not out.is_dir():  # before any work (commands.outputs, one rank up)
+        raise typer.BadParameter(f"--out {out}: is a file, want a folder")
     run_demo(out, config, log=typer.echo)

@@ -74,7 +74,8 @@ def test_tum_ns_timestamps_and_T_device_cam(tmp_path: Path) -> None:
         ("0 0 0 0 0 0 0 1\n# c\n1 0 0 0 0 0 1\n", 3, "expected 8 values"),
         ("0 0 0 0 0 0 0 1\n1 0 0 x 0 0 0 1\n", 2, "not a number"),
         ("0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 2\n", 2, "quaternion norm"),
-        ("0 0 0 0 0 0 0 1\n\n0 0 0 0 0 0 0 1\n", 3, "does not increase"),
+        ("0 0 0 0 0 0 0 1\n\n0 1 0 0 0 0 0 1\n", 3, "repeats .* with another pose"),
+        ("0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n", 3, "goes back from .*line 2"),
     ],
 )
 def test_tum_malformed_lines(tmp_path: Path, content: str, line: int, fragment: str) -> None:
@@ -82,6 +83,32 @@ def test_tum_malformed_lines(tmp_path: Path, content: str, line: int, fragment: 
     path.write_text(content)
     with pytest.raises(TrajectoryError, match=rf"bad\.txt:{line}: .*{fragment}"):
         read_tum(path)
+
+
+def test_tum_repeated_rows_are_dropped_with_a_warning(tmp_path: Path) -> None:
+    rows = [
+        "0 0 0 0 0 0 0 1",
+        "1 1 0 0 0 0 0 1",
+        "1 1 0 0 0 0 0 1",
+        "1 1 0 0 0 0 0 1",
+        "2 2 0 0 0 0 0 1",
+    ]
+    (tmp_path / "t.txt").write_text("\n".join(rows) + "\n")
+    traj = read_tum(tmp_path / "t.txt")
+    np.testing.assert_allclose(traj.timestamps_s, [0.0, 1.0, 2.0])
+    assert len(traj.warnings) == 1 and "t.txt:3: 2 row(s) repeat" in traj.warnings[0]
+    assert read_tum(tmp_path / "t.txt").interpolate([0.5]).warnings == traj.warnings
+
+
+def test_holes_are_not_bridged() -> None:
+    t = np.array([0.0, 0.1, 0.2, 5.2, 5.3, 9.0])
+    traj = Trajectory(t, np.repeat(np.eye(4)[None], len(t), 0))
+    np.testing.assert_allclose(traj.holes(1.0), [[0.2, 5.2], [5.3, 9.0]])
+    assert traj.holes(10.0).shape == (0, 2)
+    q = np.array([0.2, 0.2000001, 3.0, 5.2, 5.25, 6.0, 9.0])
+    assert traj.in_hole(q, 1.0).tolist() == [False, False, True, False, False, True, False]
+    with pytest.raises(ValueError, match="max_gap_s"):
+        traj.holes(0.0)
 
 
 ARIA_HEADER = (

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from egopose.camera import FisheyeCamera
 from egopose.cli import app
-from egopose.device import Calibration, iter_video
+from egopose.device import Calibration, VideoWriter, iter_video
 from egopose.features.pose_volume import camera_pose_from_head
 from egopose.runtime.infer import schedule_ticks
 from egopose.runtime.reposition import head_heading
@@ -120,7 +120,9 @@ def test_infer_end_to_end_on_a_self_rendered_video(bundle: dict[str, Path], tmp_
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ticks"] == n and summary["remap"]["coverage"] > 0.99
     assert summary["status_counts"] == {"ok": n - 29, "warming_up": 29, "reset_jump": 0,
-                                        "reset_gap": 0, "tracking_lost": 0}  # fmt: skip
+                                        "reset_gap": 0, "tracking_lost": 0, "trajectory_gap": 0,
+                                        "video_missing": 0}  # fmt: skip
+    assert summary["warnings"] == [] and "warning:" not in r.output
     overlay = list(iter_video(out / "overlay.mp4"))
     assert len(overlay) == n and overlay[0][2].shape == (64, 128, 3)
     assert len(list((out / "preview").glob("overlay_*.png"))) == 6
@@ -198,3 +200,100 @@ def test_rerun_recording(bundle: dict[str, Path], tmp_path: Path) -> None:
         if text.returncode == 0:
             for entity in ("world/camera", "world/skeleton", "world/path", "overlay"):
                 assert entity in text.stdout, entity
+
+
+# -- faults are flagged, per frame (docs/reliability.md, "The real-video path") ----------------
+
+
+def test_a_trajectory_hole_is_flagged_not_interpolated(
+    bundle: dict[str, Path], tmp_path: Path
+) -> None:
+    """A 7.5 s video and a 30 Hz trajectory with no sample strictly between 1001 s and 1006 s:
+    the 149 ticks inside are trajectory_gap (no pose), the estimator restarts after the hole."""
+    n = 225
+    rng = np.random.default_rng(0)
+    with VideoWriter(tmp_path / "v.mkv", 30.0, (160, 160)) as w:
+        for _ in range(n):
+            w.write(rng.integers(0, 255, (160, 160, 3), dtype=np.uint8))
+    T0 = np.load(bundle["gt"])["Ts_world_cam"][0]
+    t = 1000.0 + np.arange(n) / 30.0
+    Ts = np.repeat(T0[None], n, 0)
+    Ts[:, 0, 3] += 0.1 * (t - 1000.0)  # walking slowly along x
+    keep = (t <= 1001.0 + 1e-9) | (t >= 1006.0 - 1e-9)
+    write_tum(tmp_path / "hole.txt", t[keep], Ts[keep])
+    b = {**bundle, "video": tmp_path / "v.mkv"}
+    out = tmp_path / "out"
+    r = _infer(b, out, "--trajectory", str(tmp_path / "hole.txt"), "--metric", "--up-axis", "y",
+               "--time-offset-s", "1000", "--no-overlay")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    npz = np.load(out / "poses.npz")
+    rows = [json.loads(line) for line in (out / "poses.jsonl").read_text().splitlines()]
+    gap = npz["status"] == "trajectory_gap"
+    assert summary["status_counts"]["trajectory_gap"] == int(gap.sum()) == 149
+    assert npz["video_frame"][gap].tolist() == list(range(31, 180))
+    assert np.isnan(npz["T_world_cam"][gap]).all() and np.isnan(npz["keypoints_world_m"][gap]).all()
+    assert all(rows[k]["T_world_cam"] == [[None] * 4] * 4 for k in np.flatnonzero(gap))
+    assert np.isfinite(npz["T_world_cam"][~gap]).all()
+    assert npz["status"][180] == "reset_gap" and summary["status_counts"]["reset_gap"] >= 1
+    assert summary["trajectory"]["holes_s"] == [[1001.0, 1006.0]]
+    assert summary["trajectory"]["max_gap_s"] == pytest.approx(1.0)
+    assert "warning: the trajectory has 1 hole(s) longer than 1 s" in r.output
+    assert "149 frame(s) marked trajectory_gap" in r.output
+    # A threshold above the hole interpolates across it, as before.
+    r = _infer(b, tmp_path / "o2", "--trajectory", str(tmp_path / "hole.txt"), "--metric",
+               "--up-axis", "y", "--time-offset-s", "1000", "--no-overlay", "--max-frames", "40",
+               "--max-trajectory-gap-s", "6")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert "trajectory_gap" not in set(np.load(tmp_path / "o2" / "poses.npz")["status"].tolist())
+
+
+def test_a_video_that_ends_before_the_trajectory(bundle: dict[str, Path], tmp_path: Path) -> None:
+    gt = np.load(bundle["gt"])
+    t = np.concatenate([gt["timestamps_s"], gt["timestamps_s"][-1] + np.arange(1, 16) / 30.0])
+    Ts = np.concatenate([gt["Ts_world_cam"], np.repeat(gt["Ts_world_cam"][-1:], 15, 0)])
+    write_tum(tmp_path / "long.txt", t, Ts)
+    out = tmp_path / "out"
+    r = _infer(bundle, out, "--trajectory", str(tmp_path / "long.txt"), "--metric", "--up-axis",
+               "y", "--time-offset-s", "1000")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    npz = np.load(out / "poses.npz")
+    assert summary["status_counts"]["video_missing"] == 15 and summary["ticks"] == 60
+    assert npz["status"][45:].tolist() == ["video_missing"] * 15
+    assert npz["video_frame"][45:].tolist() == [-1] * 15
+    np.testing.assert_allclose(npz["timestamps_s"][45:], t[45:], atol=1e-6)
+    assert np.isnan(npz["keypoints_world_m"][45:]).all()
+    assert "warning: the video ends" in r.output and "15 frame(s) marked video_missing" in r.output
+    assert len(list(iter_video(out / "overlay.mp4"))) == 45
+
+
+def test_a_lens_that_covers_little_is_warned_none_refused(
+    bundle: dict[str, Path], tmp_path: Path
+) -> None:
+    traj = ["--trajectory", str(bundle["trajectory"]), "--metric", "--up-axis", "y",
+            "--time-offset-s", "1000", "--no-overlay", "--max-frames", "3"]  # fmt: skip
+    narrow = FisheyeCamera.from_fov(160, 160, 90.0).to_dict()
+    (tmp_path / "narrow.json").write_text(json.dumps(narrow))
+    r = _infer({**bundle, "camera": tmp_path / "narrow.json"}, tmp_path / "a", *traj)
+    assert r.exit_code == 0, r.output
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["remap"]["coverage"] < 0.5
+    assert "warning: the video's lens fills only" in r.output
+    off = {**narrow, "cx": 5000.0}
+    (tmp_path / "off.json").write_text(json.dumps(off))
+    r = _infer({**bundle, "camera": tmp_path / "off.json"}, tmp_path / "b", *traj)
+    assert r.exit_code == 1 and "error:" in r.output and "sees none" in r.output
+
+
+def test_stream_warnings_name_a_video_shorter_than_its_header() -> None:
+    from egopose.runtime.stream_config import STATUSES
+    from egopose.runtime.video_faults import missing_ticks, stream_warnings
+
+    counts = dict.fromkeys(STATUSES, 0)
+    lines = stream_warnings(counts, np.zeros((0, 2)), 1.0, [40, 0.0, 1.3, 0],
+                            {"frames": 45}, False, 0.0)  # fmt: skip
+    assert lines == ["the video decoded 40 of the 45 frames its header says "
+                     "(a truncated or damaged file?)"]  # fmt: skip
+    np.testing.assert_allclose(missing_ticks(1.0, 1.1, 30.0, None), 1.0 + np.arange(1, 4) / 30)
+    assert len(missing_ticks(1.0, 2.0, 30.0, 5)) == 5

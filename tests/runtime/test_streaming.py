@@ -163,6 +163,25 @@ def test_tracking_loss_restarts_the_window(lost: str) -> None:
     assert poses[-1].status == "ok"
 
 
+def test_a_skipped_frame_restarts_the_window_as_a_gap() -> None:
+    """``skip`` (a trajectory hole): an all-NaN pose with the caller's status; the next frame
+    restarts the window as reset_gap even one period later."""
+    nets = make_nets()
+    images, Ts, ts = stream(16)
+    est = estimator(nets, warmup_frames=2)
+    est.run(images[:8], Ts[:8], ts[:8])
+    hole = est.skip(float(ts[8]), "trajectory_gap")
+    assert hole.status == "trajectory_gap" and not hole.valid
+    assert np.isnan(hole.keypoints_world_m).all() and hole.window_frames == 0
+    after = est.run(images[9:], Ts[9:], ts[9:])
+    assert [p.status for p in after[:3]] == ["reset_gap", "ok", "ok"]
+    check_equal(after, offline(nets, images[9:], Ts[9:], est.config))
+    with pytest.raises(ValueError, match="not after"):
+        est.skip(float(ts[3]))
+    with pytest.raises(ValueError, match="status must be one of"):
+        est.skip(100.0, "broken")
+
+
 def test_jump_and_gap_restart_the_window() -> None:
     nets = make_nets()
     images, Ts, ts = stream(24)

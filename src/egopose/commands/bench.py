@@ -15,6 +15,7 @@ import typer
 from egopose.atomic import write_json_atomic
 from egopose.commands.errors import BadData
 from egopose.commands.options import Device
+from egopose.commands.outputs import check_output_file
 
 __all__ = ["bench_app", "latency", "register"]
 
@@ -55,6 +56,8 @@ def latency(
     out: Path | None = typer.Option(None, "--out", help="Write the reports here (JSON)."),
 ) -> None:
     """Time every stage of the per-frame path and print a median / p99 table."""
+    if out is not None:
+        check_output_file(out)
     import torch
 
     from egopose.runs import CheckpointError

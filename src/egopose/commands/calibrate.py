@@ -19,6 +19,7 @@ import typer
 
 from egopose.commands.errors import BadArgument, BadData
 from egopose.commands.options import TimestampRegex, TimestampUnit, TrajectoryFps, UpAxis
+from egopose.commands.outputs import check_output_file
 from egopose.device.readers import TrajectoryFormat
 
 
@@ -52,6 +53,8 @@ def calibrate(
     ),
 ) -> None:
     """Calibrate a trajectory from a stand-then-squat segment; print (and save) the result."""
+    if out is not None:
+        check_output_file(out)
     import numpy as np
 
     from egopose.device import (

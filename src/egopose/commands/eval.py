@@ -16,6 +16,7 @@ from typer import _click as click
 
 from egopose.commands.errors import BadArgument, BadData
 from egopose.commands.options import Data, Sources, SplitMethod, TrainOnly, dataset_view
+from egopose.commands.outputs import check_output_dir, write_failures
 
 if TYPE_CHECKING:
     from egopose.evaluation.prediction import Predictor
@@ -74,6 +75,7 @@ def eval_command(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
 ) -> None:
     """Score runs and baselines on a dataset; print the paper's table, write results and figures."""
+    check_output_dir(out)
     from egopose.baselines import BASELINE_STAGES, load_baseline
     from egopose.data import SyntheticDataset
     from egopose.data.manifest import DatasetError
@@ -128,7 +130,16 @@ def eval_command(
             predictors += [makers[b](train) for b in wanted]
         scored = {rec["id"] for rec in dataset.records}
         for _, path in parsed:
-            record = read_run_config(path).dataset
+            run_config = read_run_config(path)
+            if not run_config.finished:
+                assert run_config.train is not None
+                typer.echo(
+                    f"warning: {path} stopped at step {run_config.step} of "
+                    f"{run_config.train.max_steps} (an interrupted training; rerun its "
+                    "'egopose train' command to finish it)",
+                    err=True,
+                )
+            record = run_config.dataset
             seen = scored & set(record.train_sequences if record is not None else ())
             if seen:
                 typer.echo(
@@ -139,11 +150,12 @@ def eval_command(
         predictors = [predictors[k] for k in paper_order([p.name for p in predictors])]
         indices = evenly_spaced(len(dataset), max_frames)
         results, gt, predictions = evaluate(dataset, indices, predictors, progress=progress)
-        figures = write_figures(
-            out, results, dataset, indices, gt, predictions, qualitative_frames=figure_frames,
-            seed=seed,
-        )  # fmt: skip
-        json_path, md_path = write_results(out, results, figures)
+        with write_failures("the previous results in --out are intact; free space and rerun"):
+            figures = write_figures(
+                out, results, dataset, indices, gt, predictions, qualitative_frames=figure_frames,
+                seed=seed,
+            )  # fmt: skip
+            json_path, md_path = write_results(out, results, figures)
     except (CheckpointError, DatasetError, ValueError) as exc:
         raise BadData(str(exc)) from exc
     typer.echo(

@@ -12,6 +12,7 @@ from pathlib import Path
 import typer
 
 from egopose.commands.errors import BadData
+from egopose.commands.outputs import check_output_dir
 
 __all__ = ["export_onnx_command", "register"]
 
@@ -30,6 +31,7 @@ def export_onnx_command(
     opset: int = typer.Option(18, "--opset", help="ONNX opset."),
 ) -> None:
     """Export the run's networks (shape net, stage 1, stage 2) to ONNX and verify them."""
+    check_output_dir(out)
     from egopose.runs import CheckpointError
     from egopose.runtime.backends import load_run_networks
     from egopose.runtime.onnx_export import (

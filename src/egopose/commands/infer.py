@@ -16,6 +16,7 @@ from egopose.commands.options import (
     TrajectoryFps,
     UpAxis,
 )
+from egopose.commands.outputs import check_output_dir
 from egopose.device.readers import TrajectoryFormat
 
 __all__ = ["infer", "register", "render_video"]
@@ -52,6 +53,12 @@ def infer(
     backend: Backend = typer.Option("torch", "--backend", help="Where the networks run."),
     device: Device = typer.Option("cpu", "--device", help="Torch device."),
     max_frames: int | None = typer.Option(None, "--max-frames", help="Stop after N frames."),
+    max_trajectory_gap_s: float | None = typer.Option(
+        None,
+        "--max-trajectory-gap-s",
+        help="Trajectory samples further apart are a hole, not interpolated (default: the "
+        "motion window, 1 s).",
+    ),
     overlay: bool = typer.Option(True, "--overlay/--no-overlay", help="Write overlay.mp4."),
     rerun: Path | None = typer.Option(
         None, "--rerun", help="Also write a Rerun recording (.rrd; needs egopose[viz])."
@@ -59,6 +66,7 @@ def infer(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Estimate the wearer's body and head pose in every frame of a fisheye video."""
+    check_output_dir(out)
     import json
 
     import numpy as np
@@ -81,6 +89,7 @@ def infer(
             backend=backend,
             device=device,
             max_frames=max_frames,
+            max_trajectory_gap_s=max_trajectory_gap_s,
             overlay=overlay,
             rerun_path=None if rerun is None else str(rerun),
         )
@@ -140,6 +149,8 @@ def infer(
         f"median {lat['median']:.1f} ms/frame ({backend}, {device}); remap coverage "
         f"{summary['remap']['coverage']:.3f}"
     )
+    for line in summary["warnings"]:
+        typer.echo(f"warning: {line}", err=True)
     typer.echo(f"wrote {out}: " + ", ".join(summary["outputs"]))
 
 
@@ -159,6 +170,7 @@ def render_video(
     name: str = typer.Option("video.mkv", "--name", help="video.mkv (lossless), .mp4 or .avi."),
 ) -> None:
     """Render a fisheye video of the wearer with its camera JSON, TUM trajectory and truth."""
+    check_output_dir(out)
     from egopose.synthesis.video import render_self_video
 
     try:

@@ -13,6 +13,7 @@ from pathlib import Path
 import typer
 
 from egopose.commands.errors import BadArgument
+from egopose.commands.outputs import check_output_dir
 
 motion_app = typer.Typer(
     name="motion",
@@ -40,6 +41,7 @@ def generate(
     fps: float = typer.Option(30.0, "--fps", help="Frame rate."),
 ) -> None:
     """Write COUNT procedural BVH files, a MANIFEST.tsv (subject per file) and a manifest.json."""
+    check_output_dir(out)
     import numpy as np
 
     from egopose.atomic import write_json_atomic

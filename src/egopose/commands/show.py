@@ -17,6 +17,7 @@ import typer
 
 from egopose.commands.errors import BadArgument, BadData
 from egopose.commands.options import Data
+from egopose.commands.outputs import check_output_dir, check_output_file
 from egopose.skeleton.types import BodyPoses
 
 if TYPE_CHECKING:
@@ -77,6 +78,7 @@ def show_mhi(
     no_height: bool = typer.Option(False, "--no-height", help="The NoHeight variant (row 12 = 0)."),
 ) -> None:
     """Draw the motion history image of a window above skeleton snapshots (paper Fig. 3)."""
+    check_output_file(out)
     from egopose.camera.rig import head_camera
     from egopose.features import motion_history_image
     from egopose.viz import mhi_window_figure, save_figure
@@ -116,6 +118,7 @@ def show_sample(
     ),
 ) -> None:
     """Draw one synthetic frame: composite + mask, motion history window, 3D skeleton (Fig. 1)."""
+    check_output_file(out)
     from egopose.viz import save_figure
     from egopose.viz.sample import dataset_sample_figure
 
@@ -155,6 +158,8 @@ def show_stats(
     subset: Subset = "all",
 ) -> None:
     """Frames, sequences, keypoint and part visibility, and the g distribution (PNG + JSON)."""
+    if out is not None:
+        check_output_dir(out)
     from egopose.atomic import write_json_atomic
     from egopose.data import dataset_statistics
     from egopose.viz import save_figure

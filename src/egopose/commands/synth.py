@@ -17,6 +17,7 @@ import typer
 
 from egopose.commands.errors import BadArgument, BadData, config_arguments
 from egopose.commands.options import SplitMethodChoice
+from egopose.commands.outputs import check_output_dir
 
 __all__ = ["register"]
 
@@ -65,6 +66,7 @@ def synth(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Render a synthetic dataset from BVH folders and/or procedural motion."""
+    check_output_dir(out)
     from egopose.synthesis.config import SynthConfig, parse_speeds
     from egopose.synthesis.dataset import SynthError, build_dataset, parse_shard
     from egopose.synthesis.sources import parse_source_spec

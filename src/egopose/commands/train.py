@@ -16,6 +16,7 @@ import typer
 
 from egopose.commands.errors import BadArgument, BadData, config_arguments
 from egopose.commands.options import Data, Device, Sources, SplitMethod, TrainOnly, dataset_view
+from egopose.commands.outputs import check_output_dir, write_failures
 
 if TYPE_CHECKING:
     from egopose.runs import TrainConfig
@@ -73,6 +74,7 @@ def train_command(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Train the shape net, stage 1 or stage 2 on a synthetic dataset's train split."""
+    check_output_dir(out)
     import torch
 
     from egopose.baselines.tasks import BASELINE_STAGES, SPECS, BaselineTask, baseline_train_config
@@ -168,7 +170,8 @@ def train_command(
                 progress=progress and ctx.is_main,
                 kp1_noise_m=kp1_noise_cm / 100.0,
             )
-        result = train(task, cfg, out, ctx=ctx, progress=progress)
+        with write_failures("the last complete checkpoint is intact; free space and rerun"):
+            result = train(task, cfg, out, ctx=ctx, progress=progress)
     except (CheckpointError, ValueError) as exc:
         raise BadData(str(exc)) from exc
     if ctx.is_main:

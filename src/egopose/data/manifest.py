@@ -145,6 +145,8 @@ def _read_manifest(path: Path) -> dict[str, Any]:
         size = path.stat().st_size
         what = "empty (0 bytes)" if size == 0 else f"not valid JSON ({exc})"
         raise DatasetError(f"{path}: {what}") from None
+    except RecursionError:
+        raise DatasetError(f"{path}: not valid JSON (nested too deeply)") from None
     return validate_manifest(m, path)
 
 

@@ -17,6 +17,7 @@ from egopose.device.trajectory import (
     Trajectory,
     TrajectoryError,
     finish_trajectory,
+    open_text,
     parse_floats,
     quat_rotations,
 )
@@ -62,7 +63,7 @@ def read_aria_mps(path: str | Path, *, T_device_cam: np.ndarray | None = None) -
             camera).
     """
     path = Path(path)
-    with path.open(newline="") as fh:
+    with open_text(path, newline="") as fh:
         reader = csv.reader(fh)
         try:
             header = [h.strip() for h in next(reader)]

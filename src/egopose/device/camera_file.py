@@ -23,6 +23,7 @@ class CameraFileError(ValueError):
 
 
 _MODELS = ("kannala_brandt", "opencv_fisheye", "equidistant")
+_MAX_SIDE_PX = 65536
 
 
 def read_camera_json(path: str | os.PathLike[str]) -> FisheyeCamera:
@@ -47,6 +48,8 @@ def read_camera_json(path: str | os.PathLike[str]) -> FisheyeCamera:
         raise CameraFileError(f"{path}: cannot read ({exc})") from None
     except json.JSONDecodeError as exc:
         raise CameraFileError(f"{path}:{exc.lineno}: not JSON ({exc.msg})") from None
+    except RecursionError:
+        raise CameraFileError(f"{path}: not JSON (nested too deeply)") from None
     if not isinstance(data, dict):
         raise CameraFileError(f"{path}: want a JSON object, got {type(data).__name__}")
     model = data.get("model", "kannala_brandt")
@@ -55,19 +58,32 @@ def read_camera_json(path: str | os.PathLike[str]) -> FisheyeCamera:
     try:
         if model == "opencv_fisheye":
             _check_fields(data, {"model", "width", "height", "K", "D"}, {"fov_deg"})
-            return FisheyeCamera.from_opencv(
+            camera = FisheyeCamera.from_opencv(
                 data["K"],
                 data["D"],
                 int(data["width"]),
                 int(data["height"]),
                 float(data.get("fov_deg", 180.0)),
             )
-        if model == "equidistant":
-            _check_fields(data, {"model", "width", "height", "fx", "fy", "cx", "cy"}, {"fov_deg"})
-            data = {**data, "model": "kannala_brandt", "k": [0.0, 0.0, 0.0, 0.0]}
-        return FisheyeCamera.from_dict(data)
-    except (TypeError, ValueError, KeyError) as exc:
+        else:
+            if model == "equidistant":
+                required = {"model", "width", "height", "fx", "fy", "cx", "cy"}
+                _check_fields(data, required, {"fov_deg"})
+                data = {**data, "model": "kannala_brandt", "k": [0.0, 0.0, 0.0, 0.0]}
+            camera = FisheyeCamera.from_dict(data)
+    except (TypeError, ValueError, KeyError, OverflowError) as exc:
         raise CameraFileError(f"{path}: {exc}") from None
+    return _check_size(path, camera)
+
+
+def _check_size(path: Path, camera: FisheyeCamera) -> FisheyeCamera:
+    """Refuse an image size no real camera has (a damaged number would allocate it later)."""
+    for name in ("width", "height"):
+        if not getattr(camera, name) <= _MAX_SIDE_PX:
+            raise CameraFileError(
+                f"{path}: field {name!r} is {getattr(camera, name)} px; want at most {_MAX_SIDE_PX}"
+            )
+    return camera
 
 
 def _check_fields(data: dict[str, Any], required: set[str], optional: set[str]) -> None:

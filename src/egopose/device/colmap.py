@@ -19,6 +19,7 @@ from egopose.device.trajectory import (
     TrajectoryError,
     UpAxis,
     finish_trajectory,
+    open_text,
     parse_floats,
     quat_rotations,
     world_rotation,
@@ -57,7 +58,7 @@ def read_colmap_images(
         raise ValueError(f"fps must be positive, got {fps}")
     pattern = re.compile(timestamp_regex) if timestamp_regex is not None else None
     entries: list[tuple[str, np.ndarray, int, float]] = []
-    with path.open() as fh:
+    with open_text(path) as fh:
         content = [(n, raw.rstrip("\n")) for n, raw in enumerate(fh, start=1)]
     body = [(n, s) for n, s in content if not s.lstrip().startswith("#")]
     while body and not body[-1][1].strip():

@@ -15,6 +15,7 @@ from egopose.device.trajectory import (
     TrajectoryError,
     UpAxis,
     finish_trajectory,
+    open_text,
     parse_floats,
     quat_rotations,
     world_rotation,
@@ -46,7 +47,7 @@ def read_euroc(
     """
     path = Path(path)
     rows, lines = [], []
-    with path.open() as fh:
+    with open_text(path) as fh:
         for lineno, raw in enumerate(fh, start=1):
             text = raw.strip()
             if not text or text.startswith("#") or (lineno == 1 and text[0].isalpha()):
@@ -63,6 +64,10 @@ def read_euroc(
                 raise TrajectoryError(
                     f"{path}:{lineno}: timestamp {fields[0]!r} is not an integer of ns"
                 ) from None
+            if not -(2**63) <= t_ns < 2**63:
+                raise TrajectoryError(
+                    f"{path}:{lineno}: timestamp {t_ns} ns does not fit a 64-bit integer"
+                )
             values = parse_floats(path, lineno, fields[1:], 7, "p_RS_R xyz, q_RS wxyz")
             rows.append((t_ns, values))
             lines.append(lineno)

@@ -21,12 +21,21 @@ The readers live one format family a module (:mod:`~egopose.device.tum`,
 :mod:`~egopose.device.aria`, :mod:`~egopose.device.euroc`, :mod:`~egopose.device.colmap`;
 :func:`~egopose.device.readers.read_trajectory` dispatches by name) and end in
 :func:`finish_trajectory`, which checks the rows and applies the conversions above. Malformed
-rows raise :class:`TrajectoryError` naming the file and the 1-based line; timestamps must
-increase strictly. See docs/trajectories.md for the formats.
+rows raise :class:`TrajectoryError` naming the file and the 1-based line. Timestamps must
+increase: a row that repeats the previous row's time *and* pose (a logger writing a sample
+twice) is dropped with a warning in :attr:`Trajectory.warnings`; a repeated time with another
+pose, or a time going backwards, is an error naming the line (which of the rows is right cannot
+be told). See docs/trajectories.md for the formats.
+
+Holes. :meth:`Trajectory.holes` lists the spans between consecutive samples further apart than a
+threshold, and :meth:`Trajectory.in_hole` which times fall strictly inside one: the real-video
+path (:mod:`egopose.runtime.infer`) flags those times instead of interpolating across them.
 """
 
 from __future__ import annotations
 
+import io
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -46,6 +55,7 @@ __all__ = [
     "TrajectoryError",
     "UpAxis",
     "finish_trajectory",
+    "open_text",
     "parse_floats",
     "quat_rotations",
     "world_rotation",
@@ -74,6 +84,7 @@ class Trajectory:
         metric: whether lengths are metres (VIO, Aria, or after calibration).
         gravity_aligned: whether world +y is up (against gravity).
         notes: free text on the frames (conversions applied).
+        warnings: what the reader repaired (dropped duplicate rows), one line each.
     """
 
     timestamps_s: Float[np.ndarray, " n"]
@@ -82,6 +93,7 @@ class Trajectory:
     metric: bool = False
     gravity_aligned: bool = False
     notes: str = ""
+    warnings: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         t = np.asarray(self.timestamps_s, dtype=np.float64)
@@ -130,6 +142,25 @@ class Trajectory:
         return replace(
             self, timestamps_s=self.timestamps_s[keep], Ts_world_cam=self.Ts_world_cam[keep]
         )
+
+    def holes(self, max_gap_s: float) -> Float[np.ndarray, "k 2"]:
+        """``(K, 2)`` ``[start, end]`` of every step between consecutive samples longer than
+        ``max_gap_s`` (seconds; both ends are samples)."""
+        if not (math.isfinite(max_gap_s) and max_gap_s > 0):
+            raise ValueError(f"max_gap_s must be positive, got {max_gap_s!r}")
+        t = self.timestamps_s
+        k = np.flatnonzero(np.diff(t) > max_gap_s)
+        return np.stack([t[k], t[k + 1]], axis=1) if k.size else np.zeros((0, 2))
+
+    def in_hole(self, times_s: np.ndarray | Sequence[float], max_gap_s: float) -> np.ndarray:
+        """``(M,)`` bool: the time lies strictly inside a hole of :meth:`holes` (a pose there
+        would be interpolated across the hole); the samples at its ends (within 1 µs, the
+        rounding of a resampled clock) are not."""
+        q = np.atleast_1d(np.asarray(times_s, dtype=np.float64))
+        out = np.zeros(q.shape, bool)
+        for a, b in self.holes(max_gap_s):
+            out |= (q > a + 1e-6) & (q < b - 1e-6)
+        return out
 
     def interpolate(self, times_s: np.ndarray | Sequence[float]) -> Trajectory:
         """Poses at ``times_s``: slerp of rotations, linear interpolation of positions.
@@ -197,12 +228,18 @@ def finish_trajectory(
     T_dc = _check_T_device_cam(T_device_cam)
     if times_s.size == 0:
         raise TrajectoryError(f"{path}: no poses found")
+    times_s, Rs_file_device, ps_file_device, lines, warnings = _drop_repeated_rows(
+        path, times_s, Rs_file_device, ps_file_device, lines
+    )
     steps = np.diff(times_s)
     if np.any(steps <= 0):
         k = int(np.argmax(steps <= 0))
+        what = "repeats" if steps[k] == 0 else "goes back from"
         raise TrajectoryError(
-            f"{path}:{lines[k + 1]}: timestamp {float(times_s[k + 1])!r} s does not increase "
-            f"(previous {float(times_s[k])!r} s at line {lines[k]})"
+            f"{path}:{lines[k + 1]}: timestamp {float(times_s[k + 1])!r} s {what} the previous "
+            f"row's {float(times_s[k])!r} s at line {lines[k]}"
+            + (" with another pose" if steps[k] == 0 else "")
+            + " (timestamps must increase; sort the file or remove the row)"
         )
     T_ours_file = make_transform(R_ours_file, np.zeros(3))
     Ts = T_ours_file @ make_transform(Rs_file_device, ps_file_device) @ T_dc
@@ -213,7 +250,32 @@ def finish_trajectory(
         metric=metric,
         gravity_aligned=gravity_aligned,
         notes=notes,
+        warnings=warnings,
     )
+
+
+def _drop_repeated_rows(
+    path: Path,
+    times_s: np.ndarray,
+    Rs: np.ndarray,
+    ps: np.ndarray,
+    lines: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """Rows that repeat the previous row's time and pose, dropped (with one warning line)."""
+    same = np.diff(times_s) == 0
+    if len(times_s) > 1:
+        same &= np.all(np.abs(np.diff(Rs, axis=0)) <= 1e-9, axis=(1, 2))
+        same &= np.all(np.abs(np.diff(ps, axis=0)) <= 1e-9, axis=1)
+    if not same.any():
+        return times_s, Rs, ps, lines, ()
+    drop = np.concatenate([[False], same])
+    first = int(lines[np.flatnonzero(drop)[0]])
+    warning = (
+        f"{path}:{first}: {int(drop.sum())} row(s) repeat the previous row's timestamp and pose; "
+        "dropped"
+    )
+    keep = ~drop
+    return times_s[keep], Rs[keep], ps[keep], lines[keep], (warning,)
 
 
 def parse_floats(
@@ -245,3 +307,18 @@ def quat_rotations(
             f"{path}:{lines[k]}: quaternion norm {norms[k]:.6f} is not 1 (tolerance 1e-3)"
         )
     return Rotation.from_quat(quats_xyzw).as_matrix()
+
+
+def open_text(path: Path, newline: str | None = None) -> io.StringIO:
+    """The UTF-8 text of ``path`` as a file object (``newline`` as for :func:`open`); bytes that
+    are not UTF-8 raise a :class:`TrajectoryError` naming the line."""
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise TrajectoryError(
+            f"{path}:{line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+            "is this a trajectory file?"
+        ) from None
+    return io.StringIO(text, newline=newline)

@@ -16,6 +16,7 @@ from egopose.device.trajectory import (
     TrajectoryError,
     UpAxis,
     finish_trajectory,
+    open_text,
     parse_floats,
     quat_rotations,
     world_rotation,
@@ -49,7 +50,7 @@ def read_tum(
     path = Path(path)
     scale_s = TIME_UNITS_S[timestamp_unit]
     rows, lines = [], []
-    with path.open() as fh:
+    with open_text(path) as fh:
         for lineno, raw in enumerate(fh, start=1):
             text = raw.split("#", 1)[0].strip()
             if not text:

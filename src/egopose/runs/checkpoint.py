@@ -37,6 +37,7 @@ from egopose.runs.config import CONFIG_NAME, FORMAT_VERSION, MODEL_NAME, RunConf
 from egopose.runs.tensors import (
     FORMAT,
     CheckpointError,
+    check_finite,
     load_state_dict_into,
     read_tensors,
     save_tensors_atomic,
@@ -194,6 +195,7 @@ def load_checkpoint(
     if state.get("format") != FORMAT:
         raise CheckpointError(f"{state_path}: format {state.get('format')!r}, want {FORMAT!r}")
     weights = read_tensors(checkpoint_dir / MODEL_NAME, expected_sha256=state["sha256"][MODEL_NAME])
+    check_finite(weights, source=checkpoint_dir / MODEL_NAME)
     load_state_dict_into(model, weights, source=checkpoint_dir / MODEL_NAME)
     if optimizer is not None:
         opt_path = checkpoint_dir / OPTIMIZER_NAME

@@ -289,6 +289,15 @@ class RunConfig:
         """The model variant of a paper-stage run (``None`` for baselines)."""
         return self.model.variant if isinstance(self.model, ModelConfig) else None
 
+    @property
+    def finished(self) -> bool:
+        """Whether the run trained all its steps (``step == train.max_steps``): a training that
+        was interrupted leaves a config of its last checkpoint, with a smaller ``step``; one that
+        records no schedule (older or hand-made folders) counts as finished."""
+        if self.train is None or self.step is None:
+            return True
+        return self.step >= self.train.max_steps
+
     def upstream_run(self, stage: UpstreamStage) -> UpstreamRun | None:
         """The recorded upstream run of ``stage``, or ``None``."""
         return next((u for u in self.upstream if u.stage == stage), None)
@@ -343,17 +352,26 @@ class RunConfig:
         if data.get("format") != FORMAT:
             raise CheckpointError(f"{source}: format {data.get('format')!r}, want {FORMAT!r}")
         stage = data.get("stage")
+        if not isinstance(data.get("model"), Mapping):
+            raise CheckpointError(
+                f"{source}: no 'model' (the network config the weights were trained with); "
+                "the run config is damaged"
+            )
         try:
             if stage in STAGES:
-                model: Any = ModelConfig.from_dict(dict(data.get("model", {})))
+                model: Any = ModelConfig.from_dict(dict(data["model"]))
             else:
-                model = dict(data.get("model", {}))
+                model = dict(data["model"])
             upstream = [
                 UpstreamRun(stage, Path(ref["path"]), str(ref["weights_sha256"]))  # type: ignore[arg-type]
                 for stage, key in _UPSTREAM_KEY.items()
                 if (ref := (data.get("upstream") or {}).get(key)) is not None
             ]
             weights = data.get("loss_weights")
+            if data.get("code") is not None and not isinstance(data["code"], Mapping):
+                raise TypeError(f"'code' is {data['code']!r:.40}, want an object")
+            if data.get("step") is not None and not int(data["step"]) >= 0:
+                raise ValueError(f"'step' is {data['step']!r}, want a count >= 0")
             return cls(
                 stage=stage,  # type: ignore[arg-type]
                 model=model,
@@ -373,5 +391,5 @@ class RunConfig:
                 step=None if data.get("step") is None else int(data["step"]),
                 weights_sha256=data.get("weights_sha256"),
             )  # fmt: skip
-        except (KeyError, TypeError, ValueError) as exc:
+        except (AttributeError, KeyError, OverflowError, TypeError, ValueError) as exc:
             raise CheckpointError(f"{source}: not a valid run config ({exc})") from None

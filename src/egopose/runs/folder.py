@@ -19,7 +19,7 @@ import torch
 
 from egopose.atomic import json_dumps
 from egopose.runs.config import CONFIG_NAME, MODEL_NAME, RunConfig, UpstreamRun
-from egopose.runs.tensors import CheckpointError, read_tensors
+from egopose.runs.tensors import CheckpointError, check_finite, read_tensors
 
 __all__ = ["check_resumable", "load_run", "read_run_config", "upstream_ref", "verify_upstream"]
 
@@ -32,9 +32,14 @@ def _read_json(run_dir: Path) -> dict[str, Any]:
     if not path.is_file():
         raise CheckpointError(f"{path}: no run config (is {run_dir} a training run folder?)")
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise CheckpointError(f"{path}: not valid JSON (nested too deeply)") from None
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{path}: want a JSON object, got {type(data).__name__}")
+    return data
 
 
 def read_run_config(run_dir: Path, *, stage: str | None = None) -> RunConfig:
@@ -54,9 +59,15 @@ def load_run(
     run_dir: Path, *, stage: str | None = None
 ) -> tuple[RunConfig, dict[str, torch.Tensor]]:
     """``(config, weights)`` of a finished or running run: its root ``config.json`` and
-    ``model.safetensors``, checked against each other by checksum."""
+    ``model.safetensors``, checked against each other by checksum, the weights also for NaN/inf.
+
+    Raises:
+        CheckpointError: naming the file: no or a damaged config, another stage, weights with
+            another checksum or with non-finite values.
+    """
     config = read_run_config(run_dir, stage=stage)
     weights = read_tensors(Path(run_dir) / MODEL_NAME, expected_sha256=config.weights_sha256)
+    check_finite(weights, source=Path(run_dir) / MODEL_NAME)
     return config, weights
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TypeVar
+from typing import Literal, TypeVar
 
 import torch
 
@@ -68,7 +68,7 @@ class RunNetworks:
     """
 
     run_dir: Path
-    stage: str
+    stage: Literal["stage1", "stage2"]
     cfg1: ModelConfig
     shape_net: ShapeNet | None
     stage1: Stage1 | Stage1RNN
@@ -107,9 +107,10 @@ def load_networks(run_dir: Path, *, shape_net: bool = True) -> RunNetworks:
     """
     run_dir = Path(run_dir)
     config = read_run_config(run_dir)
-    if config.stage not in ("stage1", "stage2"):
-        raise ValueError(f"{run_dir}: a {config.stage!r} run; want a stage1 or stage2 run")
-    if config.stage == "stage2":
+    stage = config.stage
+    if stage != "stage1" and stage != "stage2":
+        raise ValueError(f"{run_dir}: a {stage!r} run; want a stage1 or stage2 run")
+    if stage == "stage2":
         ref1 = config.upstream_run("stage1")
         verify_upstream(ref1, run_dir, "stage1")
         assert ref1 is not None
@@ -126,7 +127,7 @@ def load_networks(run_dir: Path, *, shape_net: bool = True) -> RunNetworks:
         sha["shape_net"] = str(shape_cfg.weights_sha256)
     sha["stage1"] = str(s1_config.weights_sha256)
     stage2 = None
-    if config.stage == "stage2":
+    if stage == "stage2":
         config, weights = load_run(run_dir, stage="stage2")
         stage2 = Stage2(config.model_config)
         _frozen(stage2, weights, run_dir)
@@ -134,7 +135,7 @@ def load_networks(run_dir: Path, *, shape_net: bool = True) -> RunNetworks:
     data = s1_config.require_dataset()
     return RunNetworks(
         run_dir=run_dir,
-        stage=config.stage,
+        stage=stage,
         cfg1=s1_config.model_config,
         shape_net=shape,
         stage1=stage1,

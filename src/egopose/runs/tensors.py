@@ -1,8 +1,8 @@
 """Safetensors files of a run: checked reading, atomic writing, strict loading into a module.
 
 Nothing is ever unpickled. Every failure (missing file, corrupt or truncated safetensors,
-checksum mismatch, missing/unexpected keys, shape mismatch) raises :class:`CheckpointError`
-naming the file and the mismatch.
+checksum mismatch, non-finite values, missing/unexpected keys, shape mismatch) raises
+:class:`CheckpointError` naming the file and the mismatch.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from safetensors.torch import load_file, save_file
 __all__ = [
     "FORMAT",
     "CheckpointError",
+    "check_finite",
     "load_state_dict_into",
     "read_tensors",
     "save_tensors_atomic",
@@ -76,6 +77,25 @@ def read_tensors(path: Path, *, expected_sha256: str | None = None) -> dict[str,
         return load_file(str(path))
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         raise CheckpointError(f"{path}: not a readable safetensors file ({exc})") from None
+
+
+def check_finite(tensors: Mapping[str, torch.Tensor], *, source: Path) -> None:
+    """Refuse weights holding NaN or infinity (a diverged or damaged training): a checksum only
+    says that the file is the one recorded, not that it holds usable numbers.
+
+    Raises:
+        CheckpointError: naming ``source`` and the first tensors with non-finite values.
+    """
+    bad = [
+        f"{name} ({int((~torch.isfinite(t)).sum())} of {t.numel()})"
+        for name, t in tensors.items()
+        if (t.is_floating_point() or t.is_complex()) and not bool(torch.isfinite(t).all())
+    ]
+    if bad:
+        raise CheckpointError(
+            f"{source}: non-finite (NaN or inf) values in {', '.join(bad[:5])}"
+            f"{' …' if len(bad) > 5 else ''} (a diverged or damaged training; retrain the run)"
+        )
 
 
 def load_state_dict_into(

@@ -83,7 +83,7 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.grad_clip must be >= 0, got {self.grad_clip}")
 
     @classmethod
-    def preset(cls, stage: str, preset: str = "cpu", **overrides: Any) -> TrainConfig:
+    def preset(cls, stage: Stage, preset: str = "cpu", **overrides: Any) -> TrainConfig:
         """Per-stage defaults of a preset, with field overrides (``None`` values are ignored).
 
         ``cpu`` fits the three stages on the shared CMU pool into ≤ 45 min on a 2-core CPU

@@ -15,6 +15,15 @@ Geometry conventions: docs/conventions.md; the behaviour of each step: docs/runt
    (slerp + linear). A tick with no video frame within 0.75 of a tick period (dropped frames) is
    skipped, and the estimator's gap rule restarts its window after long gaps. Frames outside the
    trajectory's span are counted and left out; no overlap at all is an error naming both spans.
+   **Faults are flagged per tick, never bridged** (docs/reliability.md, "The real-video path"):
+   a tick strictly inside a *trajectory hole* (two samples more than ``max_trajectory_gap_s``
+   apart; default the motion window, ``mhi_window / fps`` = 1 s) gets no pose and the status
+   ``"trajectory_gap"``, and the estimator restarts its window after it (``"reset_gap"``); ticks
+   the trajectory covers after the last decoded frame (a video that ends before the trajectory,
+   or decodes fewer frames than its header says) get ``"video_missing"``. Each fault, a remap
+   that covers less than half of the training camera's image circle, and
+   frames left out are a line in the summary's ``warnings``; a remap covering nothing is an error
+   (:mod:`egopose.runtime.video_faults`).
 3. **Lens.** Each frame is remapped into the run's training camera (:class:`LensRemap`).
 4. **Estimate.** :class:`~egopose.runtime.streaming.StreamingEstimator` (torch or onnxruntime),
    global repositioning included.
@@ -23,12 +32,11 @@ Geometry conventions: docs/conventions.md; the behaviour of each step: docs/runt
    predicted mask and the projected skeleton, and a panel with the body-local skeleton),
    ``trajectory.png`` (the camera path with the world skeletons, the paper's Fig. 11),
    ``preview/`` (a few overlay frames as PNG) and ``summary.json`` (spans, counts per status,
-   per-frame latency).
+   warnings, per-frame latency).
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, replace
@@ -37,11 +45,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from egopose.atomic import atomic_open, write_json_atomic
+from egopose.atomic import atomic_open, json_dumps, to_jsonable, write_json_atomic
 from egopose.camera import FisheyeCamera
 from egopose.device import Calibration, LensRemap, Trajectory, VideoWriter, iter_video, video_info
 from egopose.runtime.stream_config import STATUSES, EgoPose, StreamConfig
 from egopose.runtime.streaming import StreamingEstimator
+from egopose.runtime.video_faults import coverage_warning, missing_ticks, stream_warnings
 
 __all__ = ["InferConfig", "InferError", "infer_video", "schedule_ticks"]
 
@@ -65,6 +74,9 @@ class InferConfig:
         trajectory_every_s: spacing of the skeletons in ``trajectory.png``.
         rerun_path: also write a Rerun recording here (needs the ``viz`` extra,
             :mod:`egopose.viz.rerun_log`).
+        max_trajectory_gap_s: trajectory samples further apart than this (seconds) are a hole,
+            not interpolated across (module docstring, step 2); ``None``: the motion window's
+            duration, ``mhi_window / fps`` (1 s for the default 30 frames at 30 fps).
     """
 
     time_offset_s: float = 0.0
@@ -76,6 +88,7 @@ class InferConfig:
     preview_frames: int = 6
     trajectory_every_s: float = 1.0
     rerun_path: str | None = None
+    max_trajectory_gap_s: float | None = None
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.time_offset_s):
@@ -92,6 +105,9 @@ class InferConfig:
             raise ValueError(f"preview_frames must be >= 0, got {self.preview_frames}")
         if not self.trajectory_every_s > 0:
             raise ValueError(f"trajectory_every_s must be positive, got {self.trajectory_every_s}")
+        g = self.max_trajectory_gap_s
+        if g is not None and not (math.isfinite(g) and g > 0):
+            raise ValueError(f"max_trajectory_gap_s must be positive, got {g}")
 
 
 def schedule_ticks(
@@ -132,24 +148,6 @@ def schedule_ticks(
     # Ticks stop at the last frame's time: none is made up past the end of the video.
     if prev is not None and tick is not None and tick <= min(end_s, prev[1]) + 1e-9:
         yield tick, prev[0], prev[1], prev[2]
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float):
-        return None if not math.isfinite(x) else round(x, 6)
-    if isinstance(x, np.floating):
-        return _jsonable(float(x))
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
 
 
 def _world_of(
@@ -221,6 +219,15 @@ def infer_video(
         run_dir, config.backend, device=config.device, config=stream_cfg
     )
     remap = LensRemap.between(camera, est.camera)
+    if remap.coverage <= 0.0:
+        raise InferError(
+            f"{video}: the camera's lens sees none of the training camera's image circle "
+            "(check the camera JSON: its centre, focal length and fov_deg)"
+        )
+    warnings = [w for w in [coverage_warning(remap.coverage)] if w]
+    max_gap_s = config.max_trajectory_gap_s or est.window / fps
+    holes = world.holes(max_gap_s)
+    warnings += list(trajectory.warnings)
 
     t_traj = world.timestamps_s
     start_v = float(t_traj[0]) - config.time_offset_s
@@ -257,30 +264,18 @@ def infer_video(
                 if config.max_frames is not None and len(ticks) >= config.max_frames:
                     break
                 t = tick_v + config.time_offset_s
-                T = world.interpolate([min(max(t, t_traj[0]), t_traj[-1])]).Ts_world_cam[0]
                 image = remap(rgb)
-                pose = est.step(image, T, t)
+                if world.in_hole([t], max_gap_s)[0]:
+                    T = np.full((4, 4), np.nan)  # never interpolated across a hole
+                    pose = est.skip(t, "trajectory_gap")
+                else:
+                    T = world.interpolate([min(max(t, t_traj[0]), t_traj[-1])]).Ts_world_cam[0]
+                    pose = est.step(image, T, t)
                 poses.append(pose)
                 ticks.append((t, index, t_frame))
                 Ts_used.append(T)
-                rows.append(
-                    {
-                        "tick": len(rows),
-                        "timestamp_s": t,
-                        "video_frame": index,
-                        "video_time_s": t_frame,
-                        "status": pose.status,
-                        "valid": pose.valid,
-                        "keypoints_body_m": pose.keypoints_body_m,
-                        "f_body": pose.f_body,
-                        "u_body": pose.u_body,
-                        "keypoints_world_m": pose.keypoints_world_m,
-                        "T_world_body": pose.T_world_body,
-                        "T_world_cam": T,
-                        "in_view": pose.in_view,
-                        "latency_ms": 1000.0 * est.last_timings_s.get("total", math.nan),
-                    }
-                )
+                latency_ms = 1000.0 * est.last_timings_s.get("total", math.nan)
+                rows.append(_row(len(rows), t, index, t_frame, pose, T, latency_ms))
                 if config.overlay:
                     uv, ok = skeleton_uv(pose.keypoints_world_m, T, est.camera)
                     frame = overlay_frame(
@@ -299,7 +294,7 @@ def infer_video(
                         writer = VideoWriter(out / "overlay.mp4", fps, (w, h))
                     writer.write(frame)
                     _keep_preview(rows, frame, preview_dir, config, total, fps, info)
-                if recording is not None:
+                if recording is not None and pose.status != "trajectory_gap":
                     recording.log_frame(
                         len(rows) - 1,
                         t,
@@ -308,6 +303,16 @@ def infer_video(
                         pose.T_world_body[:3, :3] @ pose.f_body,
                         frame if config.overlay else None,
                     )
+        if ticks and (config.max_frames is None or len(ticks) < config.max_frames):
+            budget = None if config.max_frames is None else config.max_frames - len(ticks)
+            last_v = ticks[-1][0] - config.time_offset_s
+            for tick_v in missing_ticks(last_v, end_v, fps, budget):
+                t = tick_v + config.time_offset_s
+                pose, T = est.skip(t, "video_missing"), np.full((4, 4), np.nan)
+                poses.append(pose)
+                ticks.append((t, -1, math.nan))
+                Ts_used.append(T)
+                rows.append(_row(len(rows), t, -1, math.nan, pose, T, math.nan))
         if not ticks:
             raise InferError(
                 f"{video} (frames at [{_fmt(decoded[1])}, {_fmt(decoded[2])}] s video time, "
@@ -329,7 +334,7 @@ def infer_video(
     arrays["latency_ms"] = np.array([r["latency_ms"] for r in rows], np.float64)
     with atomic_open(out / "poses.jsonl") as fh:
         for row in rows:
-            fh.write(json.dumps(_jsonable(row)) + "\n")
+            fh.write(json_dumps(row, ndigits=6) + "\n")
     with atomic_open(out / "poses.npz", "wb") as fh:
         # numpy's stub types ``allow_pickle: bool`` beside ``**kwds``; mypy checks the arrays
         # against it (the keyword is not passed: numpy < 2.1 would store it as an array).
@@ -345,6 +350,11 @@ def infer_video(
     save_figure(fig, out / "trajectory.png")
 
     latency = arrays["latency_ms"][np.isfinite(arrays["latency_ms"])]
+    counts = {s: int(np.sum(arrays["status"] == s)) for s in STATUSES}
+    ends_after = bool(span_v[1] - 1.0 / max(info["fps"], 1e-9) > end_v + 1e-6)
+    warnings += stream_warnings(
+        counts, holes, max_gap_s, decoded, info, ends_after, config.time_offset_s
+    )
     outputs = [p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()]
     summary = {
         "video": str(video),
@@ -356,13 +366,16 @@ def infer_video(
             "frames": trajectory.num_frames,
             "span_s": [float(t_traj[0]), float(t_traj[-1])],
             "calibrated": calibration is not None,
+            "max_gap_s": max_gap_s,
+            "holes_s": holes.tolist(),
         },
         "time_offset_s": config.time_offset_s,
         "fps": fps,
         "ticks": len(ticks),
         "video_frames_before_trajectory": decoded[3],
-        "video_ends_after_trajectory": bool(span_v[1] - 1.0 / max(info["fps"], 1e-9) > end_v),
-        "status_counts": {s: int(np.sum(arrays["status"] == s)) for s in STATUSES},
+        "video_ends_after_trajectory": ends_after,
+        "status_counts": counts,
+        "warnings": warnings,
         "camera": camera.to_dict(),
         "training_camera": est.camera.to_dict(),
         "remap": {"prescale": remap.prescale, "coverage": round(remap.coverage, 4)},
@@ -376,8 +389,36 @@ def infer_video(
         },
         "outputs": sorted({*outputs, "summary.json"}),
     }
-    write_json_atomic(out / "summary.json", _jsonable(summary))
+    write_json_atomic(out / "summary.json", to_jsonable(summary, ndigits=6))
     return summary
+
+
+def _row(
+    tick: int,
+    t: float,
+    index: int,
+    t_frame: float,
+    pose: EgoPose,
+    T: np.ndarray,
+    latency_ms: float,
+) -> dict[str, Any]:
+    """One line of ``poses.jsonl``."""
+    return {
+        "tick": tick,
+        "timestamp_s": t,
+        "video_frame": index,
+        "video_time_s": t_frame,
+        "status": pose.status,
+        "valid": pose.valid,
+        "keypoints_body_m": pose.keypoints_body_m,
+        "f_body": pose.f_body,
+        "u_body": pose.u_body,
+        "keypoints_world_m": pose.keypoints_world_m,
+        "T_world_body": pose.T_world_body,
+        "T_world_cam": T,
+        "in_view": pose.in_view,
+        "latency_ms": latency_ms,
+    }
 
 
 def _fmt(x: float) -> str:

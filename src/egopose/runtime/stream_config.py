@@ -15,8 +15,20 @@ from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
 __all__ = ["STATUSES", "EgoPose", "StreamConfig", "lost_pose"]
 
-STATUSES: tuple[str, ...] = ("ok", "warming_up", "reset_jump", "reset_gap", "tracking_lost")
-"""Values of :attr:`EgoPose.status` (module docstring)."""
+STATUSES: tuple[str, ...] = (
+    "ok",
+    "warming_up",
+    "reset_jump",
+    "reset_gap",
+    "tracking_lost",
+    "trajectory_gap",
+    "video_missing",
+)
+"""Values of :attr:`EgoPose.status`. The first five are the estimator's
+(:mod:`egopose.runtime.streaming`); the real-video path (:mod:`egopose.runtime.infer`) adds
+``"trajectory_gap"`` (the tick lies inside a hole of the trajectory: no pose) and
+``"video_missing"`` (the trajectory goes on but the video has no frame: it ended early or
+decoded fewer frames than its header says). Both carry no estimate, like ``"tracking_lost"``."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,8 +119,11 @@ class StreamConfig:
         return float(self.height_m - rig.eye_below_vertex_m * self.height_m / REFERENCE_HEIGHT_M)
 
 
-def lost_pose(t: float) -> EgoPose:
-    """The all-NaN estimate of a frame whose camera pose is lost."""
+def lost_pose(t: float, status: str = "tracking_lost") -> EgoPose:
+    """The all-NaN estimate of a frame without a usable input (``status``: why, one of
+    ``"tracking_lost"``, ``"trajectory_gap"``, ``"video_missing"``)."""
+    if status not in STATUSES:
+        raise ValueError(f"status must be one of {STATUSES}, got {status!r}")
     nan3 = np.full(3, np.nan)
     nan_kp = np.full((NUM_KEYPOINTS, 3), np.nan)
     return EgoPose(
@@ -120,7 +135,7 @@ def lost_pose(t: float) -> EgoPose:
         T_world_body=np.full((4, 4), np.nan),
         in_view=np.zeros(NUM_KEYPOINTS, bool),
         valid=False,
-        status="tracking_lost",
+        status=status,
         window_frames=0,
         mask=None,
     )

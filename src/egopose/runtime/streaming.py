@@ -41,7 +41,11 @@ a per-frame feature, so a pose the window cannot trust restarts it:
   (``"reset_jump"`` / ``"reset_gap"``) and the pose is estimated from it as from the first frame
   of a sequence;
 * until the window holds ``warmup_frames`` poses since the last (re)start, estimates are
-  computed but flagged ``"warming_up"``.
+  computed but flagged ``"warming_up"``;
+* :meth:`StreamingEstimator.skip` is a frame the caller has no usable input for (a hole in
+  the trajectory, a missing video frame): no network runs, the outputs are NaN with the caller's
+  status, and the next frame with a pose restarts the window as ``"reset_gap"`` whatever the
+  time step (a hole is never bridged).
 
 ``valid`` is ``status == "ok"``. Wrong image size, dtype, channel count or value range and a
 non-increasing timestamp raise ``ValueError`` naming the value: those are caller errors, not
@@ -188,6 +192,7 @@ class StreamingEstimator:
         self._hidden: Any = None
         self._last_t: float | None = None
         self._last_good_t: float | None = None
+        self._gap_pending = False
 
     @classmethod
     def from_run(
@@ -232,6 +237,7 @@ class StreamingEstimator:
         self._last_good_t = None
 
     def _restart(self) -> None:
+        self._gap_pending = False
         self._poses.clear()
         self._window_frames = 0
         self._hidden = None
@@ -274,7 +280,8 @@ class StreamingEstimator:
             dt = t - self._last_good_t
             prev = self._poses[-1]
             # (a relative tolerance, so that exactly max_gap_periods periods is not a gap)
-            if dt * self.config.fps > self.config.max_gap_periods * (1.0 + 1e-9):
+            gap = dt * self.config.fps > self.config.max_gap_periods * (1.0 + 1e-9)
+            if gap or self._gap_pending:
                 status = "reset_gap"
             else:
                 moved = float(np.linalg.norm(T[:3, 3] - prev[:3, 3]))
@@ -286,6 +293,7 @@ class StreamingEstimator:
                     status = "reset_jump"
             if status:
                 self._restart()
+        self._gap_pending = False
         self._poses.append(T)
         self._window_frames += 1
         self._last_good_t = t
@@ -342,6 +350,20 @@ class StreamingEstimator:
         with torch.inference_mode():
             pose = self._estimate(rgb.to(self.device), T, t, status)
         self.last_timings_s["total"] = time.perf_counter() - t_start
+        return pose
+
+    def skip(self, timestamp_s: float, status: str = "trajectory_gap") -> EgoPose:
+        """A frame without usable input (module docstring): the all-NaN pose with ``status``;
+        the next frame with a pose restarts the window (``"reset_gap"``).
+
+        Raises:
+            ValueError: a timestamp that is not finite or does not increase, an unknown status.
+        """
+        self.last_timings_s = {}
+        t = self._check_timestamp(timestamp_s)
+        pose = lost_pose(t, status)
+        self._last_t = t
+        self._gap_pending = True
         return pose
 
     def _estimate(self, rgb: Tensor, T: np.ndarray, t: float, status: str) -> EgoPose:

@@ -264,6 +264,9 @@ class RigMapping:
             for k, v in fields["keypoints"].items():
                 if not isinstance(v, str) or not v:
                     raise RigMappingError(f"keypoints.{k} must be a joint name string, got {v!r}")
+            head = fields["head_joint"]
+            if not isinstance(head, str) or not head:  # before the typed constructor sees it
+                raise RigMappingError(f"head_joint must be a joint name string, got {head!r}")
             axes = ("head_forward_local", "head_up_local")
             if all(fields.get(name) is not None for name in axes):
                 for name in axes:

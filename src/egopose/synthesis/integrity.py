@@ -137,15 +137,19 @@ def _structure(
         if meta is not None and not isinstance(meta, dict):
             problems.append("meta_json is not a JSON object")
             meta = None
-    meta_frames = meta.get("num_frames") if meta is not None else None
-    if meta is not None and not isinstance(meta_frames, int):
-        problems.append(f"meta_json num_frames is {meta_frames!r}, want an integer")
-        meta_frames = None
-    if frames is not None and isinstance(meta_frames, int) and meta_frames != frames:
+    meta_frames: int | None = None
+    if meta is not None:
+        value = meta.get("num_frames")
+        if isinstance(value, int):
+            meta_frames = value
+        else:
+            problems.append(f"meta_json num_frames is {value!r}, want an integer")
+    if frames is not None and meta_frames is not None and meta_frames != frames:
         problems.append(f"holds {meta_frames} frames, the manifest says {frames}")
     n = frames if frames is not None else meta_frames
-    if size is None and meta is not None and isinstance(meta.get("image_size"), list):
-        size = tuple(int(v) for v in meta["image_size"])[:2]  # type: ignore[assignment]
+    meta_size = meta.get("image_size") if meta is not None else None
+    if size is None and isinstance(meta_size, list) and len(meta_size) >= 2:
+        size = (int(meta_size[0]), int(meta_size[1]))
     for name in sorted(set(storage.SEQUENCE_ARRAYS) & names):
         try:
             dtype, shape = _header(zf, f"{name}.npy")
@@ -207,29 +211,30 @@ def check_sequence_file(
         return SequenceCheck(path, ("missing",))
     digest, size = file_digest(path)
     notes: list[str] = []
-    base = {"path": path, "sha256": digest, "nbytes": size}
+
+    def found(
+        problems: tuple[str, ...],
+        notes: tuple[str, ...] = (),
+        frames: int | None = None,
+        meta: dict[str, object] | None = None,
+    ) -> SequenceCheck:
+        return SequenceCheck(path, problems, notes, digest, size, frames, meta)
+
     if size == 0:
-        return SequenceCheck(**base, problems=("empty file (0 bytes)",))
+        return found(("empty file (0 bytes)",))
     if nbytes is not None and size != nbytes:
-        return SequenceCheck(
-            **base, problems=(f"{size} bytes, the manifest says {nbytes} (truncated or replaced)",)
-        )
+        return found((f"{size} bytes, the manifest says {nbytes} (truncated or replaced)",))
     if sha256 is None:
         notes.append("no hash recorded")
     elif digest != sha256:
-        return SequenceCheck(
-            **base,
-            problems=(f"sha256 {digest[:12]}… differs from the manifest's {sha256[:12]}…",),
-        )
+        return found((f"sha256 {digest[:12]}… differs from the manifest's {sha256[:12]}…",))
     try:
         with zipfile.ZipFile(path) as zf:
             problems, meta, meta_frames = _structure(zf, frames, image_size)
             if not problems and (deep or sha256 is None):
                 problems += _inflate_all(zf)
     except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as exc:
-        return SequenceCheck(**base, problems=(f"not a readable .npz ({exc})",), notes=tuple(notes))
+        return found((f"not a readable .npz ({exc})",), notes=tuple(notes))
     if config_hash is not None and meta is not None and meta.get("config_hash") != config_hash:
         problems.append("config hash differs from the manifest's record")
-    return SequenceCheck(
-        **base, problems=tuple(problems), notes=tuple(notes), frames=meta_frames, meta=meta
-    )
+    return found(tuple(problems), notes=tuple(notes), frames=meta_frames, meta=meta)
