@@ -1,4 +1,4 @@
-"""Shared fixtures. The shared mocap is read in place from ``$EGOPOSE_DATA`` (default
+"""Shared fixtures and the run-time type checks. The shared mocap is read in place from ``$EGOPOSE_DATA`` (default
 ``../shared/data`` next to the repository); tests that need it skip when it is absent."""
 
 from __future__ import annotations
@@ -7,6 +7,12 @@ import os
 from pathlib import Path
 
 import pytest
+from jaxtyping import install_import_hook
+
+# Every egopose module the tests import is type-checked at run time: jaxtyping's shape and dtype
+# annotations and every other annotation, by beartype. Installed before any egopose import.
+# (Subprocesses the tests start run unchecked.)
+_TYPE_CHECK_HOOK = install_import_hook("egopose", "beartype.beartype")
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
