@@ -1,15 +1,15 @@
 """``egopose train`` and ``egopose eval`` killed by SIGKILL at two points each, then rerun: the
-result is bitwise an uninterrupted run's, and a killed process never leaves an output that looks
-complete.
+result is an uninterrupted run's, bit for bit, and a killed process never leaves an output that
+looks complete.
 
-Train (the ``head_only`` baseline, the cheapest stage that checkpoints; 8 steps, a checkpoint
+Train (the ``head_only`` baseline, the cheapest stage that checkpoints; 12 steps, a checkpoint
 every 2): kill 1 a seeded random short delay after the first checkpoint is complete, kill 2 while
-a checkpoint is being written (its temporary folder exists). After each kill the run folder's
-config is an unfinished run's (``step`` < ``max_steps``) and every complete checkpoint reads with
-its recorded checksums. Eval: kill 1 a seeded random delay after the start, kill 2 once the first
-figure is written (before ``results.json``); after each, ``results.json`` is absent or complete.
-The killed commands run as subprocesses (one torch thread); the reference and the reruns run
-in-process on one thread too.
+a checkpoint is being written (its temporary folder exists). After each kill every complete
+checkpoint reads with its recorded checksums, and the run folder's config is an unfinished run's
+(``step`` < ``max_steps``) unless the last step's checkpoint is complete. Eval: kill 1 a seeded
+random delay after the start, kill 2 once the first figure is written (before
+``results.json``); after each, ``results.json`` is absent or complete. The killed commands run
+as subprocesses (one torch thread); the reference and the reruns run in-process on one thread.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from safetensors import safe_open
 from typer.testing import CliRunner
 
 from egopose.cli import app
@@ -35,7 +36,7 @@ pytestmark = [
     pytest.mark.usefixtures("one_torch_thread"),
 ]
 
-STEPS = 8
+STEPS = 12
 
 
 def _train_args(data: Path, out: Path, steps: int = STEPS) -> list[str]:
@@ -96,16 +97,29 @@ def _after(delay_s: float, seen: Callable[[], bool]) -> Callable[[], bool]:
     return ready
 
 
+def _tensors(path: Path) -> tuple[dict[str, str], dict[str, bytes]]:
+    """A safetensors file's metadata and each tensor's dtype, shape and bytes (the header's key
+    order is not fixed: safetensors writes its metadata from a hash map)."""
+    with safe_open(str(path), "pt") as fh:
+        meta = dict(fh.metadata() or {})
+        raw = {k: fh.get_tensor(k) for k in fh.keys()}  # noqa: SIM118 (not a dict)
+    return meta, {k: f"{t.dtype}{tuple(t.shape)}".encode() + t.numpy().tobytes()
+                  for k, t in raw.items()}  # fmt: skip
+
+
 def _assert_run_not_finished(run: Path) -> None:
-    """A killed training: its config (if any) is an unfinished run's; checkpoints are whole."""
-    if (run / "config.json").exists():
-        config = read_run_config(run)
-        assert config.step is not None and config.step < STEPS and not config.finished
+    """A killed training: checkpoints are whole, and its config (if any) is an unfinished run's
+    unless the kill came after the last step's checkpoint (then that checkpoint is complete)."""
+    steps = [step for step, _ in checkpoint_dirs(run)]
     for step, folder in checkpoint_dirs(run):
         state = json.loads((folder / "state.json").read_text())
-        assert state["step"] == step < STEPS
+        assert state["step"] == step <= STEPS
         for name, sha in state["sha256"].items():
             read_tensors(folder / name, expected_sha256=sha)
+    if (run / "config.json").exists():
+        config = read_run_config(run)
+        assert config.step is not None and config.step in steps
+        assert config.finished == (config.step == STEPS)
 
 
 def test_train_killed_twice_then_rerun_equals_an_uninterrupted_run(
@@ -133,9 +147,10 @@ def test_train_killed_twice_then_rerun_equals_an_uninterrupted_run(
     _invoke(_train_args(tiny_dataset, out))
     for name in ("model.safetensors", f"checkpoints/step-{STEPS:08d}/model.safetensors",
                  f"checkpoints/step-{STEPS:08d}/optimizer.safetensors"):  # fmt: skip
-        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+        assert _tensors(out / name) == _tensors(reference / name), name
     ours, theirs = (json.loads((r / "config.json").read_text()) for r in (out, reference))
     ours["dataset"]["roots"] = theirs["dataset"]["roots"]
+    del ours["weights_sha256"], theirs["weights_sha256"]  # of the header too: compared above
     assert ours == theirs and read_run_config(out).finished
     assert not any(n.startswith(".tmp") for n in _names(out / "checkpoints"))
 
