@@ -1,5 +1,6 @@
-"""Shared fixtures and the run-time type checks. The shared mocap is read in place from ``$EGOPOSE_DATA`` (default
-``../shared/data`` next to the repository); tests that need it skip when it is absent."""
+"""Shared fixtures and the run-time type checks. The shared mocap is read in place from
+``$EGOPOSE_DATA`` (default ``../shared/data`` next to the repository); tests that need it skip
+when it is absent."""
 
 from __future__ import annotations
 
