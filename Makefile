@@ -3,6 +3,7 @@
 # `make lint` first (ruff check, ruff format --check, mypy on src/). A CPU torch is
 # installed first when the venv has none, so `torch>=2.4` never pulls a CUDA build (on the project
 # machines `pip install torch==2.13.0` takes a local CPU wheel; override with TORCH_SPEC=...).
+# Byte code is compiled once, on all cores, after the installs (pip compiles on one).
 
 PYTHON ?= python3
 VENV ?= .venv
@@ -18,8 +19,9 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@$(BIN)/python -m pip install --quiet --upgrade pip
-	@$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
-	@$(BIN)/python -m pip install --quiet -e ".[dev]"
+	@$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install --quiet --no-compile "$(TORCH_SPEC)"
+	@$(BIN)/python -m pip install --quiet --no-compile -e ".[dev]"
+	@$(BIN)/python -m compileall -q -j 0 $(VENV)/lib > /dev/null
 	@touch $(STAMP)
 
 demo: $(STAMP)
@@ -35,7 +37,7 @@ format: $(STAMP)
 	$(BIN)/ruff format src tests benchmarks
 
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bvh_load.py

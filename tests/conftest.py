@@ -10,6 +10,17 @@ from pathlib import Path
 import pytest
 from jaxtyping import install_import_hook
 
+# Under pytest-xdist (``make test`` runs ``-n auto``) every worker is one process per core: one
+# intra-op thread each, for the tests and for the interpreters they start, or OpenMP barriers of
+# threads that the other worker preempts make small ops many times slower (results do not depend
+# on the thread count). Set before torch is first imported.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["MKL_NUM_THREADS"] = "1"
+    import torch
+
+    torch.set_num_threads(1)
+
 # Every egopose module the tests import is type-checked at run time: jaxtyping's shape and dtype
 # annotations and every other annotation, by beartype. Installed before any egopose import.
 # (Subprocesses the tests start run unchecked.)

@@ -9,14 +9,27 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import egopose.demo
+from egopose.cli import app
 from egopose.demo import DemoConfig, run_demo
 
 
-def test_demo_end_to_end_with_tiny_training(tmp_path: Path) -> None:
+def test_demo_end_to_end_with_tiny_training(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The commands run in this interpreter (the demo starts one per command: 3-4 s each here).
+    commands: list[list[str]] = []
+
+    def in_process(args: list[str], log) -> None:
+        commands.append(args)
+        app(args, standalone_mode=False)
+
+    monkeypatch.setattr(egopose.demo, "_egopose", in_process)
     config = DemoConfig(
         sequences=4,
-        duration_s=8.0,
-        seed=3,
+        duration_s=4.0,
+        seed=4,
+        image_size=64,
         shape_steps=2,
         stage1_steps=2,
         stage2_steps=2,
@@ -24,11 +37,16 @@ def test_demo_end_to_end_with_tiny_training(tmp_path: Path) -> None:
         baseline_batch_size=4,
     )
     summary = run_demo(tmp_path, config, log=lambda _: None)
+    assert [c[:2] for c in commands] == [
+        ["train", "shape"], ["train", "stage1"], ["train", "stage2"], ["train", "stage1"],
+        ["train", "stage1"], ["train", "xr_egopose"], ["train", "pd_egopose"],
+        ["train", "head_only"], ["eval", "--data"],
+    ]  # fmt: skip
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk == json.loads(json.dumps(summary))
     assert len(on_disk["sequences"]) == 4
     entry = on_disk["sequences"][0]
-    assert entry["frames"] == 240 and entry["rig"] == "mixamo"
+    assert entry["frames"] == 120 and entry["rig"] == "mixamo"
     assert (tmp_path / entry["file"]).is_file()
     # Standing still keeps the camera at its standing height.
     assert abs(entry["actions"]["idle"]["g_mean"] - 1.0) < 0.03
@@ -37,8 +55,8 @@ def test_demo_end_to_end_with_tiny_training(tmp_path: Path) -> None:
     # Each procedural seed is its own subject in the dataset (MANIFEST.tsv next to the BVH).
     manifest = json.loads((tmp_path / "dataset" / "manifest.json").read_text())
     subjects = {s["subject"] for s in manifest["sequences"]}
-    assert subjects == {f"mixamo:procedural:{k}" for k in range(3, 7)}
-    assert on_disk["dataset"]["frames"] == 960
+    assert subjects == {f"mixamo:procedural:{k}" for k in range(4, 8)}
+    assert on_disk["dataset"]["frames"] == 480
     # Evaluation: results.json in the documented schema, with the paper's method names.
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results) == {"dataset", "split", "n_frames", "methods"}

@@ -129,37 +129,43 @@ def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
 
 
 def test_killed_run_resumes_to_the_uninterrupted_weights(ds: Path, tmp_path: Path) -> None:
+    """Stage 1 killed after its first checkpoint, resumed in-process: the uninterrupted weights.
+    (tests/training/test_kill.py kills at random points and mid-checkpoint.)"""
+
     def command(out: Path) -> list[str]:
         return [
-            sys.executable, "-m", "egopose.cli", "train", "stage1", "--data", str(ds),
-            "--out", str(out), "--gt-mask", "--max-steps", "60", "--batch-size", "4",
-            "--val-every", "30", "--checkpoint-every", "5", "--val-max-frames", "8",
-            "--no-progress",
+            "train", "stage1", "--data", str(ds), "--out", str(out), "--gt-mask",
+            "--max-steps", "20", "--batch-size", "4", "--val-every", "10",
+            "--checkpoint-every", "5", "--val-max-frames", "8", "--no-progress",
         ]  # fmt: skip
 
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "egopose.cli", *command(tmp_path / "run")],
+        env=env,
+        stderr=subprocess.PIPE,
+    )
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as the subprocesses, so float reductions run in the same order
+    torch.set_num_threads(1)  # as the subprocess, so float reductions run in the same order
     try:
-        ref = runner.invoke(app, command(tmp_path / "ref")[3:])
+        ref = runner.invoke(app, command(tmp_path / "ref"))
+        assert ref.exit_code == 0, ref.output
+        deadline = time.monotonic() + 60
+        # A checkpoint folder is renamed into place before the run's own config.json is written.
+        while not (
+            list((tmp_path / "run" / "checkpoints").glob("step-*"))
+            and (tmp_path / "run" / "config.json").is_file()
+        ):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        done = json.loads((tmp_path / "run" / "config.json").read_text())["step"]
+        assert done < 20  # killed mid-run
+        rerun = runner.invoke(app, command(tmp_path / "run"))
     finally:
         torch.set_num_threads(threads)
-    assert ref.exit_code == 0, ref.output
-    proc = subprocess.Popen(command(tmp_path / "run"), env=env, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 60
-    # A checkpoint folder is renamed into place before the run's own config.json is written.
-    while not (
-        list((tmp_path / "run" / "checkpoints").glob("step-*"))
-        and (tmp_path / "run" / "config.json").is_file()
-    ):
-        assert proc.poll() is None and time.monotonic() < deadline
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    done = json.loads((tmp_path / "run" / "config.json").read_text())["step"]
-    assert done < 60  # killed mid-run
-    rerun = subprocess.run(command(tmp_path / "run"), env=env, capture_output=True, text=True)
-    assert rerun.returncode == 0, rerun.stderr
-    assert "resumed at step" in rerun.stdout
+    assert rerun.exit_code == 0, rerun.output
+    assert "resumed at step" in rerun.output
     a, b = load_run(tmp_path / "ref")[1], load_run(tmp_path / "run")[1]
     assert all(torch.equal(a[k], b[k]) for k in a)

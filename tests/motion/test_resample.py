@@ -19,6 +19,8 @@ from egopose.motion.resample import resample_motion
 from egopose.skeleton.bvh_reader import parse_bvh
 from egopose.skeleton.types import Motion, Skeleton
 
+from ..skeleton.test_bvh import _root_series_bvh
+
 
 def root_series_bvh(x_m: np.ndarray, yrot_deg: np.ndarray, fps: float) -> str:
     """One root joint (position + Y rotation) and an End Site, one row per value."""
@@ -36,25 +38,6 @@ ROOT R
 MOTION
 Frames: {len(x_m)}
 Frame Time: {1 / fps:.7f}
-{rows}
-"""
-
-
-def _root_series_bvh(n: int, frame_time: float, x_of_i, yrot_of_i) -> str:
-    rows = "\n".join(f"{x_of_i(i)} 0 0 {yrot_of_i(i)}" for i in range(n))
-    return f"""HIERARCHY
-ROOT R
-{{
-  OFFSET 0 0 0
-  CHANNELS 4 Xposition Yposition Zposition Yrotation
-  End Site
-  {{
-    OFFSET 0 0 1
-  }}
-}}
-MOTION
-Frames: {n}
-Frame Time: {frame_time}
 {rows}
 """
 

@@ -208,9 +208,9 @@ def test_rerun_recording(bundle: dict[str, Path], tmp_path: Path) -> None:
 def test_a_trajectory_hole_is_flagged_not_interpolated(
     bundle: dict[str, Path], tmp_path: Path
 ) -> None:
-    """A 7.5 s video and a 30 Hz trajectory with no sample strictly between 1001 s and 1006 s:
-    the 149 ticks inside are trajectory_gap (no pose), the estimator restarts after the hole."""
-    n = 225
+    """A 4 s video and a 30 Hz trajectory with no sample strictly between 1001 s and 1003 s:
+    the 59 ticks inside are trajectory_gap (no pose), the estimator restarts after the hole."""
+    n = 120
     rng = np.random.default_rng(0)
     with VideoWriter(tmp_path / "v.mkv", 30.0, (160, 160)) as w:
         for _ in range(n):
@@ -219,9 +219,10 @@ def test_a_trajectory_hole_is_flagged_not_interpolated(
     t = 1000.0 + np.arange(n) / 30.0
     Ts = np.repeat(T0[None], n, 0)
     Ts[:, 0, 3] += 0.1 * (t - 1000.0)  # walking slowly along x
-    keep = (t <= 1001.0 + 1e-9) | (t >= 1006.0 - 1e-9)
+    keep = (t <= 1001.0 + 1e-9) | (t >= 1003.0 - 1e-9)
     write_tum(tmp_path / "hole.txt", t[keep], Ts[keep])
-    b = {**bundle, "video": tmp_path / "v.mkv"}
+    # The stage-1 run: the statuses do not depend on the stage, and it is 3x cheaper per frame.
+    b = {**bundle, "video": tmp_path / "v.mkv", "run": bundle["root"] / "s1"}
     out = tmp_path / "out"
     r = _infer(b, out, "--trajectory", str(tmp_path / "hole.txt"), "--metric", "--up-axis", "y",
                "--time-offset-s", "1000", "--no-overlay")  # fmt: skip
@@ -230,20 +231,20 @@ def test_a_trajectory_hole_is_flagged_not_interpolated(
     npz = np.load(out / "poses.npz")
     rows = [json.loads(line) for line in (out / "poses.jsonl").read_text().splitlines()]
     gap = npz["status"] == "trajectory_gap"
-    assert summary["status_counts"]["trajectory_gap"] == int(gap.sum()) == 149
-    assert npz["video_frame"][gap].tolist() == list(range(31, 180))
+    assert summary["status_counts"]["trajectory_gap"] == int(gap.sum()) == 59
+    assert npz["video_frame"][gap].tolist() == list(range(31, 90))
     assert np.isnan(npz["T_world_cam"][gap]).all() and np.isnan(npz["keypoints_world_m"][gap]).all()
     assert all(rows[k]["T_world_cam"] == [[None] * 4] * 4 for k in np.flatnonzero(gap))
     assert np.isfinite(npz["T_world_cam"][~gap]).all()
-    assert npz["status"][180] == "reset_gap" and summary["status_counts"]["reset_gap"] >= 1
-    assert summary["trajectory"]["holes_s"] == [[1001.0, 1006.0]]
+    assert npz["status"][90] == "reset_gap" and summary["status_counts"]["reset_gap"] >= 1
+    assert summary["trajectory"]["holes_s"] == [[1001.0, 1003.0]]
     assert summary["trajectory"]["max_gap_s"] == pytest.approx(1.0)
     assert "warning: the trajectory has 1 hole(s) longer than 1 s" in r.output
-    assert "149 frame(s) marked trajectory_gap" in r.output
+    assert "59 frame(s) marked trajectory_gap" in r.output
     # A threshold above the hole interpolates across it, as before.
     r = _infer(b, tmp_path / "o2", "--trajectory", str(tmp_path / "hole.txt"), "--metric",
                "--up-axis", "y", "--time-offset-s", "1000", "--no-overlay", "--max-frames", "40",
-               "--max-trajectory-gap-s", "6")  # fmt: skip
+               "--max-trajectory-gap-s", "3")  # fmt: skip
     assert r.exit_code == 0, r.output
     assert "trajectory_gap" not in set(np.load(tmp_path / "o2" / "poses.npz")["status"].tolist())
 

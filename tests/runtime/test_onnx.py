@@ -27,7 +27,10 @@ pytestmark = [
 ]
 
 
-@pytest.fixture(scope="module", params=[("full", True), ("stage1_rnn", False)], ids=str)
+# The recurrent variant without stage 2 (its hidden state is a graph input and output). A full
+# run's three graphs are exported and compared by tests/commands/test_runtime_cli.py (export,
+# then the streaming path in onnxruntime against torch); each export takes 10-20 s.
+@pytest.fixture(scope="module", params=[("stage1_rnn", False)], ids=str)
 def exported(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple:
     variant, stage2 = request.param
     nets = make_nets(variant, stage2, seed=3)

@@ -90,7 +90,10 @@ def test_synth_killed_twice_then_rerun_equals_an_uninterrupted_build(tmp_path: P
 
     killed_1 = _kill_when(proc, after_first_file)
     _assert_nothing_half_written(out)
-    assert not (out / "manifest.json").exists() or not killed_1
+    # The kill may land after the last write (while the interpreter exits): a manifest, if any,
+    # only ever follows every sequence file.
+    if (out / "manifest.json").exists():
+        assert _names(seqs) == _names(reference / "sequences")
 
     # Kill 2: mid-write, while a temporary sequence file exists.
     proc = _start(out)
