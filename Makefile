@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 	@$(BIN)/python -m pip install --quiet --upgrade pip
 	@$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/python -m pip install --quiet --no-compile "$(TORCH_SPEC)"
 	@$(BIN)/python -m pip install --quiet --no-compile -e ".[dev]"
-	@$(BIN)/python -m compileall -q -j 0 $(VENV)/lib > /dev/null
+	@$(BIN)/python -m compileall -q -j 0 $(VENV)/lib > /dev/null || true  # as pip: skip files for newer Pythons
 	@touch $(STAMP)
 
 demo: $(STAMP)
