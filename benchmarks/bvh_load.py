@@ -1,6 +1,7 @@
-"""Benchmark: BVH loading to body poses over the shared mocap.
+"""Benchmark: mocap loading (BVH, ASF/AMC) to body poses over the shared mocap.
 
-For every CMU file and Bandai Namco clip: parse, map the rig, forward kinematics, resample to
+For every CMU file, Bandai Namco clip and HDM05 clip (ASF/AMC, each on its actor's ``.asf``):
+parse, map the rig, forward kinematics, resample to
 30 fps, height-normalise and build :class:`~egopose.skeleton.types.BodyPoses`
 (:func:`egopose.motion.bvh_loading.load_body_poses`). Prints a table per source (files, frames in
 and out, seconds, output frames per second, the subjects' original standing heights) and writes
@@ -22,15 +23,19 @@ import numpy as np
 from egopose.motion.bvh_loading import load_body_poses
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-SOURCES = {"cmu": "cmu_mocap", "bandai": "bandai_namco_1"}
+SOURCES = {
+    "cmu": ("cmu_mocap", "bvh"),
+    "bandai": ("bandai_namco_1", "bvh"),
+    "hdm05": ("hdm05", "amc"),
+}
 
 
 def run(data_root: Path, target_fps: float = 30.0) -> dict:
     results: dict = {"data_root": str(data_root), "target_fps": target_fps, "sources": {}}
-    for name, folder in SOURCES.items():
-        files = sorted((data_root / folder).rglob("*.bvh"))
+    for name, (folder, ext) in SOURCES.items():
+        files = sorted((data_root / folder).rglob(f"*.{ext}"))
         if not files:
-            raise SystemExit(f"no BVH files under {data_root / folder}")
+            raise SystemExit(f"no *.{ext} files under {data_root / folder}")
         frames_in = frames_out = 0
         heights, head_tops = [], []
         start = time.perf_counter()

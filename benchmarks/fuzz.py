@@ -1,5 +1,5 @@
-"""Benchmark: fuzz every reader of user files (BVH, the four trajectory formats, camera JSON, run
-configs, the dataset manifest) with seeded mutations of a valid file.
+"""Benchmark: fuzz every reader of user files (BVH, ASF, AMC, the four trajectory formats, camera
+JSON, run configs, the dataset manifest) with seeded mutations of a valid file.
 
 The machinery is :mod:`fuzzlib` (beside this file; ``tests/fuzz/`` runs a bounded number of the
 same cases). Prints a table per reader (cases, clear errors, accepted, implausible, tracebacks,

@@ -13,9 +13,9 @@ determined by ``random.Random(f"{s}:{r}:{i}")``, so any reported case can be rep
 Each case ends in one of:
 
 * ``clear``: the reader raised its own egopose error class (a ``ValueError`` subclass:
-  :class:`BVHError`, :class:`TrajectoryError`, :class:`CameraFileError`,
-  :class:`CheckpointError`, :class:`DatasetError`) and the message names the file (its folder
-  path appears in it);
+  :class:`BVHError`, :class:`AsfAmcError` (ASF and AMC), :class:`TrajectoryError`,
+  :class:`CameraFileError`, :class:`CheckpointError`, :class:`DatasetError`) and the message
+  names the file (its folder path appears in it);
 * ``accepted``: the reader returned, and the result passed the reader's plausibility check
   (finite arrays, sane sizes); a check may attach a *note* (why an odd but finite result is
   accepted by design), counted in ``notes``;
@@ -53,6 +53,8 @@ from egopose.runs.config import DatasetIdentity, RunConfig, SplitIdentity, Train
 from egopose.runs.folder import read_run_config
 from egopose.runs.tensors import CheckpointError
 from egopose.runs.train_config import TrainConfig
+from egopose.skeleton.amc_reader import load_amc
+from egopose.skeleton.asf_reader import AsfAmcError, parse_asf, read_asf
 from egopose.skeleton.bvh_header import BVHError
 from egopose.skeleton.bvh_reader import load_bvh
 from egopose.synthesis import storage
@@ -105,6 +107,44 @@ def _bvh_seed() -> str:
             + " ".join(f"{(k + 1) * 1.25 * f:.4f}" for k in range(9))
         )
     return "\n".join(lines) + "\n"
+
+
+_ASF_BONES = (  # name, parent, direction, length, axis, dof (a small CMU-like tree)
+    ("lowerback", "root", "0 1 0", 2.2, "0 0 0 XYZ", "rx ry rz"),
+    ("head", "lowerback", "0.09 0.99 -0.06", 1.8, "10 -20 30 ZYX", "rx ry rz"),
+    ("lfemur", "root", "0.342 -0.94 0", 7.3, "0 0 20 XYZ", "rx ry rz"),
+    ("ltibia", "lfemur", "0.342 -0.94 0", 7.0, "0 0 20 XYZ", "rx"),
+    ("lhumerus", "lowerback", "1 0 0", 4.8, "180 -30 -90 XYZ", "rz rx"),
+    ("lhipjoint", "root", "0.57 -0.78 0.26", 2.3, "0 0 0 XYZ", ""),
+)
+
+
+def _asf_seed() -> str:
+    lines = ["# ASF f\u00fcr the fuzzer", ":version 1.10", ":name VICON", ":units", "  mass 1.0"]
+    lines += ["  length 0.45", "  angle deg", ":documentation", "  text", ":root"]
+    lines += ["   order TX TY TZ RX RY RZ", "   axis XYZ", "   position 0 0 0"]
+    lines += ["   orientation 0 0 0", ":bonedata"]
+    for k, (name, _, direction, length, axis, dof) in enumerate(_ASF_BONES):
+        lines += ["  begin", f"     id {k + 1}", f"     name {name}", f"     direction {direction}"]
+        lines += [f"     length {length}", f"     axis {axis}"]
+        if dof:
+            lines += [f"    dof {dof}", "    limits (-160.0 20.0)"]
+            lines += ["           (-70.0 70.0)"] * (len(dof.split()) - 1)
+        lines.append("  end")
+    lines += [":hierarchy", "  begin", "    root lowerback lfemur lhipjoint", "    lowerback head"]
+    lines += ["    lowerback lhumerus", "    lfemur ltibia", "  end"]
+    return "\n".join(lines) + "\n"
+
+
+def _amc_seed() -> str:
+    lines = ["#!OML:ASF X:\\f\u00fcr Bonn\\seed.ASF", ":FULLY-SPECIFIED", ":DEGREES"]
+    for f in range(4):
+        lines += [str(f + 1), f"root {0.5 * f:.4f} 16.2 {0.3 * f:.4f} {2.0 * f:.3f} -1291.5 90.0"]
+        for name, *_, dof in _ASF_BONES:
+            if dof:
+                vals = [(k + 1) * 7.5 * f - 400.0 * (k == 1) for k in range(len(dof.split()))]
+                lines.append(f"{name} " + " ".join(f"{v:.4f}" for v in vals))
+    return "\r\n".join(lines) + "\r\n"
 
 
 _QUATS = ((0.0, 0.0, 0.0, 1.0), (0.0, 0.7071067811865476, 0.0, 0.7071067811865476))
@@ -287,8 +327,30 @@ def _check_manifest(result: Any) -> str | None:
     return None
 
 
+def _check_asf(a: Any) -> str | None:
+    if not _finite(a.offsets, a.root_C, *[b.C for b in a.bones]) or a.num_joints < 2:
+        return "non-finite skeleton or no bones"
+    Cs = np.array([b.C for b in a.bones])
+    if not np.allclose(Cs @ np.swapaxes(Cs, -1, -2), np.eye(3), atol=1e-9):
+        return "bone axes are not rotations"
+    if not (math.isfinite(a.units_to_m) and a.units_to_m > 0):
+        return f"units_to_m {a.units_to_m}"
+    if np.abs(a.offsets * a.units_to_m).max() > 1e3:
+        return "note: lengths over 1 km (finite; no bound on size by design)"
+    return None
+
+
 def _read_bvh(path: Path) -> Any:
     return load_bvh(path)
+
+
+def _read_asf(path: Path) -> Any:
+    return read_asf(path)
+
+
+def _read_amc(path: Path) -> Any:
+    # the AMC is mutated, its skeleton is the seed ASF (fuzzed on its own as "asf")
+    return load_amc(path, parse_asf(_asf_seed(), "seed.asf"))
 
 
 def _trajectory_reader(fmt: str) -> Callable[[Path], Any]:
@@ -315,6 +377,8 @@ def _errors(name: str) -> tuple[type[BaseException], ...]:
     """The reader's own error classes (a clear error is one of these naming the file)."""
     if name == "bvh":
         return (BVHError,)
+    if name in ("asf", "amc"):
+        return (AsfAmcError,)
     if name in ("tum", "aria", "euroc", "colmap"):
         return (TrajectoryError,)
     return {"camera_json": (CameraFileError,), "run_config": (CheckpointError,)}.get(
@@ -338,6 +402,8 @@ READERS: dict[str, Reader] = {
     r.name: r
     for r in (
         Reader("bvh", "clip.bvh", _bvh_seed, _read_bvh, _check_motion),
+        Reader("asf", "skeleton.asf", _asf_seed, _read_asf, _check_asf),
+        Reader("amc", "clip_001_120.amc", _amc_seed, _read_amc, _check_motion),
         Reader("tum", "traj.txt", _tum_seed, _trajectory_reader("tum"), _check_trajectory),
         Reader(
             "aria",

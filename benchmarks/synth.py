@@ -1,18 +1,27 @@
 """Benchmark: synthetic dataset building (``egopose synth``) and reading (``SyntheticDataset``).
 
-Synthesis: builds a subset of the shared CMU pool (the first ``--per-subject`` files of every
-subject folder, at most ``--max-frames`` frames each) in-process with one torch thread, timing
-each stage of the per-frame pipeline (load, render, shade, background, composite, augment, the
-rest: visibility, JPEG, writing). Rates are reported per core from process CPU time (robust to
-other load on the machine) and as wall-clock rates, and projected onto the whole pool
-(discovery frame estimates) for ``--cores`` worker processes, with disk from the bytes written
-per frame.
+Stages: builds a subset of the shared CMU pool (the first ``--per-subject`` files of every
+subject folder, at most ``--max-frames`` frames each) in-process with one thread per native pool
+(as a worker does), timing each stage of the per-frame pipeline (load, render, shade, background,
+composite, augment, the rest: visibility, MHI, JPEG, writing). Rates are reported per core from
+process CPU time (robust to other load on the machine) and as wall-clock rates, projected onto
+the whole pool (discovery frame estimates) for ``--cores`` worker processes, with disk from the
+bytes written per frame.
+
+End to end (``--end-to-end``): runs the ``egopose synth`` command itself with ``--workers``
+processes on the CMU + Bandai Namco 1 pool as the paper protocol builds it (``--train-only
+bandai_namco_1``): ``pool`` is the whole pool (56k frames, ~3-10 min), ``subset`` the first
+``--e2e-per-subject`` CMU files of every subject and every ``--e2e-bandai-every``-th Bandai clip
+(a minute or less), ``none`` skips it. It reports the wall-clock frames/s (what the issue's
+target is stated in) and, from the CPU time of the command's processes, the CPU time per frame
+and the rate projected for ``--cores`` cores when nothing else runs (``cores / CPU s per frame``).
 
 Reading: frames/s of ``SyntheticDataset.frames`` with poses + mask, + labels, + RGB (JPEG
 decode), of random access (``__getitem__`` in a shuffled order) and of ``motion_windows(30)``.
 
     .venv/bin/python benchmarks/synth.py [--data DIR] [--per-subject 1] [--max-frames 300]
-        [--image-size 256] [--cores 2] [--out benchmarks/results/synth.json]
+        [--image-size 256] [--cores 2] [--end-to-end subset|pool|none] [--workers 2]
+        [--out benchmarks/results/synth.json]
 """
 
 from __future__ import annotations
@@ -21,7 +30,10 @@ import argparse
 import dataclasses
 import json
 import os
+import resource
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from collections import defaultdict
@@ -37,6 +49,7 @@ from egopose.synthesis.backend import default_backend
 from egopose.synthesis.config import SynthConfig
 from egopose.synthesis.dataset import build_dataset
 from egopose.synthesis.sources import discover_sources, parse_source_spec
+from egopose.synthesis.threads import single_threaded
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,8 +78,6 @@ def _subset(cmu: Path, per_subject: int, into: Path) -> list[Path]:
 
 
 def bench_synthesis(args: argparse.Namespace, work: Path) -> tuple[dict[str, Any], Path]:
-    import torch
-
     cmu = args.data / "cmu_mocap"
     subset = work / "cmu_subset"
     files = _subset(cmu, args.per_subject, subset)
@@ -92,12 +103,12 @@ def bench_synthesis(args: argparse.Namespace, work: Path) -> tuple[dict[str, Any
         image_size=args.image_size, max_frames_per_sequence=args.max_frames, seed=0
     )
     out = work / "ds"
-    torch.set_num_threads(1)
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        report = build_dataset(
-            [f"bvh:{subset}"], out, config, workers=1, progress=False, backend=backend
-        )
+        with single_threaded():  # as a worker process (build_dataset does it too)
+            report = build_dataset(
+                [f"bvh:{subset}"], out, config, workers=1, progress=False, backend=backend
+            )
     finally:
         synth_sequence._load_body = load  # type: ignore[assignment]
     wall_s = time.perf_counter() - t0
@@ -143,6 +154,60 @@ def bench_synthesis(args: argparse.Namespace, work: Path) -> tuple[dict[str, Any
     return result, out
 
 
+def _link_pool_subset(data: Path, per_subject: int, bandai_every: int, into: Path) -> list[Path]:
+    """Symlinked CMU + Bandai Namco 1 folders holding a subset of the pool (with their
+    MANIFEST.tsv, so subjects and hashes are read as for the real folders)."""
+    cmu, bandai = into / "cmu_mocap", into / "bandai_namco_1"
+    _subset(data / "cmu_mocap", per_subject, cmu)
+    bandai.mkdir(parents=True)
+    for path in sorted((data / "bandai_namco_1").glob("*.bvh"))[::bandai_every]:
+        (bandai / path.name).symlink_to(path)
+    shutil.copy(data / "bandai_namco_1" / "MANIFEST.tsv", bandai / "MANIFEST.tsv")
+    return [cmu, bandai]
+
+
+def bench_end_to_end(args: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """``egopose synth`` on the pool (or a subset), ``--workers`` processes: wall-clock rate,
+    the CPU time of its processes per frame and the rate that projects to ``--cores`` cores."""
+    if args.end_to_end == "pool":
+        folders = [args.data / "cmu_mocap", args.data / "bandai_namco_1"]
+    else:
+        folders = _link_pool_subset(
+            args.data, args.e2e_per_subject, args.e2e_bandai_every, work / "pool_subset"
+        )
+    out = work / "e2e"
+    cmd = [sys.executable, "-m", "egopose.cli", "synth"]
+    for folder in folders:
+        cmd += ["--source", f"bvh:{folder.resolve()}"]
+    cmd += ["--train-only", "bandai_namco_1", "--split-method", "paper"]
+    cmd += ["--workers", str(args.workers), "--image-size", str(args.image_size)]
+    cmd += ["--out", str(out), "--no-progress"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    run = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    wall_s = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if run.returncode != 0:
+        raise SystemExit(f"egopose synth failed ({run.returncode}):\n{run.stderr[-2000:]}")
+    cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    manifest = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+    frames = int(manifest["totals"]["frames"])
+    return {
+        "scope": args.end_to_end,
+        "command": " ".join(cmd[1:]),
+        "workers": args.workers,
+        "sequences": int(manifest["totals"]["sequences"]),
+        "frames": frames,
+        "wall_s": wall_s,
+        "frames_per_s_wall": frames / wall_s,
+        "cpu_s": cpu_s,
+        "cpu_ms_per_frame": 1e3 * cpu_s / frames,
+        "cores": args.cores,
+        "frames_per_s_projected": args.cores * frames / cpu_s,
+        "load_average_1min": os.getloadavg()[0],
+    }
+
+
 def bench_reading(root: Path) -> dict[str, Any]:
     results: dict[str, Any] = {}
     for name, fields in (
@@ -178,6 +243,10 @@ def main() -> None:
     parser.add_argument("--max-frames", type=int, default=300)
     parser.add_argument("--image-size", type=int, default=256)
     parser.add_argument("--cores", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--end-to-end", choices=("subset", "pool", "none"), default="subset")
+    parser.add_argument("--workers", type=int, default=2, help="egopose synth --workers")
+    parser.add_argument("--e2e-per-subject", type=int, default=1)
+    parser.add_argument("--e2e-bandai-every", type=int, default=8)
     parser.add_argument("--out", type=Path, default=REPO_ROOT / "benchmarks/results/synth.json")
     args = parser.parse_args()
     if not (args.data / "cmu_mocap").is_dir():
@@ -185,13 +254,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="egopose-synth-bench-") as tmp:
         syn, root = bench_synthesis(args, Path(tmp))
         read = bench_reading(root)
+        e2e = bench_end_to_end(args, Path(tmp)) if args.end_to_end != "none" else None
     print(
         f"synthesis: {syn['frames']} frames of {len(syn['files'])} CMU files at "
         f"{syn['image_size']}x{syn['image_size']}, one process, one torch thread"
     )
     print(f"  {'stage':40s} {'CPU ms/frame':>12s} {'wall ms/frame':>13s}")
+    total = 0.0
     for name, v in syn["stages"].items():
-        print(f"  {name:40s} {v['cpu_ms_per_frame']:12.1f} {v['wall_ms_per_frame']:13.1f}")
+        total += v["cpu_ms_per_frame"]
+        print(f"  {name:40s} {v['cpu_ms_per_frame']:12.2f} {v['wall_ms_per_frame']:13.2f}")
+    print(f"  {'total':40s} {total:12.2f}")
     print(
         f"  frames per CPU second: {syn['frames_per_cpu_s']:.1f}; wall (1 process): "
         f"{syn['frames_per_s_wall_1_process']:.1f} frames/s; "
@@ -203,11 +276,33 @@ def main() -> None:
         f"{pool['projected_minutes']:.1f} min on {pool['cores']} cores, "
         f"{pool['projected_disk_gb']:.2f} GB"
     )
+    print(
+        f"  projected to {args.cores} cores (CPU time): "
+        f"{args.cores * syn['frames_per_cpu_s']:.0f} frames/s"
+    )
     print("reading (frames/s):")
     for name, rate in read.items():
         print(f"  {name:40s} {rate:10.0f}")
+    if e2e is not None:
+        print(
+            f"end to end: egopose synth --workers {e2e['workers']} on the {e2e['scope']} "
+            f"(CMU + Bandai Namco 1), {e2e['sequences']} sequences, {e2e['frames']} frames"
+        )
+        print(
+            f"  {'wall-clock':40s} {e2e['wall_s']:8.1f} s {e2e['frames_per_s_wall']:8.1f} frames/s"
+        )
+        print(
+            f"  {'CPU time of its processes':40s} {e2e['cpu_s']:8.1f} s "
+            f"{e2e['cpu_ms_per_frame']:8.2f} ms/frame"
+        )
+        print(
+            f"  {'projected to ' + str(e2e['cores']) + ' idle cores':40s} "
+            f"{e2e['frames_per_s_projected']:19.1f} frames/s "
+            f"(load average now {e2e['load_average_1min']:.1f})"
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"synthesis": syn, "reading": read}, indent=1) + "\n")
+    results = {"synthesis": syn, "reading": read, "end_to_end": e2e}
+    args.out.write_text(json.dumps(results, indent=1) + "\n")
     print(f"wrote {args.out}")
 
 

@@ -24,6 +24,9 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "2 sequences, 16 frames (2 built, 0 reused, 0 skipped)" in result.output
+    # 8-frame clips: every frame's 30-frame window starts before its clip (padded, counted)
+    assert "30-frame motion window starts before the clip" in result.output
+    assert "procedural 16 of 16 (2 clips shorter than the window)" in result.output
     again = runner.invoke(app, args)
     assert again.exit_code == 0 and "(0 built, 2 reused, 0 skipped)" in again.output
     return out
@@ -78,7 +81,7 @@ def test_show_sample_and_stats(built: Path, tmp_path: Path) -> None:
     [
         (["--source", "procedural:abc"], "integer"),
         (["--source", "bvh:/no/such/folder"], "is not a folder"),
-        (["--source", "mocap:3"], "bvh:DIR or procedural:N"),
+        (["--source", "mocap:3"], "bvh:DIR, amc:DIR or procedural:N"),
         (["--source", "procedural:2", "--shard", "2/2"], "0 <= I < N"),
         (["--source", "procedural:2", "--shard", "x"], "I/N"),
         (["--source", "procedural:2", "--split-method", "random"], "by-subject"),

@@ -66,3 +66,30 @@ def test_predictor_and_streaming_agree_frame_by_frame(
     worst = {k: float(v.max()) for k, v in diffs.items()}
     print(f"{stage}: max abs diff {worst}")
     assert max(worst.values()) <= TOL, worst
+
+
+def test_stream_start_gets_the_datasets_padded_motion_windows(
+    tiny_dataset: Path, runs: dict
+) -> None:
+    """The tiny dataset's 24-frame sequences are shorter than the 30-frame window: every frame's
+    window starts before the sequence. The streaming estimator, from the start of a stream and
+    again after a reset, feeds stage 1 the windows the dataset gives training and evaluation
+    (the standing-still padding of :func:`egopose.features.mhi_windows`)."""
+    dataset = SyntheticDataset(str(tiny_dataset), "test", fields=())
+    images, Ts, config = _stream(dataset, 0)
+    est = StreamingEstimator.from_run(runs["stage1"], config=config)
+    pool = FramePool(dataset, [dataset.records[0]["id"]], window=est.window, name="parity")
+    assert pool.motion is not None and len(pool) == len(Ts) < est.window
+    first = np.asarray(dataset.sequence(0)["mhi"], np.float64)[0]  # the first frame's column
+    for restart in range(2):
+        est.reset()
+        worst = 0.0
+        for t in range(len(Ts)):
+            est.step(images[t], Ts[t], t / config.fps)
+            window = est.current_mhi()
+            worst = max(worst, float(np.abs(window - pool.motion[t]).max()))
+            pad = est.window - 1 - t
+            np.testing.assert_allclose(window[:, :pad], np.tile(first[:, None], (1, pad)), atol=TOL)
+        print(f"stream start {restart}: max abs diff of the motion windows {worst:.2e}")
+        assert worst <= TOL
+    assert float(np.abs(pool.motion[-1][9:12]).max()) > 1e-3  # the windows hold motion

@@ -208,9 +208,9 @@ def test_overlay_is_fast() -> None:
     overlay_frame(img, **kw)
     times = []
     for _ in range(20):
-        start = time.perf_counter()
+        start = time.process_time()  # CPU time: the other test worker shares the cores
         overlay_frame(img, **kw)
-        times.append(time.perf_counter() - start)
+        times.append(time.process_time() - start)
     assert np.median(times) < 0.020
 
 

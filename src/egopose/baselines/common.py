@@ -1,5 +1,6 @@
 """What the three baselines share: the config base, output heads, the output type, clip / window
-indexing.
+indexing (:func:`window_frame_indices`, the rule of :mod:`egopose.features.motion_history` for
+frames before a sequence's start, re-exported).
 
 Every baseline ends like the paper's stage 1 (:mod:`egopose.models.stage1`): fully connected heads
 for the 17 keypoints in the body-local frame (m) and the head's forward / up vectors ``f``, ``u``
@@ -19,10 +20,10 @@ import dataclasses
 from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar, NamedTuple, TypeVar
 
-import numpy as np
-from jaxtyping import Float, Int
+from jaxtyping import Float
 from torch import Tensor, nn
 
+from egopose.features.motion_history import window_frame_indices
 from egopose.models.blocks import mlp
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
@@ -83,21 +84,3 @@ class PoseHeads(nn.Module):
     def forward(self, x: Float[Tensor, "*b d"]) -> tuple[Tensor, Tensor, Tensor]:
         kp = self.keypoints(x)
         return kp.reshape(*kp.shape[:-1], NUM_KEYPOINTS, 3), self.f(x), self.u(x)
-
-
-def window_frame_indices(
-    frames: Int[np.ndarray, " n"], first_frame: Int[np.ndarray, " n"], length: int
-) -> Int[np.ndarray, "n length"]:
-    """Indices of the ``length`` frames ending at each of ``frames`` (oldest first), clamped to
-    the sequence's first frame ``first_frame`` (that frame repeats before the start: the wearer
-    stood still, as the motion history image's own padding).
-
-    Example:
-        >>> window_frame_indices(np.array([5, 1]), np.array([3, 0]), 4).tolist()
-        [[3, 3, 4, 5], [0, 0, 0, 1]]
-    """
-    if length < 1:
-        raise ValueError(f"window length must be >= 1, got {length}")
-    frames = np.asarray(frames, dtype=np.int64)
-    offsets = np.arange(-length + 1, 1, dtype=np.int64)
-    return np.maximum(frames[:, None] + offsets[None, :], np.asarray(first_frame)[:, None])

@@ -108,6 +108,7 @@ def _help_hint(ctx: click.Context | None = None) -> str:
 
 _DATA_ERRORS = (
     ("egopose.skeleton", "BVHError", "docs/skeleton.md describes what the reader accepts"),
+    ("egopose.skeleton", "AsfAmcError", "docs/skeleton.md describes what the reader accepts"),
     ("egopose.skeleton", "RigMappingError", "pass --rig or --mapping"),
     ("egopose.device", "TrajectoryError", "check --format; docs/trajectories.md"),
     ("egopose.device", "CalibrationError", "see docs/trajectories.md"),

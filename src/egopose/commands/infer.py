@@ -156,7 +156,9 @@ def infer(
 
 def render_video(
     out: Path = typer.Option(..., "--out", help="Output folder."),
-    source: str = typer.Option("procedural", "--source", help="procedural or a BVH file."),
+    source: str = typer.Option(
+        "procedural", "--source", help="procedural, or a BVH or AMC file (on the .asf beside it)."
+    ),
     seed: int = typer.Option(2026, "--seed", help="Seed of the synthetic engine."),
     sequence_index: int = typer.Option(
         0, "--sequence-index", help="Which procedural sequence (the k-th of procedural:N)."

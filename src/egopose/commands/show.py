@@ -1,9 +1,10 @@
 """``egopose show ...``: features as pictures for a person to look at.
 
-``egopose show mhi --source FILE.bvh|procedural [--seed S] --out PNG`` loads a motion, attaches
-the virtual head camera (:func:`egopose.camera.rig.head_camera`), computes the motion history image
-over the whole sequence (so the first column of the window has its true motion) and draws one
-window of it above skeleton snapshots of the same window (:func:`egopose.viz.mhi_figure`).
+``egopose show mhi --source FILE.bvh|FILE.amc|procedural [--seed S] --out PNG`` loads a motion,
+attaches the virtual head camera (:func:`egopose.camera.rig.head_camera`), computes the motion
+history image over the whole sequence (so the first column of the window has its true motion)
+and draws one window of it above skeleton snapshots of the same window
+(:func:`egopose.viz.mhi_figure`).
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ def register(app: typer.Typer) -> None:
 
 
 def _load_body(source: str, seed: int, fps: float, duration_s: float) -> BodyPoses:
-    """A BVH file via the rig loader, or ``procedural`` (seeded by ``seed``) via the generator."""
+    """A BVH or AMC file via the rig loader, or ``procedural`` (seeded by ``seed``) via the
+    generator."""
     if source == "procedural":
         from egopose.motion import generate_sequence
 
@@ -52,7 +54,7 @@ def _load_body(source: str, seed: int, fps: float, duration_s: float) -> BodyPos
         return body_poses(result)
     path = Path(source)
     if not path.is_file():
-        raise BadArgument(f"--source {path}: no such file (want a BVH file or procedural)")
+        raise BadArgument(f"--source {path}: no such file (want a BVH or AMC file, or procedural)")
     from egopose.motion.bvh_loading import load_body_poses
 
     return load_body_poses(path, target_fps=fps)
@@ -61,7 +63,9 @@ def _load_body(source: str, seed: int, fps: float, duration_s: float) -> BodyPos
 @show_app.command("mhi")
 def show_mhi(
     source: str = typer.Option(
-        "procedural", "--source", help="A BVH file, or procedural (the generator, --seed)."
+        "procedural",
+        "--source",
+        help="A BVH or AMC file (on the .asf beside it), or procedural (the generator, --seed).",
     ),
     seed: int = typer.Option(0, "--seed", help="Seed of the procedural motion."),
     out: Path = typer.Option(..., "--out", help="PNG to write (atomically)."),

@@ -1,8 +1,8 @@
 """``egopose synth``: build a synthetic training dataset (paper 3.2.2, 3.5; docs/dataset.md).
 
-``egopose synth --source bvh:DIR --source procedural:N --out DIR`` discovers the sequences,
-renders every frame's self-view (mask, part labels, RGB composite on a background), records the
-poses, head vectors, motion history columns and keypoint visibility, and writes
+``egopose synth --source bvh:DIR --source amc:DIR --source procedural:N --out DIR`` discovers the
+sequences, renders every frame's self-view (mask, part labels, RGB composite on a background),
+records the poses, head vectors, motion history columns and keypoint visibility, and writes
 ``DIR/sequences/<id>.npz`` plus ``DIR/manifest.json`` and ``DIR/splits.json``. Reruns resume;
 ``--shard I/N`` builds one slice of a SLURM array; ``--phases K`` and ``--speeds LIST`` add
 time-phase and playback-speed variants of every source as sequences of their own
@@ -30,7 +30,8 @@ def synth(
     source: list[str] = typer.Option(
         ...,
         "--source",
-        help="bvh:DIR (every *.bvh under DIR) or procedural:N (N sequences); repeatable.",
+        help="bvh:DIR (every *.bvh under DIR), amc:DIR (every *.amc under DIR, each on the .asf "
+        "in its folder) or procedural:N (N sequences); repeatable.",
     ),
     out: Path = typer.Option(..., "--out", help="Dataset folder (created; reruns resume)."),
     split_method: SplitMethodChoice = typer.Option(
@@ -48,7 +49,9 @@ def synth(
     workers: int = typer.Option(1, "--workers", help="Processes (spawn); output is the same."),
     shard: str = typer.Option("0/1", "--shard", help="I/N: only sequences with index % N == I."),
     seed: int = typer.Option(0, "--seed", help="Global seed."),
-    strict: bool = typer.Option(False, "--strict", help="Fail on a bad BVH instead of skipping."),
+    strict: bool = typer.Option(
+        False, "--strict", help="Fail on a bad mocap file instead of skipping it."
+    ),
     max_frames: int | None = typer.Option(
         None, "--max-frames-per-sequence", help="Keep at most M frames per sequence."
     ),
@@ -58,14 +61,14 @@ def synth(
     phases: int = typer.Option(
         1,
         "--phases",
-        help="Time phases per BVH file whose rate is m x --fps (at most m; CMU 120 fps: 4).",
+        help="Time phases per mocap file whose rate is m x --fps (at most m; CMU 120 fps: 4).",
     ),
     speeds: str = typer.Option(
         "1.0", "--speeds", help="Comma-separated playback speeds in [0.5, 2], e.g. 0.85,1.0,1.15."
     ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
-    """Render a synthetic dataset from BVH folders and/or procedural motion."""
+    """Render a synthetic dataset from mocap folders (BVH, ASF/AMC) and/or procedural motion."""
     check_output_dir(out)
     from egopose.synthesis.config import SynthConfig, parse_speeds
     from egopose.synthesis.dataset import SynthError, build_dataset, parse_shard
@@ -107,6 +110,16 @@ def synth(
         f"wrote {report.manifest_path}: {report.sequences} sequences, {report.frames} frames "
         f"({report.built} built, {report.reused} reused, {len(report.skipped)} skipped) "
         f"in {report.seconds:.1f} s ({rate:.1f} frames/s)"
+    )
+    padding = report.window_padding
+    typer.echo(
+        f"frames whose {padding['window']}-frame motion window starts before the clip (padded "
+        "by standing still at its first frame): "
+        + ", ".join(
+            f"{name} {row['padded_frames']} of {row['frames']} "
+            f"({row['shorter_than_window']} clips shorter than the window)"
+            for name, row in padding["by_source"].items()
+        )
     )
     if report.phases_limited:
         typer.echo(

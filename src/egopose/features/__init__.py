@@ -11,6 +11,8 @@ from egopose.features.motion_history import (
     mhi_windows,
     motion_history_image,
     motion_history_windows,
+    padded_window_frames,
+    window_frame_indices,
 )
 from egopose.features.pose_volume import (
     HEAD_TO_CAMERA_M,
@@ -33,6 +35,8 @@ __all__ = [
     "mhi_windows",
     "motion_history_image",
     "motion_history_windows",
+    "padded_window_frames",
     "pose_volume",
     "voxel_centres_body_m",
+    "window_frame_indices",
 ]

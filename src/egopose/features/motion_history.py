@@ -20,11 +20,21 @@ to zero: the motion feature net then has one input shape for every variant and t
 only the information.
 
 Windows. The network sees ``window`` columns ending at the current frame ``t`` (oldest first,
-newest last), so a window never looks into the future. Before the start of a sequence the wearer is
-taken to have stood still at the first frame's height: the padding columns have zero rotation and
-translation rows and repeat the first column's height row. The default window is 30 frames, one
+newest last), so a window never looks into the future. The default window is 30 frames, one
 second at 30 fps: that covers about one gait cycle (a stride takes ~1.0-1.2 s) and the whole of a
 sit-down or stand-up, while keeping the feature short enough for low latency.
+
+**Before the start** (the one rule, here, for training, evaluation and streaming; docs/
+conventions.md, "Windows before the start"): the wearer stood still at the first frame's pose.
+The window of frame ``t < window - 1`` starts before the clip; its ``window - 1 - t`` padding
+columns have zero rotation and translation rows and the first column's height row, i.e. they are
+column 0 repeated (column 0 is itself a standing-still column: there is no motion into the first
+frame). :func:`mhi_windows` pads the columns so; :func:`window_frame_indices` is the same rule for
+windows of frames (the first frame repeated: the baselines' pose windows and clips, the
+``stage1_rnn`` training clips of a sequence shorter than a clip); :func:`padded_window_frames`
+counts such frames (the synth report). A clip shorter than the window (HDM05 has 14-frame clips at
+30 fps) is used whole, every frame with a padded window; no clip is dropped for being short. The
+streaming estimator starts a stream (and restarts it after a reset) the same way.
 """
 
 from __future__ import annotations
@@ -33,7 +43,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from jaxtyping import Float
+from jaxtyping import Float, Int
 from numpy.lib.stride_tricks import sliding_window_view
 
 from egopose.geometry import relative_transforms
@@ -48,6 +58,8 @@ __all__ = [
     "mhi_windows",
     "motion_history_image",
     "motion_history_windows",
+    "padded_window_frames",
+    "window_frame_indices",
 ]
 
 NUM_MHI_ROWS = 13
@@ -172,6 +184,37 @@ def mhi_windows(columns: Float[np.ndarray, "13 n"], window: int) -> Float[np.nda
     out = np.ascontiguousarray(np.moveaxis(windows, 1, 0))
     assert out.shape == (columns.shape[1], NUM_MHI_ROWS, window)
     return out
+
+
+def window_frame_indices(
+    frames: Int[np.ndarray, " n"], first_frame: Int[np.ndarray, " n"], length: int
+) -> Int[np.ndarray, "n length"]:
+    """Indices of the ``length`` frames ending at each of ``frames`` (oldest first), clamped to
+    the sequence's first frame ``first_frame``: that frame repeats before the start (the wearer
+    stood still, the rule of :func:`mhi_windows`).
+
+    Example:
+        >>> window_frame_indices(np.array([5, 1]), np.array([3, 0]), 4).tolist()
+        [[3, 3, 4, 5], [0, 0, 0, 1]]
+    """
+    if length < 1:
+        raise ValueError(f"window length must be >= 1, got {length}")
+    frames = np.asarray(frames, dtype=np.int64)
+    offsets = np.arange(-length + 1, 1, dtype=np.int64)
+    return np.maximum(frames[:, None] + offsets[None, :], np.asarray(first_frame)[:, None])
+
+
+def padded_window_frames(num_frames: int, window: int) -> int:
+    """How many frames of a ``num_frames``-frame sequence have a ``window`` that starts before
+    the sequence (frames ``t < window - 1``, padded by :func:`mhi_windows`).
+
+    Example:
+        >>> padded_window_frames(14, 30), padded_window_frames(100, 30)
+        (14, 29)
+    """
+    if num_frames < 0 or window < 1:
+        raise ValueError(f"want num_frames >= 0 and window >= 1, got {num_frames}, {window}")
+    return min(int(num_frames), int(window) - 1)
 
 
 def motion_history_windows(

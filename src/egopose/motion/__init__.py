@@ -5,8 +5,9 @@
 picking up, reaching, waving, pointing, looking around) for a randomised adult subject;
 ``generate_dataset(n, seed)`` gives many subjects.
 
-Resampling any motion in time (:func:`resample_motion`) and reading BVH files at a target rate
-(:func:`load_motion`, :func:`load_body_poses`) live here too, above the skeleton layer's reader.
+Resampling any motion in time (:func:`resample_motion`) and reading mocap files (BVH, ASF/AMC) at
+a target rate (:func:`load_motion`, :func:`load_body_poses`) live here too, above the skeleton
+layer's readers.
 """
 
 from egopose.motion.actions import ACTIONS, DURATION_RANGE_S

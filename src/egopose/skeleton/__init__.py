@@ -1,6 +1,6 @@
-"""Keypoints by name, kinematic types, BVH reading and writing, rig mapping and height.
+"""Keypoints by name, kinematic types, BVH and ASF/AMC reading, BVH writing, rig mapping, height.
 
-Reading a BVH file *at a target frame rate* (and the phase / playback-speed augmentations) is a
+Reading a mocap file *at a target frame rate* (and the phase / playback-speed augmentations) is a
 layer up, in :mod:`egopose.motion` (``load_motion``, ``load_body_poses``, ``resample_motion``):
 this layer returns motions at the file's own rate.
 """
@@ -32,22 +32,29 @@ __all__ = [
     "keypoint_index",
 ]
 
+from egopose.skeleton.amc_reader import load_amc  # noqa: E402
+from egopose.skeleton.asf_reader import AsfAmcError, read_asf  # noqa: E402
 from egopose.skeleton.body import body_poses  # noqa: E402
 from egopose.skeleton.bvh_header import BVHError  # noqa: E402
 from egopose.skeleton.bvh_reader import load_bvh  # noqa: E402
 from egopose.skeleton.bvh_writer import write_bvh  # noqa: E402
 from egopose.skeleton.height import REFERENCE_HEIGHT_M, normalize_height  # noqa: E402
+from egopose.skeleton.mocap_errors import MocapFileError  # noqa: E402
 from egopose.skeleton.rig_detection import detect_rig  # noqa: E402
 from egopose.skeleton.rig_mapping import RigMapping, RigMappingError  # noqa: E402
 
 __all__ += [
     "REFERENCE_HEIGHT_M",
+    "AsfAmcError",
     "BVHError",
+    "MocapFileError",
     "RigMapping",
     "RigMappingError",
     "body_poses",
     "detect_rig",
+    "load_amc",
     "load_bvh",
     "normalize_height",
+    "read_asf",
     "write_bvh",
 ]

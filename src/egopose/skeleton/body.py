@@ -18,6 +18,7 @@ import numpy as np
 from jaxtyping import Float
 
 from egopose.geometry import make_transform, normalize
+from egopose.skeleton.derived_keypoints import add_derived_joints, derived_keypoints_report
 from egopose.skeleton.height import REFERENCE_HEIGHT_M, normalize_height
 from egopose.skeleton.keypoints import KEYPOINTS, LEFT_HIP, RIGHT_HIP
 from egopose.skeleton.rig_detection import estimate_head_axes, resolve_rig
@@ -106,12 +107,16 @@ def body_poses(
 
     Returns:
         :class:`BodyPoses`; ``meta`` holds the motion's provenance plus ``rig``, the keypoint
-        mapping, head axes, ``original_height_m``, ``height_scale`` and ``floor_offset_m``.
+        mapping, ``derived_keypoints`` (the keypoints the rig has no joint for and how they were
+        derived, :func:`~egopose.skeleton.derived_keypoints.derived_keypoints_report`), head axes,
+        ``original_height_m``, ``height_scale`` and ``floor_offset_m``. A toe derived
+        ``foot_forward`` is a joint added to the skeleton, so it is in ``joint_names`` too.
 
     Raises:
         RigMappingError: the rig does not fit, listing the unmapped keypoints.
     """
     rig = resolve_rig(motion.skeleton, rig)
+    motion = add_derived_joints(motion, rig)
     if rig.head_forward_local is None or rig.head_up_local is None:
         rig = estimate_head_axes(motion, rig)
     # A RigMapping has both head axes or neither, and estimate_head_axes sets both.
@@ -141,6 +146,7 @@ def body_poses(
         "source": motion.source,
         "rig": rig.name,
         "keypoint_joints": dict(rig.keypoints),
+        "derived_keypoints": derived_keypoints_report(rig, sk),
         "head_joint": rig.head_joint,
         "head_forward_local": rig.head_forward_local,
         "head_up_local": rig.head_up_local,

@@ -1,4 +1,4 @@
-"""The built-in rigs: CMU MotionBuilder-style, Bandai Namco, Daz/Poser-style and Mixamo.
+"""The built-in rigs: CMU MotionBuilder-style, Bandai Namco, Daz/Poser-style, Mixamo, Acclaim.
 
 Each is a :class:`~egopose.skeleton.rig_mapping.RigMapping` whose head axes were checked on the
 rig's shared data where there is some (docs/skeleton.md); Mixamo files may carry a
@@ -113,13 +113,41 @@ _MIXAMO = RigMapping(
     right_toe_end="RightToe_End",
 )
 
+# Acclaim ASF/AMC with the CMU/VICON bone names (CMU's native files, HDM05), as read by
+# egopose.skeleton.asf_reader: a joint sits at its bone's start, so "lfemur" is the hip,
+# "ltibia" the knee, "lfoot" the ankle, "ltoes" the ball of the foot, "lhumerus" the shoulder,
+# "lradius" the elbow and "lhand" the wrist (lwrist is the forearm's twist bone); "thorax" is the
+# chest, "lowerneck" the neck base. Joint frames are the ASF's global axes at rest (actors face
+# +z, +y up), so the head's local +Z is forward and +Y up (checked on HDM05, docs/skeleton.md);
+# the head bone has a length, so its end is a real head top.
+_ACCLAIM = RigMapping(
+    name="acclaim",
+    keypoints={
+        "head": "head",
+        "neck": "lowerneck",
+        "spine": "thorax",
+        **_limbs(
+            ["lhumerus", "lradius", "lhand", "lfemur", "ltibia", "lfoot", "ltoes"],
+            lambda n: "r" + n.removeprefix("l"),
+        ),
+    },
+    head_joint="head",
+    head_forward_local=(0.0, 0.0, 1.0),
+    head_up_local=(0.0, 1.0, 0.0),
+    head_top_joint="head_End",
+    left_hand_end="lfingers_End",
+    right_hand_end="rfingers_End",
+    left_toe_end="ltoes_End",
+    right_toe_end="rtoes_End",
+)
+
 BUILTIN_RIGS: Mapping[str, RigMapping] = MappingProxyType(
-    {r.name: r for r in (_CMU, _BANDAI, _DAZ, _MIXAMO)}
+    {r.name: r for r in (_CMU, _BANDAI, _DAZ, _MIXAMO, _ACCLAIM)}
 )
 
 
 def builtin_rig(name: str) -> RigMapping:
-    """A built-in rig by name (``cmu``, ``bandai``, ``daz``, ``mixamo``)."""
+    """A built-in rig by name (``cmu``, ``bandai``, ``daz``, ``mixamo``, ``acclaim``)."""
     try:
         return BUILTIN_RIGS[name]
     except KeyError:

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from egopose.skeleton.mocap_errors import MocapFileError
+
 __all__ = [
     "CHANNELS",
     "BVHError",
@@ -45,15 +47,8 @@ CHANNELS: dict[str, tuple[int, int]] = {
 _CHANNELS_LOWER = {name.lower(): name for name in CHANNELS}
 
 
-class BVHError(ValueError):
+class BVHError(MocapFileError):
     """A malformed or unsupported BVH file; the message reads ``path:line: message``."""
-
-    def __init__(self, source: str, line: int | None, message: str) -> None:
-        self.source = source
-        self.line = line
-        self.message = message
-        where = f"{source}:{line}" if line is not None else source
-        super().__init__(f"{where}: {message}")
 
 
 @dataclass(frozen=True, eq=False)

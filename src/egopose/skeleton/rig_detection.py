@@ -3,9 +3,12 @@
 :func:`detect_rig` picks the built-in rig (:mod:`egopose.skeleton.builtin_rigs`) whose names all
 exist in a skeleton (a namespace shared by every name, such as ``mixamorig:``, is allowed), else
 builds one by name patterns (left/right prefixes and suffixes, UpLeg/Thigh, Leg/Shin/Knee, ...;
-:func:`pattern_rig`). :func:`resolve_rig` turns what a user passed (nothing, a rig name, a
-mapping) into a mapping fitted to the skeleton. When a rig's head axes are unknown (the pattern
-fallback) they are ``None`` and are estimated from the motion (:func:`estimate_head_axes`).
+:func:`pattern_rig`). Only when neither has a joint for every keypoint are toes the skeleton lacks
+derived (:mod:`egopose.skeleton.derived_keypoints`; built-ins first, then the patterns), so a rig
+whose feet end without a toe joint maps, and a skeleton that has the joints maps as before.
+:func:`resolve_rig` turns what a user passed (nothing, a rig name, a mapping) into a mapping fitted
+to the skeleton. When a rig's head axes are unknown (the pattern fallback) they are ``None`` and are
+estimated from the motion (:func:`estimate_head_axes`).
 """
 
 from __future__ import annotations
@@ -17,8 +20,9 @@ import numpy as np
 
 from egopose.geometry import normalize
 from egopose.skeleton.builtin_rigs import BUILTIN_RIGS, builtin_rig
+from egopose.skeleton.derived_keypoints import derive_toes, toe_for_foot
 from egopose.skeleton.keypoints import KEYPOINTS
-from egopose.skeleton.rig_mapping import Axis, RigMapping, RigMappingError
+from egopose.skeleton.rig_mapping import DERIVABLE_KEYPOINTS, Axis, RigMapping, RigMappingError
 from egopose.skeleton.types import Motion, Skeleton
 
 __all__ = ["detect_rig", "estimate_head_axes", "pattern_rig", "resolve_rig"]
@@ -37,23 +41,34 @@ def detect_rig(skeleton: Skeleton) -> RigMapping:
     """The built-in rig whose keypoint joints all exist in ``skeleton``, else a pattern match.
 
     A namespace shared by all names (``mixamorig:``) is allowed. Built-ins are tried in the order
-    of ``BUILTIN_RIGS``; optional joints the skeleton lacks become ``None``.
+    of ``BUILTIN_RIGS``; optional joints the skeleton lacks become ``None``. When neither a
+    built-in nor the name patterns give every keypoint a joint, the same order is tried again
+    with the missing toes derived (:func:`~egopose.skeleton.derived_keypoints.derive_toes`).
 
     Raises:
-        RigMappingError: when no built-in fits and name patterns leave keypoints unmapped; the
-            message lists them.
+        RigMappingError: when no built-in fits and name patterns leave keypoints unmapped (toes
+            too, when their ankle is unmapped); the message lists them.
     """
     prefix = _namespace(skeleton)
-    for rig in BUILTIN_RIGS.values():
-        candidate = rig.with_prefix(prefix)
+    candidates = [rig.with_prefix(prefix) for rig in BUILTIN_RIGS.values()]
+    for candidate in candidates:
         if not candidate.missing_keypoints(skeleton):
             return candidate.fit(skeleton)
-    return pattern_rig(skeleton)
+    try:
+        return pattern_rig(skeleton)
+    except RigMappingError:
+        pass
+    for candidate in candidates:
+        derived = derive_toes(candidate, skeleton)
+        if not derived.missing_keypoints(skeleton):
+            return derived.fit(skeleton)
+    return pattern_rig(skeleton, derive=True)
 
 
 def resolve_rig(skeleton: Skeleton, rig: RigMapping | str | None) -> RigMapping:
     """A mapping fitted to ``skeleton``: detected (``None``), a built-in by name (a shared
-    namespace such as ``mixamorig:`` is added), or the given mapping checked.
+    namespace such as ``mixamorig:`` is added), or the given mapping checked; toes the skeleton
+    lacks are derived (:func:`~egopose.skeleton.derived_keypoints.derive_toes`).
 
     Raises:
         RigMappingError: unknown rig name, or keypoints the skeleton cannot provide (listed).
@@ -61,10 +76,10 @@ def resolve_rig(skeleton: Skeleton, rig: RigMapping | str | None) -> RigMapping:
     if rig is None:
         return detect_rig(skeleton)
     if isinstance(rig, str):
-        base = builtin_rig(rig)
-        prefixed = base.with_prefix(_namespace(skeleton))
+        base = derive_toes(builtin_rig(rig), skeleton)
+        prefixed = derive_toes(builtin_rig(rig).with_prefix(_namespace(skeleton)), skeleton)
         return (prefixed if not prefixed.missing_keypoints(skeleton) else base).fit(skeleton)
-    return rig.fit(skeleton)
+    return derive_toes(rig, skeleton).fit(skeleton)
 
 
 # -- pattern fallback --------------------------------------------------------------------------
@@ -115,11 +130,14 @@ def _ancestors(skeleton: Skeleton, j: int) -> list[int]:
     return out[::-1]  # root first
 
 
-def pattern_rig(skeleton: Skeleton) -> RigMapping:
+def pattern_rig(skeleton: Skeleton, *, derive: bool = False) -> RigMapping:
     """A mapping built from common joint-name patterns, with head axes left to estimation.
 
+    ``derive``: a toe no name matched is derived from its foot
+    (:func:`~egopose.skeleton.derived_keypoints.toe_for_foot`) when the ankle matched.
+
     Raises:
-        RigMappingError: listing the keypoints no joint name matched.
+        RigMappingError: listing the keypoints no joint name matched (and none derived).
     """
     names = skeleton.names
     split = [_split_side(n) for n in names]
@@ -158,6 +176,10 @@ def pattern_rig(skeleton: Skeleton) -> RigMapping:
                 found["spine"] = names[torso[-1]]
             elif below:
                 found["spine"] = names[below[-1]]
+    derived: dict[str, str] = {}
+    for toe, ankle in DERIVABLE_KEYPOINTS.items():
+        if derive and toe not in found and ankle in found:
+            found[toe], derived[toe] = toe_for_foot(skeleton, found[ankle])
     missing = tuple(k for k in KEYPOINTS if k not in found)
     if missing:
         raise RigMappingError(
@@ -174,7 +196,13 @@ def pattern_rig(skeleton: Skeleton) -> RigMapping:
         ),
         None,
     )
-    return RigMapping(name="pattern", keypoints=found, head_joint=found["head"], head_top_joint=top)
+    return RigMapping(
+        name="pattern",
+        keypoints=found,
+        head_joint=found["head"],
+        head_top_joint=top,
+        derived_keypoints=derived,
+    )
 
 
 # -- head axes from data -----------------------------------------------------------------------

@@ -1,14 +1,15 @@
 """Rig mapping: which joint of a source skeleton is each of the 17 keypoints, and the head axes.
 
 A :class:`RigMapping` names, for one rig (a joint-naming scheme), the joint of every keypoint in
-``KEYPOINTS``, the head joint whose orientation gives the head vectors f and u (as the head
-joint's local axes ``head_forward_local`` / ``head_up_local``), an optional *trustworthy*
-head-top joint, and optional end points the body model and the head camera need (hand and toe
-ends). It is validated on construction, checked against a skeleton by :meth:`RigMapping.fit`,
-and stored as plain JSON (:meth:`RigMapping.from_json` / :meth:`RigMapping.to_json`, written
-atomically). The built-in rigs are in :mod:`egopose.skeleton.builtin_rigs`; choosing one for a
-skeleton, the name-pattern fallback and head axes from data in
-:mod:`egopose.skeleton.rig_detection`.
+``KEYPOINTS``, the head joint whose orientation gives the head vectors f and u (as the head joint's
+local axes ``head_forward_local`` / ``head_up_local``), an optional *trustworthy* head-top joint,
+optional end points the body model and the head camera need (hand and toe ends), and which keypoints
+the rig has no joint for and were derived (``derived_keypoints``: a toe from the foot's End Site, or
+a joint added ahead of the foot, :mod:`egopose.skeleton.derived_keypoints`). It is validated on
+construction, checked against a skeleton by :meth:`RigMapping.fit`, and stored as plain JSON
+(:meth:`RigMapping.from_json` / :meth:`RigMapping.to_json`, written atomically). The built-in rigs
+are in :mod:`egopose.skeleton.builtin_rigs`; choosing one for a skeleton, the name-pattern fallback
+and head axes from data in :mod:`egopose.skeleton.rig_detection`.
 
 Which joint each keypoint is, per rig, and how the head axes were verified on the shared data:
 docs/skeleton.md. Geometry conventions (+y up, metres, f/u): docs/conventions.md.
@@ -30,7 +31,14 @@ from egopose.atomic import atomic_open, json_dumps
 from egopose.skeleton.keypoints import KEYPOINTS
 from egopose.skeleton.types import Skeleton
 
-__all__ = ["Axis", "RigMapping", "RigMappingError"]
+__all__ = [
+    "DERIVABLE_KEYPOINTS",
+    "DERIVED_METHODS",
+    "Axis",
+    "RigMapping",
+    "RigMappingError",
+    "derived_joint_name",
+]
 
 Axis = tuple[float, float, float]
 
@@ -48,6 +56,22 @@ _END_FALLBACKS = {
     "left_toe_end": "left_toe",
     "right_toe_end": "right_toe",
 }
+
+
+DERIVABLE_KEYPOINTS: Mapping[str, str] = MappingProxyType(
+    {"left_toe": "left_ankle", "right_toe": "right_ankle"}
+)
+"""Keypoints a rig may lack, each with the keypoint it is derived from."""
+
+DERIVED_METHODS: tuple[str, ...] = ("end_site", "foot_forward")
+"""How a derived keypoint was made: ``end_site``, its joint is the End Site of the ankle joint;
+``foot_forward``, its joint (:func:`derived_joint_name`) is added ahead of the foot
+(:func:`egopose.skeleton.derived_keypoints.add_derived_joints`)."""
+
+
+def derived_joint_name(foot_joint: str) -> str:
+    """The name of the toe joint added to a foot without End Site (``lFoot_DerivedToe``)."""
+    return f"{foot_joint}_DerivedToe"
 
 
 class RigMappingError(ValueError):
@@ -97,6 +121,9 @@ class RigMapping:
         leading_frames_to_drop: frames at the start of every file of this rig that are not
             captured data (CMU: 1, the added T-pose).
         head_axes_estimated: True when the head axes were estimated from a motion.
+        derived_keypoints: keypoint → how its joint was derived (``DERIVED_METHODS``), for the
+            keypoints of ``DERIVABLE_KEYPOINTS`` the rig has no joint for; empty for a rig that
+            has them all.
     """
 
     name: str
@@ -111,6 +138,7 @@ class RigMapping:
     right_toe_end: str | None = None
     leading_frames_to_drop: int = 0
     head_axes_estimated: bool = False
+    derived_keypoints: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -161,6 +189,38 @@ class RigMapping:
                 "leading_frames_to_drop must be an integer >= 0, "
                 f"got {self.leading_frames_to_drop!r}"
             )
+        self._check_derived()
+
+    def _check_derived(self) -> None:
+        derived = self.derived_keypoints
+        if not isinstance(derived, Mapping):
+            raise RigMappingError(
+                f"derived_keypoints must be a mapping, got {type(derived).__name__}"
+            )
+        for k, how in derived.items():
+            if k not in DERIVABLE_KEYPOINTS:
+                raise RigMappingError(
+                    f"derived_keypoints: {k!r} cannot be derived; derivable: "
+                    f"{', '.join(DERIVABLE_KEYPOINTS)}"
+                )
+            if how not in DERIVED_METHODS:
+                raise RigMappingError(
+                    f"derived_keypoints.{k} must be one of {', '.join(DERIVED_METHODS)}, "
+                    f"got {how!r}"
+                )
+            added = derived_joint_name(self.keypoints[DERIVABLE_KEYPOINTS[k]])
+            if how == "foot_forward" and self.keypoints[k] != added:
+                raise RigMappingError(
+                    f"derived_keypoints.{k} is foot_forward, so keypoints.{k} must be {added!r}, "
+                    f"got {self.keypoints[k]!r}"
+                )
+        ordered = MappingProxyType({k: derived[k] for k in DERIVABLE_KEYPOINTS if k in derived})
+        object.__setattr__(self, "derived_keypoints", ordered)
+
+    def _added_joints(self) -> set[str]:
+        """Joints of keypoints derived ``foot_forward`` (added to the motion, not in a file)."""
+        derived = self.derived_keypoints
+        return {self.keypoints[k] for k, how in derived.items() if how == "foot_forward"}
 
     # -- names -------------------------------------------------------------------------------
 
@@ -186,8 +246,9 @@ class RigMapping:
         return dataclasses.replace(self, **changes)
 
     def missing_keypoints(self, skeleton: Skeleton) -> tuple[str, ...]:
-        """Keypoints whose joint is not in ``skeleton`` (the head joint counts as ``head``)."""
-        names = set(skeleton.names)
+        """Keypoints whose joint is not in ``skeleton`` (the head joint counts as ``head``; a
+        joint added ahead of the foot, ``foot_forward``, counts as present)."""
+        names = set(skeleton.names) | self._added_joints()
         missing = [k for k, j in self.keypoints.items() if j not in names]
         if self.head_joint not in names and "head" not in missing:
             missing.insert(0, "head")
@@ -238,6 +299,7 @@ class RigMapping:
             **{n: getattr(self, n) for n in _OPTIONAL_JOINT_FIELDS},
             "leading_frames_to_drop": self.leading_frames_to_drop,
             "head_axes_estimated": self.head_axes_estimated,
+            "derived_keypoints": dict(self.derived_keypoints),
         }
 
     @classmethod
@@ -258,6 +320,10 @@ class RigMapping:
             raise RigMappingError(f"{source}: field 'keypoints' must be an object keypoint → joint")
         if "head_axes_estimated" in data and not isinstance(data["head_axes_estimated"], bool):
             raise RigMappingError(f"{source}: field 'head_axes_estimated' must be true or false")
+        if not isinstance(data.get("derived_keypoints", {}), dict):
+            raise RigMappingError(
+                f"{source}: field 'derived_keypoints' must be an object keypoint → method"
+            )
         # JSON has no tuples and ints for floats: give the constructor its declared types.
         fields = dict(data)
         try:

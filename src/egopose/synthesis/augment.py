@@ -193,33 +193,46 @@ def photometric_augment(
 
     out = np.empty((b, h, w, 3), dtype=np.float32)
     ones = np.ones((1, 3), dtype=np.float32)
+    # Every step writes into one of three scratch images (no allocation, no page faults):
+    # ``img`` is the current image, ``tmp`` and ``spare`` the others.
+    img, tmp, spare = (np.empty((h, w, 3), dtype=np.float32) for _ in range(3))
+    grey = np.empty((h, w), dtype=np.float32)
     for i in range(b):
-        img = np.clip(x[i], 0.0, 1.0, dtype=np.float32)
-        black = cv2.transform(img, ones) == 0  # all channels 0 (values are >= 0)
+        np.clip(x[i], 0.0, 1.0, out=img, dtype=np.float32)
+        lit = cv2.transform(img, ones, dst=grey) != 0  # not all channels 0 (values are >= 0)
         if sigma[i] > 0:
-            img = cv2.GaussianBlur(img, (0, 0), float(sigma[i]), borderType=cv2.BORDER_REPLICATE)
+            cv2.GaussianBlur(img, (0, 0), float(sigma[i]), dst=tmp, borderType=cv2.BORDER_REPLICATE)
+            img, tmp = tmp, img
         if vignette[i] > 0:
-            img = cv2.scaleAdd(cv2.multiply(img, _rho2(h, w)), -float(vignette[i]), img)
+            cv2.multiply(img, _rho2(h, w), dst=tmp)
+            cv2.scaleAdd(tmp, -float(vignette[i]), img, dst=spare)
+            img, spare = spare, img
         gain_rgb = gain[i] * wb[i]
         if contrast[i] != 1.0 or saturation[i] != 1.0 or np.any(gain_rgb != 1.0):
             mean_rgb = np.zeros(3)
             if contrast[i] != 1.0:  # mean over the non-black input pixels
-                n_inside = max(black.size - int(np.count_nonzero(black)), 1)
+                n_inside = max(int(np.count_nonzero(lit)), 1)
                 mean_rgb = np.array(cv2.sumElems(img)[:3]) / n_inside
             M = _colour_matrix(gain_rgb, float(contrast[i]), float(saturation[i]), mean_rgb)
-            img = cv2.transform(img, M)
+            cv2.transform(img, M, dst=tmp)
+            img, tmp = tmp, img
         if read[i] > 0 or shot[i] > 0:
             np.clip(img, 0.0, 1.0, out=img)
             start = int(noise_offset[i])
             field = _noise_field(n_field)[start : start + n_noise].reshape(h, w, 3)
-            var = cv2.addWeighted(img, float(shot[i] ** 2), img, 0.0, float(read[i] ** 2))
-            img = cv2.add(img, cv2.multiply(cv2.sqrt(var), field))
+            cv2.addWeighted(img, float(shot[i] ** 2), img, 0.0, float(read[i] ** 2), dst=tmp)
+            cv2.sqrt(tmp, dst=tmp)
+            cv2.multiply(tmp, field, dst=tmp)
+            cv2.add(img, tmp, dst=spare)
+            img, spare = spare, img
+        np.clip(img, 0.0, 1.0, out=img)
         if gamma[i] != 1.0:
-            np.clip(img, 0.0, 1.0, out=img)
-            cv2.pow(img, float(gamma[i]), dst=out[i])
-        else:
-            np.clip(img, 0.0, 1.0, out=out[i])
-        out[i][black] = 0.0
+            cv2.pow(img, float(gamma[i]), dst=tmp)
+            img, tmp = tmp, img
+        # Black input pixels stay 0: copy only the lit ones into the zeroed output (a masked
+        # copy, several times faster than numpy's boolean assignment).
+        out[i].fill(0.0)
+        cv2.bitwise_and(img, img, dst=out[i], mask=lit.view(np.uint8))
     result = out.astype(x.dtype, copy=False)
     if device is not None:
         return torch.from_numpy(result).to(device)

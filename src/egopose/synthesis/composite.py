@@ -9,6 +9,8 @@ foreground gives a torch result on its device.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 import torch
@@ -17,6 +19,7 @@ from torch import Tensor
 
 from egopose.camera import FisheyeCamera
 from egopose.synthesis.image_circle import outside_pixels
+from egopose.synthesis.pixel_rows import put_rows, take_rows
 
 __all__ = ["composite"]
 
@@ -32,6 +35,13 @@ _Backgrounds = (
     | Float[Tensor, "h w 3"]
     | Float[np.ndarray, "h w 3"]
 )
+
+
+@functools.lru_cache(maxsize=8)
+def _outside_rows(camera: FisheyeCamera, frames: int) -> np.ndarray:
+    """Flat pixel indices, over ``frames`` frames, of the pixels outside the image circle."""
+    hw = camera.height * camera.width
+    return (np.arange(frames)[:, None] * hw + outside_pixels(camera)[None]).reshape(-1)
 
 
 def composite(
@@ -72,7 +82,8 @@ def composite(
     if (camera.height, camera.width) != (h, w):
         raise ValueError(f"camera is {camera.height}x{camera.width} but the images are {h}x{w}")
     out = np.array(np.broadcast_to(bg, (b, h, w, 3)), dtype=np.float32, order="C")
-    out_flat, fg_flat = out.reshape(-1, 3), fg.reshape(-1, 3)
+    out_flat = out.reshape(-1, 3)
+    fg_flat = np.ascontiguousarray(fg, dtype=np.float32).reshape(-1, 3)
     # The body covers a small part of the frame: index its pixels rather than mask the image.
     on_mask = np.flatnonzero(m)
     if soft_edge:
@@ -85,11 +96,11 @@ def composite(
         rim = np.flatnonzero(m.reshape(-1) & (counts.reshape(-1) < 9))
         alpha = (counts.reshape(-1)[rim].astype(np.float32) / np.float32(9.0))[:, None]
         bg_rim = out_flat[rim]
-        out_flat[on_mask] = fg_flat[on_mask]
+        put_rows(out_flat, on_mask, take_rows(fg_flat, on_mask))
         out_flat[rim] = bg_rim + alpha * (fg_flat[rim] - bg_rim)
     else:
-        out_flat[on_mask] = fg_flat[on_mask]
-    out.reshape(b, h * w, 3)[:, outside_pixels(camera)] = 0.0
+        put_rows(out_flat, on_mask, take_rows(fg_flat, on_mask))
+    put_rows(out_flat, _outside_rows(camera, b), np.zeros(3, np.float32))
     if isinstance(fg_rgb, Tensor):
         return torch.from_numpy(out).to(fg_rgb.device)
     return out

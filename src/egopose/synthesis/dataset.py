@@ -17,7 +17,11 @@ Design. A build is three steps:
    :class:`~egopose.synthesis.backend.SynthBackend`). The arrays go into
    ``sequences/<id>.npz`` (:mod:`egopose.synthesis.storage`), atomically.
 3. **Record** ``manifest.json`` (``manifest.shard-I-of-N.json`` for a shard) and
-   ``splits.json``, atomically (:mod:`egopose.synthesis.provenance`).
+   ``splits.json``, atomically (:mod:`egopose.synthesis.provenance`). The manifest's
+   ``window_padding`` counts, per source, the frames whose motion window (the default
+   30-frame window) starts before their clip and the clips shorter than the window: those
+   frames are kept and padded by the standing-still rule
+   (:mod:`egopose.features.motion_history`), never dropped.
 
 Determinism: every random draw comes from ``SeedSequence(global seed, name)`` streams
 (:func:`~egopose.synthesis.sources.seed_sequence`): the body shape and the mount jitter from
@@ -54,6 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from egopose.atomic import write_json_atomic
+from egopose.features.motion_history import MotionHistoryConfig, padded_window_frames
 from egopose.synthesis import storage
 from egopose.synthesis.backend import SynthBackend, default_backend
 from egopose.synthesis.config import SynthConfig
@@ -71,11 +76,12 @@ from egopose.synthesis.sources import (
     expand_variants,
     ids_of_sources,
     parse_source_spec,
+    source_name,
 )
 from egopose.synthesis.splits import SPLIT_METHODS, make_split
 from egopose.synthesis.workers import SequenceTask, iter_results
 
-__all__ = ["BuildReport", "SynthError", "build_dataset", "parse_shard"]
+__all__ = ["BuildReport", "SynthError", "build_dataset", "parse_shard", "window_padding"]
 
 
 class SynthError(RuntimeError):
@@ -98,6 +104,33 @@ class BuildReport:
     phases_limited: dict[str, str] = dataclasses.field(default_factory=dict)
     damaged: tuple[dict[str, str], ...] = ()
     """``{"id", "file", "problem"}`` of every reused-candidate file found damaged and rebuilt."""
+    window_padding: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """The manifest's ``window_padding`` (:func:`window_padding`)."""
+
+
+def window_padding(
+    records: Sequence[dict[str, Any]], specs: Sequence[SourceSpec], window: int | None = None
+) -> dict[str, Any]:
+    """``{"window", "by_source": {name: {"sequences", "frames", "padded_frames",
+    "shorter_than_window"}}}``: per source (:func:`~egopose.synthesis.sources.source_name`), the
+    frames of ``records`` whose ``window``-frame motion window (default: the
+    :class:`~egopose.features.motion_history.MotionHistoryConfig` default, 30) starts before
+    their clip (:func:`~egopose.features.motion_history.padded_window_frames`), and the clips
+    shorter than the window."""
+    window = MotionHistoryConfig().window if window is None else window
+    by_source: dict[str, dict[str, int]] = {}
+    for spec in specs:
+        ids = set(ids_of_sources([str(spec)], specs, records))
+        frames = [int(r["frames"]) for r in records if r["id"] in ids]
+        row = by_source.setdefault(
+            source_name(spec),
+            {"sequences": 0, "frames": 0, "padded_frames": 0, "shorter_than_window": 0},
+        )
+        row["sequences"] += len(frames)
+        row["frames"] += sum(frames)
+        row["padded_frames"] += sum(padded_window_frames(n, window) for n in frames)
+        row["shorter_than_window"] += sum(n < window for n in frames)
+    return {"window": window, "by_source": by_source}
 
 
 def _recorded_hashes(manifest_path: Path) -> dict[str, tuple[str, str]]:
@@ -153,7 +186,7 @@ def build_dataset(
     """Build (or resume) a synthetic dataset in ``out_dir`` (layout: docs/dataset.md).
 
     Args:
-        sources: ``bvh:DIR`` / ``procedural:N`` specs (strings or parsed).
+        sources: ``bvh:DIR`` / ``amc:DIR`` / ``procedural:N`` specs (strings or parsed).
         out_dir: the dataset folder (created).
         config: the content config (default :class:`SynthConfig()`).
         split: ``"paper"`` or ``"by-subject"``.
@@ -186,7 +219,7 @@ def build_dataset(
     if workers < 1:
         raise SynthError(f"--workers must be >= 1, got {workers}")
     if not sources:
-        raise SynthError("give at least one --source (bvh:DIR or procedural:N)")
+        raise SynthError("give at least one --source (bvh:DIR, amc:DIR or procedural:N)")
     if config.backgrounds_dir is not None and not Path(config.backgrounds_dir).is_dir():
         raise SynthError(f"--backgrounds {config.backgrounds_dir}: not a folder")
     try:
@@ -279,6 +312,7 @@ def build_dataset(
 
     all_skipped = [dataclasses.asdict(s) for s in skipped] + late_skips
     total_frames = int(sum(r["frames"] for r in records))
+    padding = window_padding(records, specs)
     manifest = {
         "format": storage.FORMAT_NAME,
         "format_version": storage.FORMAT_VERSION,
@@ -290,7 +324,8 @@ def build_dataset(
         "camera": config.camera().to_dict(),
         "sources": [str(s) for s in specs],
         "source_files": {
-            **{s.source: s.sha256 for s in sequences if s.kind == "bvh"},
+            **{s.source: s.sha256 for s in sequences if s.kind != "procedural"},
+            **{s.skeleton: s.skeleton_sha256 for s in sequences if s.skeleton},
             **{s.source: s.sha256 for s in skipped},
         },
         "shard": {"index": index, "count": count},
@@ -305,6 +340,7 @@ def build_dataset(
         "skipped": all_skipped,
         "split": the_split.to_dict(),
         "totals": {"sequences": len(records), "frames": total_frames},
+        "window_padding": padding,
     }
     for path, data in ((out / "splits.json", the_split.to_dict()), (manifest_path, manifest)):
         try:
@@ -323,4 +359,5 @@ def build_dataset(
         seconds=time.perf_counter() - t0,
         phases_limited=limited,
         damaged=tuple(damaged),
+        window_padding=padding,
     )

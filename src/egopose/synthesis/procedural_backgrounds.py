@@ -169,11 +169,27 @@ def _paint_rects(
     return rgb
 
 
+_ROW = 256
+"""Pixels per row of the packed image-circle layout (OpenCV's remap takes maps under 32767)."""
+
+
+def _inside_circle(camera: FisheyeCamera, image: np.ndarray) -> np.ndarray:
+    """The pixels of ``image (H, W, ...)`` inside the camera's image circle, packed in rows of
+    :data:`_ROW` (``(R, _ROW, ...)``; the last row padded with copies of the first pixel).
+
+    A scene traced through the fisheye only needs those pixels (the rest is black), and every
+    step of the tracing and texturing is per pixel, so it is computed on the packed layout."""
+    inside = image[camera_grid(camera)[1]]
+    pad = -len(inside) % _ROW
+    packed = np.concatenate([inside, np.repeat(inside[:1], pad, axis=0)]) if pad else inside
+    return packed.reshape(-1, _ROW, *image.shape[2:])
+
+
 def _room_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarray:
     rays, _ = camera_grid(camera)
     room = sample_room(rng)
     p_cam = sample_camera_position(rng, room).astype(np.float32)
-    rays_world = rays @ sample_R_world_cam(rng).T.astype(np.float32)
+    rays_world = _inside_circle(camera, rays @ sample_R_world_cam(rng).T.astype(np.float32))
     pid, t, face_axis, box_idx = scene_ray_hits(rays_world, p_cam, room)
     p = p_cam + rays_world * t[..., None]
     a, b, normal_axis = plane_coords(pid, face_axis, p)
@@ -225,7 +241,7 @@ def _room_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarray:
 def _outdoor_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarray:
     rays, _ = camera_grid(camera)
     p_cam = np.array([0.0, rng.uniform(0.9, 1.85), 0.0], dtype=np.float32)
-    rays_world = rays @ sample_R_world_cam(rng).T.astype(np.float32)
+    rays_world = _inside_circle(camera, rays @ sample_R_world_cam(rng).T.astype(np.float32))
     buildings = []
     for _ in range(int(rng.integers(0, 8))):
         ang, dist = rng.uniform(0, 2 * np.pi), rng.uniform(6.0, 30.0)
@@ -312,6 +328,9 @@ def _texture_image(rng: np.random.Generator, camera: FisheyeCamera) -> np.ndarra
     return img
 
 
+_PACKED = ("room", "outdoor")
+"""The generators that return the packed layout of :func:`_inside_circle`."""
+
 _GENERATORS = {
     "room": _room_image,
     "outdoor": _outdoor_image,
@@ -340,4 +359,9 @@ def procedural_background(
         raise ValueError(f"kind must be one of {BACKGROUND_KINDS} or None, got {kind!r}")
     img = _GENERATORS[kind](rng, camera)
     _, valid = camera_grid(camera)
+    if kind in _PACKED:  # traced on the pixels inside the circle only (_inside_circle)
+        out = np.zeros((camera.height, camera.width, 3), dtype=np.float32)
+        inside = img.reshape(-1, 3)[: int(np.count_nonzero(valid))]
+        out[valid] = np.clip(inside, 0.0, 1.0).astype(np.float32)
+        return out
     return np.where(valid[..., None], np.clip(img, 0.0, 1.0), 0.0).astype(np.float32)

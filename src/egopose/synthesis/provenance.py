@@ -61,10 +61,12 @@ def content_config(config: SynthConfig, backend: SynthBackend) -> dict[str, Any]
 
 
 def sequence_config_hash(content: dict[str, Any], src: SequenceSource) -> str:
-    """The hash a sequence file records: content config, id, source hash, kind and, for a
-    variant only (so the real-time phase-0 sequence keeps the hash it had before variants
-    existed), the group, phase and speed."""
+    """The hash a sequence file records: content config, id, source hash, kind, an AMC file's
+    skeleton hash and, for a variant only (so the real-time phase-0 sequence keeps the hash it
+    had before variants existed), the group, phase and speed."""
     key = {**content, "id": src.id, "source_sha256": src.sha256, "kind": src.kind}
+    if src.skeleton_sha256:  # only AMC sources have one, so BVH hashes are unchanged
+        key["skeleton_sha256"] = src.skeleton_sha256
     if src.is_variant:
         key["variant"] = {"group": src.group, "phase_frames": src.phase_frames, "speed": src.speed}
     return json_sha256(key)
@@ -101,6 +103,11 @@ def sequence_identity(src: SequenceSource) -> dict[str, Any]:
         "kind": src.kind,
         "source": src.source,
         "sha256": src.sha256,
+        **(
+            {"skeleton": src.skeleton, "skeleton_sha256": src.skeleton_sha256}
+            if src.skeleton
+            else {}
+        ),
     }
 
 

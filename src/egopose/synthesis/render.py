@@ -1,28 +1,33 @@
-"""Fisheye self-view renderer: analytic ray casting of the body primitives, torch-native, batched.
+"""Fisheye self-view renderer: analytic ray casting of the body primitives, batched, on the CPU.
 
 Design (geometry conventions: docs/conventions.md; the primitives: egopose.synthesis.primitives,
 built by egopose.synthesis.body_model).
 
 * **Rays, not rasterisation.** Every pixel's unit ray comes from ``camera.pixel_rays()`` (any
-  :class:`~egopose.camera.FisheyeCamera`, rays past 90° included), cached per camera and
-  device as a float32 tensor. A ray meets a capsule or an ellipsoid in closed form, so the
-  fisheye's distortion costs nothing and the depth is exact: ``depth_m`` is the distance along
-  the ray (metres), not the ``z`` coordinate.
+  :class:`~egopose.camera.FisheyeCamera`, rays past 90° included), cached per camera as
+  float32. A ray meets a capsule or an ellipsoid in closed form, so the fisheye's distortion
+  costs nothing and the depth is exact: ``depth_m`` is the distance along the ray (metres), not
+  the ``z`` coordinate.
 * **Culling, coarse to fine.** Pixels are grouped in ``tile × tile`` tiles; each tile's rays lie
   in a cone (axis = its normalised mean ray, half-angle = the largest angle to one of its rays).
-  Each primitive is bounded by spheres in the camera frame (three along a capsule's segment,
-  one for an ellipsoid); a sphere seen from the camera is a cone of half-angle
-  ``asin(radius / distance)``. Only the (frame, primitive, tile) triples whose cones overlap are
-  intersected per pixel. Tiles with no pixel inside the image circle are dropped; pixels
-  outside it are never hit. The body covers a small part of the image, so this cuts the work by
-  one to two orders of magnitude against the brute-force ``pixels × primitives``.
-* **Depth test by scatter.** Hits are reduced into a flat depth buffer with
-  ``scatter_reduce(amin)``; the primitive whose hit equals the buffer's value writes the label
-  and the normal. Ties (two primitives at exactly the same distance) go to either.
-* **Numerics.** float32 throughout; quadratics are solved in the cancellation-free form
-  (``q = -(b + sign(b)·sqrt(h))``, roots ``q/a`` and ``c/q``) in coordinates centred on the
-  primitive, so depths are good to ~1e-6 m. Only front faces are rendered (the nearer root must
-  be in front of the camera): the camera is outside the body (the head is built around it).
+  Each primitive is bounded in the camera frame (six spheres along a capsule's segment; an
+  ellipsoid by its quadric's cone test and by the sphere of its largest semi-axis); a sphere
+  seen from the camera is a cone of half-angle ``asin(radius / distance)``. Only the (frame,
+  primitive, tile) triples whose cones overlap are cast. Tiles with no pixel inside the image
+  circle are dropped; pixels outside it are never hit. Within a tile, primitives are cast
+  nearest first and those behind everything already found are skipped (occlusion culling,
+  :mod:`egopose.synthesis.ray_cast`): the chest hides most of the limbs behind it.
+* **Nearest hit per pixel** (:mod:`egopose.synthesis.ray_cast`): a tile's candidate rows are
+  reduced by a segmented minimum; the primitive whose hit equals the minimum writes the label
+  and the normal; of exact ties, the last in the order capsules, then ellipsoids (by index).
+* **Numerics.** float32 throughout; the per-primitive terms are torch operations, the per-ray
+  ones numpy with torch's square root and norm (they differ from numpy's in the last bit, and
+  the datasets were first rendered with them). Every ray's nearer root is written
+  ``c / (sqrt(h) - b)`` (no cancellation), so depths are good to ~1e-6 m; only front faces
+  are rendered (the nearer root must be in front of the camera): the camera is outside the body
+  (the head is built around it). Neither the culling nor the blocks of the work change a bit of
+  the output (``tests/synthesis/test_fast_paths.py`` checks it against the torch closed forms
+  over every primitive and tile).
 
 Example:
     >>> cam = FisheyeCamera.from_fov(256, 256, 180.0)
@@ -45,12 +50,19 @@ from torch import Tensor
 
 from egopose.camera.fisheye import FisheyeCamera
 from egopose.synthesis.primitives import Primitives
+from egopose.synthesis.ray_cast import (
+    CapsuleTerms,
+    EllipsoidTerms,
+    RayTilesNP,
+    cast_chunk,
+    winner_normals,
+)
 
 __all__ = ["RenderOutput", "render_self_view"]
 
-_CAPSULE_CULL_SPHERES = 3
+_CAPSULE_CULL_SPHERES = 6
 _DEFAULT_TILE = 8
-_DEFAULT_CHUNK_FRAMES = 8
+_DEFAULT_CHUNK_FRAMES = 16
 
 
 @dataclass
@@ -90,6 +102,8 @@ class _RayTiles:
     tile_sin: Tensor  # (T,) its sine
     tile_chord: Tensor  # (T,) 2 sin(half-angle / 2): the largest |d - axis| of a tile ray
     tile_axis_quad: Tensor  # (6, T) products of the axes' components, as tile_quad
+    cast: RayTilesNP  # the same rays, quadratic products and real slots as numpy
+    slot_pixels_all: np.ndarray  # (T*S2,) flat pixel index of every slot; H*W for padding
 
 
 # Module level, not closures: the jaxtyping test hook would re-decorate a closure per call.
@@ -126,94 +140,25 @@ def _ray_tiles(camera: FisheyeCamera, device: str, tile: int) -> _RayTiles:
     axis_quad = np.stack([ax * ax, ay * ay, az * az, 2 * ax * ay, 2 * ax * az, 2 * ay * az])
     dev = torch.device(device)
     f32 = functools.partial(_f32, device=dev)
+    tile_rays, tile_quad = f32(np.moveaxis(members, -1, 0)), f32(quad)
     return _RayTiles(
         rays=f32(rays64),
-        tile_rays=f32(np.moveaxis(members, -1, 0)),
-        tile_quad=f32(quad),
+        tile_rays=tile_rays,
+        tile_quad=tile_quad,
         tile_pixels=torch.as_tensor(flat, dtype=torch.long, device=dev),
         tile_dirs=f32(dirs),
         tile_cos=f32(np.cos(half)),
         tile_sin=f32(np.sin(half)),
         tile_chord=f32(2.0 * np.sin(half / 2.0)),
         tile_axis_quad=f32(axis_quad),
+        cast=RayTilesNP(rays=tile_rays.cpu().numpy(), quad=tile_quad.cpu().numpy(), real=real),
+        slot_pixels_all=flat.reshape(-1),
     )
-
-
-def _front_root(b_half: Tensor, c: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
-    """Entry distance of ``a t² + 2 b t + c = 0`` (``h = b² - a c``) and whether it is a hit.
-
-    The nearer root, written ``c / (sqrt(h) - b)`` (no cancellation); it is an entry in front
-    of the camera exactly when ``h ≥ 0``, ``b < 0`` and ``c > 0`` (the origin is outside).
-    """
-    ok = (h >= 0) & (b_half < 0) & (c > 0)
-    t = c / (torch.sqrt(h.clamp_min(0.0)) - b_half)
-    return t, ok
-
-
-def _hit_capsules(d: Tensor, a: Tensor, b: Tensor, r: Tensor) -> Tensor:
-    """Entry distances of rays from the camera into capsules; ``inf`` on a miss.
-
-    Args:
-        d: ``(3, K, S)`` unit rays, component-major.
-        a, b: ``(K, 3)`` segment ends; ``r``: ``(K,)`` radii (camera frame, metres).
-
-    The capsule is the union of the finite cylinder's side and the two end spheres (all
-    convex), so its entry point is the nearest of theirs.
-    """
-    inf = torch.tensor(float("inf"), dtype=d.dtype, device=d.device)
-    ba = b - a
-    ad = a[:, 0:1] * d[0] + a[:, 1:2] * d[1] + a[:, 2:3] * d[2]  # (K, S)
-    bard = ba[:, 0:1] * d[0] + ba[:, 1:2] * d[1] + ba[:, 2:3] * d[2]
-    baba = (ba * ba).sum(-1, keepdim=True)  # (K, 1)
-    baoa = -(ba * a).sum(-1, keepdim=True)
-    aa = (a * a).sum(-1, keepdim=True)
-    bb = (b * b).sum(-1, keepdim=True)
-    rr = (r * r)[:, None]
-    # Infinite cylinder around a + s·ba through the origin ray: qa t² + 2 qb t + qc = 0.
-    qa = baba - bard * bard
-    qb = -baba * ad - baoa * bard
-    qc = baba * aa - baoa * baoa - rr * baba
-    t_cyl, ok = _front_root(qb, qc, qb * qb - qa * qc)
-    y = baoa + t_cyl * bard
-    t = torch.where(ok & (y > 0) & (y < baba), t_cyl, inf)
-    # End spheres: |t d - centre|² = r², half-b = -(centre · d).
-    for bh, cc in ((-ad, aa - rr), (-(ad + bard), bb - rr)):
-        t_s, ok_s = _front_root(bh, cc, bh * bh - cc)
-        t = torch.minimum(t, torch.where(ok_s, t_s, inf))
-    return t
 
 
 def _ellipsoid_metric(R: Tensor, semi: Tensor) -> Tensor:
     """``M = R diag(1/s²) Rᵀ``: ``(p - c)ᵀ M (p - c) = 1`` on the surface; ``(..., 3, 3)``."""
     return (R / (semi * semi)[..., None, :]) @ R.transpose(-1, -2)
-
-
-def _hit_ellipsoids(d: Tensor, quad: Tensor, c: Tensor, M: Tensor) -> Tensor:
-    """Entry distances of rays from the camera into ellipsoids; ``inf`` on a miss.
-
-    Args:
-        d: ``(3, K, S)`` unit rays; ``quad``: ``(6, K, S)`` their products (see ``_RayTiles``).
-        c: ``(K, 3)`` centres; ``M``: ``(K, 3, 3)`` metrics (:func:`_ellipsoid_metric`).
-    """
-    inf = torch.tensor(float("inf"), dtype=d.dtype, device=d.device)
-    qa = sum(mk[:, None] * qk for mk, qk in zip(_sym6(M), quad, strict=True))
-    Mc = (M @ c[:, :, None])[:, :, 0]  # (K, 3)
-    qb = -(Mc[:, 0:1] * d[0] + Mc[:, 1:2] * d[1] + Mc[:, 2:3] * d[2])
-    qc = (c * Mc).sum(-1, keepdim=True) - 1.0
-    t, ok = _front_root(qb, qc, qb * qb - qa * qc)
-    return torch.where(ok, t, inf)
-
-
-def _capsule_normals(p: Tensor, a: Tensor, b: Tensor) -> Tensor:
-    ba = b - a
-    s = (((p - a) * ba).sum(-1) / (ba * ba).sum(-1).clamp_min(1e-12)).clamp(0.0, 1.0)
-    n = p - a - s.unsqueeze(-1) * ba
-    return n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-
-
-def _ellipsoid_normals(p: Tensor, c: Tensor, M: Tensor) -> Tensor:
-    n = (M @ (p - c)[:, :, None])[:, :, 0]
-    return n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
 
 
 def _sym6(M: Tensor) -> list[Tensor]:
@@ -261,6 +206,50 @@ def _cull(centres: Tensor, radii: Tensor, tiles: _RayTiles) -> Tensor:
     return (lhs >= rhs) | (dist <= radii)[..., None]
 
 
+def _capsule_terms(a: Tensor, b: Tensor, r: Tensor, per_frame: int) -> CapsuleTerms:
+    """The per-capsule terms of the ray-capsule closed form (``a``, ``b`` ``(K, 3)`` segment
+    ends, ``r`` ``(K,)`` radii, camera frame), in the float32 operations of the design notes."""
+    ba = b - a
+    baba = (ba * ba).sum(-1)
+    baoa = -(ba * a).sum(-1)
+    aa = (a * a).sum(-1)
+    bb = (b * b).sum(-1)
+    rr = r * r
+    qc = baba * aa - baoa * baoa - rr * baba
+    a64, ba64 = a.double().numpy(), ba.double().numpy()
+    s = -(a64 * ba64).sum(-1) / np.maximum((ba64 * ba64).sum(-1), 1e-300)
+    closest = a64 + np.clip(s, 0.0, 1.0)[:, None] * ba64
+    return CapsuleTerms(
+        a=np.ascontiguousarray(a.numpy().T),
+        ba=np.ascontiguousarray(ba.numpy().T),
+        baba=baba.numpy(),
+        neg_baba=(-baba).numpy(),
+        baoa=baoa.numpy(),
+        qc=qc.numpy(),
+        cc_a=(aa - rr).numpy(),
+        cc_b=(bb - rr).numpy(),
+        near=np.linalg.norm(closest, axis=-1) - r.double().numpy(),
+        per_frame=per_frame,
+    )
+
+
+def _ellipsoid_terms(c: Tensor, M: Tensor, semi: Tensor, per_frame: int) -> EllipsoidTerms:
+    """The per-ellipsoid terms (``c`` ``(K, 3)`` centres, ``M`` ``(K, 3, 3)`` metrics,
+    ``semi`` ``(K, 3)`` semi-axes)."""
+    Mc = (M @ c[:, :, None])[:, :, 0]
+    qc = (c * Mc).sum(-1) - 1.0
+    near = np.linalg.norm(c.double().numpy(), axis=-1) - semi.double().numpy().max(axis=-1)
+    return EllipsoidTerms(
+        m6=torch.stack(_sym6(M)).numpy(),
+        m9=np.ascontiguousarray(M.numpy().transpose(1, 2, 0)),
+        c=np.ascontiguousarray(c.numpy().T),
+        mc=np.ascontiguousarray(Mc.numpy().T),
+        qc=qc.numpy(),
+        near=near,
+        per_frame=per_frame,
+    )
+
+
 def _as_transforms(Ts_world_cam: np.ndarray | Tensor) -> np.ndarray:
     T = Ts_world_cam.detach().cpu().numpy() if isinstance(Ts_world_cam, Tensor) else Ts_world_cam
     T = np.asarray(T, dtype=np.float64)
@@ -290,7 +279,7 @@ def render_self_view(
             when ``frames`` is None, so ``B == N``).
         camera: the fisheye camera (any size, FOV, distortion).
         frames: indices into ``prims``' frame axis, ``B`` of them; default all.
-        device: torch device to render on.
+        device: torch device of the outputs (the work runs on the CPU).
         normals: also compute ``normals_cam`` (what :func:`~egopose.synthesis.shading.shade` reads).
         tile: culling tile size in pixels.
         chunk_frames: frames cast together (bounds the memory of the per-pixel pass).
@@ -314,31 +303,32 @@ def render_self_view(
     if tile < 1 or chunk_frames < 1:
         raise ValueError(f"tile and chunk_frames must be >= 1, got {tile}, {chunk_frames}")
     dev = torch.device(device)
-    tiles = _ray_tiles(camera, str(dev), int(tile))
+    tiles = _ray_tiles(camera, "cpu", int(tile))
     H, W = camera.height, camera.width
     HW, B = H * W, idx.size
-    depth = torch.full((B, HW), float("inf"), dtype=torch.float32, device=dev)
-    labels = torch.zeros((B, HW), dtype=torch.uint8, device=dev)
-    normals_out = torch.zeros((B, HW, 3), dtype=torch.float32, device=dev) if normals else None
+    depth = np.full((B, HW), np.inf, np.float32)
+    labels = np.zeros((B, HW), np.uint8)
+    normals_out = np.zeros((B, HW, 3), np.float32) if normals else None
 
     # Primitives in each camera frame (float64 on the host, then float32).
     Ts_cam_world = np.linalg.inv(T)
     R_cw, t_cw = Ts_cam_world[:, None, :3, :3], Ts_cam_world[:, None, :3, 3]
 
     to_cam = functools.partial(_to_cam, R_cw, t_cw)
-    f32 = functools.partial(_f32, device=dev)
+    f32 = functools.partial(_f32, device=torch.device("cpu"))
     cap_a = f32(to_cam(prims.capsule_a_world_m[idx]))
     cap_b = f32(to_cam(prims.capsule_b_world_m[idx]))
     ell_c = f32(to_cam(prims.ellipsoid_center_world_m[idx]))
     ell_R = f32(R_cw @ prims.ellipsoid_Rs_world[idx])
     ell_s = f32(prims.ellipsoid_semi_axes_m[idx])
     cap_r = f32(prims.capsule_radius_m)
-    part_ids = {
-        "capsule": torch.as_tensor(prims.capsule_part_ids, dtype=torch.uint8, device=dev),
-        "ellipsoid": torch.as_tensor(prims.ellipsoid_part_ids, dtype=torch.uint8, device=dev),
-    }
     C, S = prims.num_capsules, _CAPSULE_CULL_SPHERES
-    piece = (torch.arange(S, device=dev, dtype=torch.float32) + 0.5) / S
+    piece = (torch.arange(S, dtype=torch.float32) + 0.5) / S
+
+    # Label of a winner key (capsules, then ellipsoids; the last entry, key -1, is background).
+    part_lut = np.concatenate([prims.capsule_part_ids, prims.ellipsoid_part_ids, [0]]).astype(
+        np.uint8
+    )
 
     with torch.no_grad():
         for start in range(0, B, chunk_frames):
@@ -349,55 +339,51 @@ def render_self_view(
             # Bounding spheres: S equal pieces of each capsule, one sphere per ellipsoid.
             centres = a[:, :, None] + piece[None, None, :, None] * (b - a)[:, :, None]
             radii = (b - a).norm(dim=-1)[:, :, None] / (2 * S) + cap_r[None, :, None]
-            hits = {
-                "capsule": _cull(
+            T_ = tiles.tile_dirs.shape[0]
+            hit_caps = (
+                _cull(
                     centres.reshape(nb, C * S, 3), radii.expand(nb, C, S).reshape(nb, C * S), tiles
                 )
-                .reshape(nb, C, S, tiles.tile_dirs.shape[0])
-                .any(dim=2),
-                "ellipsoid": _cull_ellipsoids(ec, eM, tiles),
-            }
-            # One slot past the chunk's pixels takes the padding slots of the tiles.
-            buf = torch.full((nb * HW + 1,), float("inf"), dtype=torch.float32, device=dev)
-            cands = []
-            for kind, hit in hits.items():
-                fb, fp, ft = torch.nonzero(hit, as_tuple=True)
-                if fb.numel() == 0:
-                    continue
-                d = tiles.tile_rays.index_select(1, ft)  # (3, K, S2)
-                if kind == "capsule":
-                    t_hit = _hit_capsules(d, a[fb, fp], b[fb, fp], cap_r[fp])
-                    geom = (a[fb, fp], b[fb, fp])
-                else:
-                    M = eM[fb, fp]
-                    t_hit = _hit_ellipsoids(d, tiles.tile_quad.index_select(1, ft), ec[fb, fp], M)
-                    geom = (ec[fb, fp], M)
-                pix = tiles.tile_pixels.index_select(0, ft)  # (K, S2)
-                flat = torch.where(pix < HW, fb[:, None] * HW + pix, nb * HW)
-                buf.scatter_reduce_(0, flat.reshape(-1), t_hit.reshape(-1), reduce="amin")
-                cands.append((kind, t_hit, flat, fp, geom))
-            lab = torch.zeros(nb * HW + 1, dtype=torch.uint8, device=dev)
-            nrm = torch.zeros(nb * HW + 1, 3, dtype=torch.float32, device=dev) if normals else None
-            for kind, t_hit, flat, fp, geom in cands:
-                win = (t_hit < float("inf")) & (t_hit == buf[flat])
-                k, s_ = torch.nonzero(win, as_tuple=True)
-                where = flat[k, s_]
-                lab[where] = part_ids[kind][fp[k]]
-                if nrm is not None:
-                    p = tiles.rays[where % HW] * t_hit[k, s_][:, None]
-                    if kind == "capsule":
-                        nrm[where] = _capsule_normals(p, geom[0][k], geom[1][k])
-                    else:
-                        nrm[where] = _ellipsoid_normals(p, geom[0][k], geom[1][k])
-            depth[sl] = buf[:-1].reshape(nb, HW)
-            labels[sl] = lab[:-1].reshape(nb, HW)
-            if normals_out is not None and nrm is not None:
-                normals_out[sl] = nrm[:-1].reshape(nb, HW, 3)
+                .reshape(nb, C, S, T_)
+                .any(dim=2)
+            )
+            # The cone test of the quadric is loose for small ellipsoids far from the camera (the
+            # hands, the feet), their bounding sphere (the largest semi-axis) is tight there.
+            hit_ells = _cull_ellipsoids(ec, eM, tiles) & _cull(ec, ell_s[sl].amax(dim=-1), tiles)
+            E = ec.shape[1]
+            caps = _capsule_terms(a.reshape(nb * C, 3), b.reshape(nb * C, 3), cap_r.repeat(nb), C)
+            ells = _ellipsoid_terms(
+                ec.reshape(nb * E, 3), eM.reshape(nb * E, 3, 3), ell_s[sl].reshape(nb * E, 3), E
+            )
+            slot_depth, slot_key = cast_chunk(
+                tiles.cast, caps, ells, hit_caps.numpy(), hit_ells.numpy()
+            )
+            # The won tile slots -> their pixels (every other pixel stays background).
+            TS = T_ * tiles.cast.rays.shape[2]
+            won = np.flatnonzero(slot_key.reshape(-1) >= 0)
+            pixel = (won // TS) * HW + np.take(tiles.slot_pixels_all, won % TS)
+            np.put(depth[sl], pixel, np.take(slot_depth, won))
+            np.put(labels[sl], pixel, np.take(part_lut, np.take(slot_key, won)))
+            if normals_out is not None:
+                winner_normals(
+                    normals_out[sl].reshape(-1, 3),
+                    won,
+                    pixel,
+                    tiles.cast,
+                    slot_depth,
+                    slot_key,
+                    caps,
+                    ells,
+                )
 
-    depth_img = depth.reshape(B, H, W)
+    depth_img = torch.from_numpy(depth.reshape(B, H, W)).to(dev)
     return RenderOutput(
         mask=depth_img < float("inf"),
         depth_m=depth_img,
-        labels=labels.reshape(B, H, W),
-        normals_cam=normals_out.reshape(B, H, W, 3) if normals_out is not None else None,
+        labels=torch.from_numpy(labels.reshape(B, H, W)).to(dev),
+        normals_cam=(
+            torch.from_numpy(normals_out.reshape(B, H, W, 3)).to(dev)
+            if normals_out is not None
+            else None
+        ),
     )

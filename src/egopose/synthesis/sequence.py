@@ -75,18 +75,28 @@ def _load_body(src: SequenceSource, config: SynthConfig, backend: SynthBackend) 
     from egopose.motion.bvh_loading import load_body_poses
     from egopose.motion.resample import resample_motion
     from egopose.skeleton.body import body_poses
-    from egopose.skeleton.bvh_header import BVHError
+    from egopose.skeleton.mocap_errors import MocapFileError
     from egopose.skeleton.rig_mapping import RigMappingError
 
-    if src.kind == "bvh":
+    if src.kind in ("bvh", "amc"):
         if src.phase_frames and not src.source_fps > 0:
             raise ValueError(f"{src.id}: a phase variant needs the file's rate (source_fps)")
         offset_s = src.phase_frames / src.source_fps if src.phase_frames else 0.0
+        # An AMC file is read on the skeleton and at the rate discovery found for it.
+        amc: dict[str, Any] = (
+            {"asf": src.skeleton or None, "source_fps": src.source_fps or None}
+            if src.kind == "amc"
+            else {}
+        )
         try:
             body = load_body_poses(
-                Path(src.source), target_fps=config.fps, time_offset_s=offset_s, speed=src.speed
+                Path(src.source),
+                target_fps=config.fps,
+                time_offset_s=offset_s,
+                speed=src.speed,
+                **amc,
             )
-        except (BVHError, RigMappingError, ValueError, OSError) as exc:
+        except (MocapFileError, RigMappingError, ValueError, OSError) as exc:
             raise SkipSequence(f"{type(exc).__name__}: {exc}") from exc
     else:
         # The group's seed and duration: a speed variant plays its speed-1 sequence's motion
@@ -113,6 +123,20 @@ def _load_body(src: SequenceSource, config: SynthConfig, backend: SynthBackend) 
 @functools.lru_cache(maxsize=2)
 def _shape_bank(fn: Callable[[int, int], Sequence[Any]], n: int, seed: int) -> tuple[Any, ...]:
     return tuple(fn(n, seed))
+
+
+def _jpeg_frames(rgb: np.ndarray, circle_u8: np.ndarray, quality: int) -> list[bytes]:
+    """JPEG files of ``(B, H, W, 3)`` float RGB frames: clipped to ``[0, 1]``, rounded to 8 bits
+    (``rint(255 x)``, half to even, as OpenCV's float32 ``convertScaleAbs``), and black outside
+    the image circle (``circle_u8``: 255 inside, 0 outside, ``(H, W, 3)``), as a real fisheye
+    records it whatever the augmentation did."""
+    import cv2
+
+    out = []
+    for frame in np.clip(rgb, 0.0, 1.0):
+        rgb8 = cv2.bitwise_and(cv2.convertScaleAbs(frame, alpha=255.0), circle_u8)
+        out.append(storage.encode_jpeg_bgr(cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR), quality))
+    return out
 
 
 def synthesize_sequence(
@@ -161,7 +185,8 @@ def synthesize_sequence(
     part_names = tuple(backend.part_names)
     own_kp = part_table(part_names, [KEYPOINT_PARTS[k] for k in KEYPOINTS])
     own_hand = part_table(part_names, HAND_PARTS)
-    circle = camera.valid_mask()
+    circle_u8 = np.repeat(np.asarray(camera.valid_mask(), bool)[..., None], 3, axis=-1)
+    circle_u8 = circle_u8.astype(np.uint8) * np.uint8(255)
 
     prims = backend.build_primitives(body, shape)
     uv = np.empty((N, len(KEYPOINTS), 2))
@@ -182,9 +207,9 @@ def synthesize_sequence(
     for start in range(0, N, config.batch_frames):
         idx = np.arange(start, min(N, start + config.batch_frames))
         out = backend.render_self_view(prims, Ts_world_cam[idx], camera, frames=idx)
-        mask = _np(out.mask).astype(bool)
-        depth = _np(out.depth_m).astype(np.float64)
-        lab = _np(out.labels).astype(np.uint8)
+        mask = _np(out.mask).astype(bool, copy=False)
+        depth = _np(out.depth_m)
+        lab = _np(out.labels).astype(np.uint8, copy=False)
         if mask.shape != (len(idx), H, W):
             raise RuntimeError(
                 f"renderer returned a mask of shape {mask.shape}, want {(len(idx), H, W)}"
@@ -203,10 +228,8 @@ def synthesize_sequence(
         fg = backend.shade(out, appearance, rng_shade, camera)
         bgs = backgrounds[rng_bg.integers(len(backgrounds), size=len(idx))]
         comp = backend.composite(_np(fg), mask, bgs, camera=camera)
-        rgb = _np(backend.photometric_augment(comp, rng_aug)).astype(np.float32)
-        # A real fisheye records black outside its image circle, whatever the augmentation did.
-        rgb8 = np.rint(np.clip(rgb, 0.0, 1.0) * 255.0).astype(np.uint8) * circle[None, :, :, None]
-        jpegs.extend(storage.encode_jpeg(img, config.jpeg_quality) for img in rgb8)
+        rgb = _np(backend.photometric_augment(comp, rng_aug)).astype(np.float32, copy=False)
+        jpegs.extend(_jpeg_frames(rgb, circle_u8, config.jpeg_quality))
         if progress is not None:
             progress(len(idx))
 
@@ -239,6 +262,7 @@ def synthesize_sequence(
         "format_version": storage.FORMAT_VERSION,
         **sequence_identity(src),
         "rig": body.meta.get("rig", src.rig),
+        "derived_keypoints": to_jsonable(body.meta.get("derived_keypoints", {})),
         "num_frames": N,
         "fps": float(body.fps),
         "height_m": float(body.height_m),

@@ -37,6 +37,7 @@ from torch import Tensor
 
 from egopose.camera import FisheyeCamera
 from egopose.synthesis.appearance import Appearance
+from egopose.synthesis.pixel_rows import put_rows, take_rows
 from egopose.synthesis.primitives import PART_NAMES
 
 __all__ = [
@@ -128,8 +129,8 @@ def _pattern_weight(pattern: str, phases: np.ndarray) -> np.ndarray:
         w = waves[:, 0] * np.float32(_PATTERN_SHARPNESS)
     elif pattern == "checks":
         w = waves[:, 0] * waves[:, 1] * np.float32(2.0 * _PATTERN_SHARPNESS)
-    else:  # noise: a sum of three incommensurate waves, unsharpened
-        w = waves.sum(axis=1) * np.float32(1.0 / 1.5)
+    else:  # noise: a sum of three incommensurate waves (left to right), unsharpened
+        w = (waves[:, 0] + waves[:, 1] + waves[:, 2]) * np.float32(1.0 / 1.5)
     return np.clip(0.5 + 0.5 * w, 0.0, 1.0)
 
 
@@ -152,7 +153,9 @@ def _texture_points(
         if (camera.height, camera.width) != (h, w):
             raise ValueError(f"camera is {camera.height}x{camera.width} but the render is {h}x{w}")
         depth = _numpy(render.depth_m).reshape(-1)[fg].astype(np.float32)
-        return _camera_rays(camera)[pix] * depth[:, None]
+        pts = take_rows(_camera_rays(camera), pix)
+        pts *= depth[:, None]
+        return pts
     # No depth: the pixel grid as a plane NOMINAL_SURFACE_DISTANCE_M away, for a 180° lens whose
     # image circle spans the width (f = W / π pixels per radian).
     metres_per_px = np.float32(NOMINAL_SURFACE_DISTANCE_M * math.pi / w)
@@ -215,6 +218,8 @@ def shade(
     out = np.zeros((b * h * w, 3), dtype=np.float32)
     fg = np.flatnonzero(mask)
     if fg.size:
+        # Per pixel, channel by channel (contiguous 1-D operations: numpy's (N, 3) broadcasts
+        # cost several times more); the same float32 operations as the (N, 3) formulas.
         label_fg = labels.reshape(-1)[fg].astype(np.intp)
         if int(label_fg.max()) >= len(PART_NAMES):
             raise ValueError(
@@ -222,29 +227,40 @@ def shade(
             )
         material_fg = np.asarray(appearance.part_material_ids())[label_fg]
         pts = _texture_points(render, fg, camera, b, h, w)
-        albedo = np.empty((fg.size, 3), dtype=np.float32)
-        albedo[:] = appearance.skin.rgb
+        albedo = np.empty((3, fg.size), dtype=np.float32)
+        albedo[:] = np.asarray(appearance.skin.rgb, dtype=np.float32)[:, None]
         for slot, material in enumerate(appearance.materials):
             sel = np.flatnonzero(material_fg == slot)
             if sel.size == 0:
                 continue
             rgb = np.asarray(material.rgb, dtype=np.float32)
             if material.pattern == "solid":
-                albedo[sel] = rgb
+                albedo[:, sel] = rgb[:, None]
                 continue
             alt = np.asarray(material.alt_rgb, dtype=np.float32)
-            phases = pts[sel] @ material.wave_matrix().T.astype(np.float32)
+            phases = take_rows(pts, sel) @ material.wave_matrix().T.astype(np.float32)
             phases += np.float32(material.phase)
             t = _pattern_weight(material.pattern, phases)
-            albedo[sel] = rgb + t[:, None] * (alt - rgb)
+            step = alt - rgb
+            for k in range(3):
+                albedo[k, sel] = rgb[k] + t * step[k]
 
         frame = fg // (h * w)
-        n_fg = normals.reshape(-1, 3)[fg].astype(np.float32)
-        ndotl = np.maximum(np.einsum("ij,ij->i", n_fg, light.astype(np.float32)[frame]), 0.0)
-        amb = ambient.astype(np.float32)[frame]
-        diffuse = (1.0 - amb) * intensity.astype(np.float32)[frame]
-        radiance = (amb + diffuse * ndotl)[:, None] * light_rgb.astype(np.float32)[frame]
-        out[fg] = np.clip(albedo * radiance, 0.0, 1.0)
+        n_fg = take_rows(np.ascontiguousarray(normals, dtype=np.float32).reshape(-1, 3), fg)
+        light32 = light.astype(np.float32)
+        ndotl = n_fg[:, 0] * np.take(light32[:, 0], frame)  # the einsum "ij,ij->i", in order
+        ndotl += n_fg[:, 1] * np.take(light32[:, 1], frame)
+        ndotl += n_fg[:, 2] * np.take(light32[:, 2], frame)
+        np.maximum(ndotl, np.float32(0.0), out=ndotl)
+        amb = np.take(ambient.astype(np.float32), frame)
+        diffuse = (1.0 - amb) * np.take(intensity.astype(np.float32), frame)
+        level = amb + diffuse * ndotl
+        light_rgb32 = light_rgb.astype(np.float32)
+        shaded = np.empty((fg.size, 3), dtype=np.float32)
+        for k in range(3):
+            radiance = level * np.take(light_rgb32[:, k], frame)
+            np.clip(albedo[k] * radiance, 0.0, 1.0, out=shaded[:, k])
+        put_rows(out, fg, shaded)
     result = torch.from_numpy(out.reshape(b, h, w, 3))
     device = render.mask.device if isinstance(render.mask, Tensor) else None
     return result if device is None or device.type == "cpu" else result.to(device)

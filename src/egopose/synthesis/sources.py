@@ -1,4 +1,4 @@
-"""Where synthetic sequences come from: ``--source`` specs, BVH discovery, subjects, seeds.
+"""Where synthetic sequences come from: ``--source`` specs, mocap discovery, subjects, seeds.
 
 Design. A build starts from a list of :class:`SequenceSource` records, one per output sequence,
 discovered once and in a fixed order from the ``--source`` specs, so that every shard of a
@@ -11,12 +11,18 @@ per-sequence seeds:
   above it, up to ``DIR``), else the file's first folder under ``DIR`` (CMU's subject folders:
   ``01/01_01.bvh`` → ``cmu:01``), else ``unknown``. ``MANIFEST.tsv``'s ``sha256`` column, when
   present, is checked against the file.
+* ``amc:DIR`` — every ``*.amc`` under ``DIR`` likewise, each on the single ``.asf`` skeleton in
+  its folder (a folder of actor sub-folders, each with one ``.asf`` beside its clips: HDM05).
+  The subject is ``<rig>:<name>`` as for BVH, where a ``MANIFEST.tsv`` without a ``subject``
+  column gives its ``actor`` column (``acclaim:bd``). The ``.asf`` and its sha256 are recorded
+  with the sequence (:mod:`egopose.synthesis.mocap_files`).
 * ``procedural:N`` — ``N`` procedural sequences (``egopose.motion.generate_sequence``); the
   k-th has subject ``procedural:<k>`` and a duration drawn from its own seed.
 
-Discovery reads only BVH headers (joint tree and frame count) and resolves the rig, so a file
-that cannot be parsed or mapped is skipped before any rendering, with its reason; a file whose
-motion section turns out broken is skipped later by the builder.
+Discovery reads only headers (a BVH joint tree and frame count, an AMC's frame count and its
+ASF) and resolves the rig, so a file that cannot be parsed or mapped is skipped before any
+rendering, with its reason; a file whose motion section turns out broken is skipped later by
+the builder.
 
 Variants (:func:`expand_variants`) turn each discovered source into one sequence per *phase*
 and *playback speed*, two training augmentations:
@@ -42,7 +48,6 @@ function of the global seed and a name only, never of the order, the shard or th
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
 import math
@@ -50,10 +55,19 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from egopose.synthesis.mocap_files import (
+    MOCAP_KINDS,
+    file_sha256,
+    find_mocap_files,
+    probe_mocap_file,
+)
+
 __all__ = [
+    "MOCAP_KINDS",
     "PROCEDURAL_DURATION_S",
     "SPEED_RANGE",
     "SequenceSource",
@@ -85,15 +99,17 @@ class SourceSpecError(ValueError):
 
 @dataclass(frozen=True)
 class SourceSpec:
-    """One parsed ``--source``: ``kind`` is ``"bvh"`` (``path`` set) or ``"procedural"``
-    (``count`` set)."""
+    """One parsed ``--source``: ``kind`` is ``"bvh"`` or ``"amc"`` (``path`` set) or
+    ``"procedural"`` (``count`` set)."""
 
     kind: str
     path: Path | None = None
     count: int = 0
 
     def __str__(self) -> str:
-        return f"bvh:{self.path}" if self.kind == "bvh" else f"procedural:{self.count}"
+        return (
+            f"{self.kind}:{self.path}" if self.kind in MOCAP_KINDS else f"procedural:{self.count}"
+        )
 
 
 @dataclass(frozen=True)
@@ -102,10 +118,10 @@ class SequenceSource:
 
     Attributes:
         id: unique, filesystem-safe id (``cmu_mocap-01-01_01``, ``procedural-00003``).
-        subject: ``cmu:01``, ``bandai:unknown``, ``procedural:3``.
-        kind: ``"bvh"`` or ``"procedural"``.
-        source: the BVH path (as given, resolved) or ``procedural:<k>``.
-        sha256: the BVH file's sha256 (``""`` for procedural sources).
+        subject: ``cmu:01``, ``bandai:unknown``, ``acclaim:bd``, ``procedural:3``.
+        kind: ``"bvh"``, ``"amc"`` or ``"procedural"``.
+        source: the mocap file's path (as given, resolved) or ``procedural:<k>``.
+        sha256: the mocap file's sha256 (``""`` for procedural sources).
         rig: the detected rig name (``""`` for procedural sources).
         estimated_frames: frames at the target rate (from the header or the drawn duration),
             before ``--max-frames-per-sequence``; used to balance splits and size progress bars.
@@ -115,8 +131,10 @@ class SequenceSource:
             empty means the id).
         phase_frames: the phase: the variant starts this many file frames later.
         speed: playback speed (> 1 plays faster).
-        source_fps: a BVH file's frame rate (0 for procedural sources).
-        source_frames: a BVH file's frames after the rig's leading drop (0 for procedural).
+        source_fps: a mocap file's frame rate (0 for procedural sources).
+        source_frames: a mocap file's frames after the rig's leading drop (0 for procedural).
+        skeleton: an AMC file's ``.asf`` (``""`` otherwise).
+        skeleton_sha256: that ``.asf``'s sha256 (``""`` otherwise).
     """
 
     id: str
@@ -133,6 +151,8 @@ class SequenceSource:
     speed: float = 1.0
     source_fps: float = 0.0
     source_frames: int = 0
+    skeleton: str = ""
+    skeleton_sha256: str = ""
 
     def __post_init__(self) -> None:
         if not self.group:
@@ -155,21 +175,21 @@ class SkippedSource:
 
 
 def parse_source_spec(text: str) -> SourceSpec:
-    """Parse ``bvh:DIR`` or ``procedural:N``.
+    """Parse ``bvh:DIR``, ``amc:DIR`` or ``procedural:N``.
 
     Raises:
         SourceSpecError: the syntax is wrong, ``DIR`` is not a folder or ``N`` is not >= 1.
     """
     kind, sep, rest = text.partition(":")
-    if not sep or kind not in ("bvh", "procedural"):
-        raise SourceSpecError(f"--source {text!r}: want bvh:DIR or procedural:N")
-    if kind == "bvh":
+    if not sep or kind not in (*MOCAP_KINDS, "procedural"):
+        raise SourceSpecError(f"--source {text!r}: want bvh:DIR, amc:DIR or procedural:N")
+    if kind in MOCAP_KINDS:
         if not rest:
-            raise SourceSpecError(f"--source {text!r}: bvh: needs a folder")
+            raise SourceSpecError(f"--source {text!r}: {kind}: needs a folder")
         path = Path(rest).expanduser()
         if not path.is_dir():
             raise SourceSpecError(f"--source {text!r}: {path} is not a folder")
-        return SourceSpec("bvh", path=path.resolve())
+        return SourceSpec(kind, path=path.resolve())
     try:
         count = int(rest)
     except ValueError:
@@ -180,15 +200,15 @@ def parse_source_spec(text: str) -> SourceSpec:
 
 
 def source_name(spec: str | SourceSpec) -> str:
-    """The short name of a ``--source``: the folder name of ``bvh:DIR``, ``procedural`` for
-    ``procedural:N`` (what ``--train-only`` and ``--sources`` take).
+    """The short name of a ``--source``: the folder name of ``bvh:DIR`` / ``amc:DIR``,
+    ``procedural`` for ``procedural:N`` (what ``--train-only`` and ``--sources`` take).
 
     Example:
         >>> source_name("bvh:/data/cmu_mocap"), source_name("procedural:8")
         ('cmu_mocap', 'procedural')
     """
     kind, _, rest = str(spec).partition(":")
-    return Path(rest).name if kind == "bvh" else kind
+    return Path(rest).name if kind in MOCAP_KINDS else kind
 
 
 def ids_of_sources(
@@ -230,82 +250,38 @@ def seed_sequence(seed: int, purpose: str, key: str) -> np.random.SeedSequence:
     return np.random.SeedSequence([int(seed) & 0xFFFFFFFF, *words])
 
 
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _safe_id(text: str) -> str:
     return _ID_SAFE.sub("_", text).strip("_") or "x"
 
 
-def _read_manifest_tsv(folder: Path) -> dict[str, dict[str, str]]:
-    """``file`` (relative to ``folder``) → row of ``folder/MANIFEST.tsv``; empty if absent."""
-    path = folder / "MANIFEST.tsv"
-    if not path.is_file():
-        return {}
-    with open(path, encoding="utf-8", newline="") as fh:
-        rows = list(csv.DictReader(fh, delimiter="\t"))
-    return {row["file"]: row for row in rows if row.get("file")}
-
-
-def _manifest_row(
-    path: Path, root: Path, cache: dict[Path, dict[str, dict[str, str]]]
-) -> dict[str, str] | None:
-    """The MANIFEST.tsv row describing ``path`` in its folder or an ancestor up to ``root``."""
-    folder = path.parent
-    while True:
-        if folder not in cache:
-            cache[folder] = _read_manifest_tsv(folder)
-        row = cache[folder].get(path.relative_to(folder).as_posix())
-        if row is not None or folder == root or root not in folder.parents:
-            return row
-        folder = folder.parent
-
-
-def _bvh_record(
-    path: Path, root: Path, fps: float, manifest_cache: dict[Path, dict[str, dict[str, str]]]
+def _file_record(
+    kind: str,
+    path: Path,
+    root: Path,
+    fps: float,
+    caches: tuple[dict[Path, Any], dict[Path, Any]],
 ) -> SequenceSource | SkippedSource:
-    from egopose.skeleton.bvh_header import BVHError, read_bvh_header
-    from egopose.skeleton.rig_detection import resolve_rig
-    from egopose.skeleton.rig_mapping import RigMappingError
-    from egopose.skeleton.types import Skeleton
-
     rel = path.relative_to(root)
     seq_id = _safe_id(f"{root.name}-{rel.with_suffix('').as_posix().replace('/', '-')}")
-    sha = file_sha256(path)
-    try:
-        info = read_bvh_header(path)
-        skeleton = Skeleton(info.names, info.parents, np.asarray(info.offsets, dtype=float))
-        rig = resolve_rig(skeleton, None)
-    except (BVHError, RigMappingError, ValueError, UnicodeError) as exc:
-        return SkippedSource(seq_id, str(path), f"{type(exc).__name__}: {exc}", sha)
-    row = _manifest_row(path, root, manifest_cache)
-    if row is not None and row.get("sha256") and row["sha256"].lower() != sha:
-        return SkippedSource(
-            seq_id, str(path), f"sha256 {sha} differs from MANIFEST.tsv ({row['sha256']})", sha
-        )
-    name = (row or {}).get("subject", "").strip()
-    if not name or name.lower() == "unknown":
-        name = rel.parts[0] if len(rel.parts) > 1 else "unknown"
-    kept = max(0, info.num_frames - rig.leading_frames_to_drop)
+    sha, probe = probe_mocap_file(path, root, kind, *caches)
+    if isinstance(probe, str):
+        return SkippedSource(seq_id, str(path), probe, sha)
     return SequenceSource(
         id=seq_id,
-        subject=f"{rig.name}:{name}",
-        kind="bvh",
+        subject=f"{probe.rig}:{probe.subject_name}",
+        kind=kind,
         source=str(path),
         sha256=sha,
-        rig=rig.name,
-        estimated_frames=_bvh_frames(kept, info.fps, fps, 0, 1.0),
-        source_fps=float(info.fps),
-        source_frames=kept,
+        rig=probe.rig,
+        estimated_frames=_file_frames(probe.kept_frames, probe.source_fps, fps, 0, 1.0),
+        source_fps=probe.source_fps,
+        source_frames=probe.kept_frames,
+        skeleton=probe.skeleton,
+        skeleton_sha256=probe.skeleton_sha256,
     )
 
 
-def _bvh_frames(kept: int, file_fps: float, fps: float, phase_frames: int, speed: float) -> int:
+def _file_frames(kept: int, file_fps: float, fps: float, phase_frames: int, speed: float) -> int:
     """Frames at ``fps`` of ``kept`` file frames read from ``phase_frames`` on at ``speed``."""
     left = max(0, kept - phase_frames)
     frames = int(math.floor(left / file_fps * fps / speed)) if file_fps > 0 else left
@@ -323,22 +299,22 @@ def discover_sources(
         fps: the target frame rate (for the frame-count estimates).
 
     Raises:
-        SourceSpecError: a folder without ``*.bvh`` files, or two sources giving the same id.
+        SourceSpecError: a folder without ``*.bvh`` (``*.amc``) files, or two sources giving
+            the same id.
     """
     sequences: list[SequenceSource] = []
     skipped: list[SkippedSource] = []
-    manifest_cache: dict[Path, dict[str, dict[str, str]]] = {}
+    caches: tuple[dict[Path, Any], dict[Path, Any]] = ({}, {})  # MANIFEST.tsv rows, ASF files
     k_next = 0
     for spec in specs:
-        if spec.kind == "bvh":
+        if spec.kind in MOCAP_KINDS:
             folder = spec.path
             assert folder is not None
-            files = sorted(folder.rglob("*.bvh"), key=lambda p: p.relative_to(folder).as_posix())
-            files = [f for f in files if f.is_file()]
+            files = find_mocap_files(folder, spec.kind)
             if not files:
-                raise SourceSpecError(f"--source {spec}: no *.bvh files under {folder}")
+                raise SourceSpecError(f"--source {spec}: no *.{spec.kind} files under {folder}")
             for path in files:
-                record = _bvh_record(path, folder, fps, manifest_cache)
+                record = _file_record(spec.kind, path, folder, fps, caches)
                 if isinstance(record, SequenceSource):
                     sequences.append(record)
                 else:
@@ -424,7 +400,7 @@ def expand_variants(
 
     Args:
         sequences: discovered sources (not variants themselves).
-        phases: phases wanted per BVH source (:func:`phase_offsets`); procedural sources have one.
+        phases: phases wanted per mocap source (:func:`phase_offsets`); procedural ones have one.
         speeds: playback speeds (each in :data:`SPEED_RANGE`, no repeats).
         fps: the target frame rate.
 
@@ -451,7 +427,7 @@ def expand_variants(
     for src in sequences:
         if src.is_variant or src.group != src.id:
             raise ValueError(f"{src.id} is a variant already; expand the discovered sources")
-        if src.kind == "bvh":
+        if src.kind in MOCAP_KINDS:
             offsets = phase_offsets(src.source_fps, fps, phases)
             if len(offsets) < phases:
                 limited[src.id] = (
@@ -464,8 +440,8 @@ def expand_variants(
                 limited[src.id] = "1 phase: procedural motion is generated at --fps"
         for k in offsets:
             for s in speeds:
-                if src.kind == "bvh":
-                    frames = _bvh_frames(src.source_frames, src.source_fps, fps, k, s)
+                if src.kind in MOCAP_KINDS:
+                    frames = _file_frames(src.source_frames, src.source_fps, fps, k, s)
                 else:
                     frames = max(1, int(round(src.duration_s * fps / s)))
                 out.append(

@@ -34,6 +34,7 @@ __all__ = [
     "SEQUENCE_ARRAYS",
     "decode_jpeg",
     "encode_jpeg",
+    "encode_jpeg_bgr",
     "pack_masks",
     "read_json",
     "read_sequence_meta",
@@ -90,9 +91,12 @@ def unpack_masks(bits: np.ndarray, height: int, width: int) -> np.ndarray:
 
 def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
     """``(H, W, 3)`` uint8 RGB → JPEG bytes (OpenCV, 4:2:0, given quality)."""
-    ok, buf = cv2.imencode(
-        ".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
-    )
+    return encode_jpeg_bgr(np.ascontiguousarray(rgb[..., ::-1]), quality)
+
+
+def encode_jpeg_bgr(bgr: np.ndarray, quality: int) -> bytes:
+    """``(H, W, 3)`` uint8 BGR (OpenCV's order) → the JPEG bytes of :func:`encode_jpeg`."""
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise RuntimeError("cv2.imencode failed to encode a JPEG")
     return buf.tobytes()

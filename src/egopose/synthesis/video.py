@@ -81,7 +81,7 @@ def render_self_video(
     Args:
         out_dir: folder to write (created).
         source: ``"procedural"`` (motion ``index`` of the procedural generator under ``seed``)
-            or a BVH file.
+            or a BVH or AMC file (an AMC on the single .asf beside it).
         seed: global seed of the synthetic engine (motion, body shape, appearance, backgrounds).
         index: which procedural sequence.
         max_frames: keep at most this many frames (``None``: all).
@@ -106,8 +106,9 @@ def render_self_video(
     else:
         path = Path(source).resolve()
         if not path.is_file():
-            raise FileNotFoundError(f"{source}: not a BVH file")
-        seqs, skipped = discover_sources([SourceSpec("bvh", path=path.parent)], seed=seed, fps=fps)
+            raise FileNotFoundError(f"{source}: not a BVH or AMC file")
+        kind = "amc" if path.suffix.lower() == ".amc" else "bvh"
+        seqs, skipped = discover_sources([SourceSpec(kind, path=path.parent)], seed=seed, fps=fps)
         match = [s for s in seqs if Path(s.source) == path]
         if not match:
             reason = next((s.reason for s in skipped if Path(s.source) == path), "not found")

@@ -108,8 +108,9 @@ def keypoint_visibility(
     col = np.clip(np.rint(safe[..., 0]).astype(np.int64), 0, W - 1)
     row = np.clip(np.rint(safe[..., 1]).astype(np.int64), 0, H - 1)
     b = np.broadcast_to(np.arange(B)[:, None], (B, K))
-    surface_m = np.asarray(depth_m, dtype=np.float64)[b, row, col]
-    label = np.asarray(labels).astype(np.int64)[b, row, col]
+    # Gather the K pixels first, then widen (not the whole map).
+    surface_m = np.asarray(depth_m)[b, row, col].astype(np.float64)
+    label = np.asarray(labels)[b, row, col].astype(np.int64)
     dist_m = np.linalg.norm(p_cam, axis=-1)
     own = np.asarray(own_parts, dtype=bool)[np.arange(K)[None, :], label]
     unoccluded = surface_m >= dist_m - occlusion_tolerance_m

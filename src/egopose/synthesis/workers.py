@@ -9,9 +9,10 @@ otherwise renders and writes it (atomically); it returns the sequence's manifest
 file's sha256 and size), the reason it was skipped, or, when the file cannot be written (disk
 full), a ``write_error`` naming the file; the previous file is then untouched. A file rebuilt
 because it was damaged is named in the result's ``damaged``. :func:`iter_results` yields the
-results in task order. Every process renders with one torch thread (the in-process path too,
-for the time of the build), so float reductions, and therefore the bytes written, do not
-depend on the number of workers.
+results in task order. Every process renders with one thread in each native pool (torch,
+OpenBLAS, OpenCV: :mod:`egopose.synthesis.threads`; the in-process path too, for the time of
+the build), so float reductions, and therefore the bytes written, do not depend on the number of
+workers, and no worker's threads compete with the others for the cores.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from egopose.synthesis.integrity import check_sequence_file, file_digest
 from egopose.synthesis.provenance import manifest_record
 from egopose.synthesis.sequence import SkipSequence, synthesize_sequence
 from egopose.synthesis.sources import SequenceSource
+from egopose.synthesis.threads import single_threaded, use_one_thread
 
 __all__ = ["SequenceTask", "iter_results", "run_task"]
 
@@ -91,10 +93,8 @@ def _reason(exc: OSError) -> str:
     return exc.strerror or str(exc) or type(exc).__name__
 
 
-def _init_worker(threads: int) -> None:
-    import torch
-
-    torch.set_num_threads(threads)
+def _init_worker() -> None:
+    use_one_thread()
 
 
 def iter_results(
@@ -103,22 +103,16 @@ def iter_results(
     """``(task, run_task(task))`` in task order, with ``workers`` spawn processes (1: here);
     ``bar`` (a tqdm bar) advances by every frame rendered, kept or skipped."""
     if workers <= 1 or len(tasks) <= 1:
-        import torch
-
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
+        with single_threaded():
             for task in tasks:
                 result = run_task(task, progress=bar.update)
                 if result.get("reused") or "skipped" in result:
                     bar.update(result.get("frames", 0))
                 yield task, result
-        finally:
-            torch.set_num_threads(threads)
         return
     ctx = multiprocessing.get_context("spawn")
     # Scripts that call build_dataset(workers > 1) need an ``if __name__ == "__main__":`` guard.
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(1,)) as pool:
+    with ctx.Pool(workers, initializer=_init_worker) as pool:
         for task, result in zip(tasks, pool.imap(run_task, tasks), strict=True):
             bar.update(result.get("frames", 0))
             yield task, result

@@ -7,15 +7,19 @@ split, 1/4 of the frames, or the subjects the user names), because the pool has 
 network that has seen a subject's motion says little about unseen wearers.
 
 :class:`FramePool` loads the chosen sequences once into flat arrays: pose arrays as float32,
-motion history windows ``(N, 13, T)`` cut per sequence (never across sequences), masks as packed
+motion history windows ``(N, 13, T)`` cut per sequence (never across sequences; a window that
+starts before its sequence is padded by the one rule of :mod:`egopose.features.motion_history`,
+standing still at the first frame, so every frame of a short clip is a sample), masks as packed
 bits, RGB composites as their JPEG bytes (decoded per batch). Random access is then a numpy
 gather, so the data order can be a pure function of ``(seed, step)`` without thrashing a sequence
 cache. :meth:`FramePool.batch` builds a :class:`FrameBatch` of torch tensors and applies the
 left/right mirror (:mod:`egopose.training.augment`) to the frames flagged for it, consistently to
 every field. Geometry conventions: docs/conventions.md.
 
-Clips. The ``stage1_rnn`` variant trains on clips of consecutive frames:
-:meth:`FramePool.clip_starts` lists the first frame of every clip that fits in its sequence.
+Clips. The ``stage1_rnn`` variant trains on clips of consecutive frames (:meth:`FramePool.clips`):
+every clip that fits in its sequence (:meth:`FramePool.clip_starts`), and for a sequence shorter
+than a clip one clip whose first frame repeats before it (the same standing-still rule), so no
+sequence is left out.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import torch
 
 from egopose.camera import FisheyeCamera
 from egopose.data import SyntheticDataset
-from egopose.features import mhi_windows
+from egopose.features import mhi_windows, window_frame_indices
 from egopose.runs.config import DatasetIdentity, SplitIdentity
 from egopose.runs.inputs import rgb_to_tensor
 from egopose.synthesis import storage
@@ -243,6 +247,23 @@ class FramePool:
         starts = np.arange(max(n - length + 1, 0))
         same = self.sequence_of_frame[starts] == self.sequence_of_frame[starts + length - 1]
         return starts[same]
+
+    def clips(self, length: int) -> np.ndarray:
+        """``(K, length)`` pool indices of the training clips: ``start .. start + length - 1`` for
+        every start of :meth:`clip_starts`, and for each sequence shorter than ``length`` one clip
+        of all its frames after its first frame repeated (the standing-still rule,
+        :func:`egopose.features.window_frame_indices`); ordered by last frame."""
+        starts = self.clip_starts(length)
+        full = starts[:, None] + np.arange(length)[None, :]
+        first = np.flatnonzero(np.diff(self.sequence_of_frame, prepend=-1))
+        sizes = np.diff(np.append(first, len(self)))
+        short = sizes < length
+        if not short.any():
+            return full
+        last = first[short] + sizes[short] - 1
+        padded = window_frame_indices(last, first[short], length)
+        both = np.concatenate([full, padded])
+        return both[np.argsort(both[:, -1], kind="stable")]
 
     def head_to_camera_m(self) -> tuple[float, float, float]:
         """The mean ``(lateral, up, forward)`` camera offset from the head keypoint over the pool

@@ -4,7 +4,8 @@ Inputs: the motion history windows and the shape input, i.e. the mask the traine
 predicts (``--shape-run``, the paper's order) or the rendered mask (``--gt-mask``), or the hand
 heat maps of the ``hand_map`` variant (:class:`~egopose.training.frame_inputs.PoseInputs`). Loss:
 :func:`egopose.losses.total_loss` (stage 1), ``L_c`` against the same mask. ``stage1_rnn`` trains
-on clips of ``clip_frames`` consecutive frames (one clip per batch element). The shape run is
+on clips of ``clip_frames`` consecutive frames (one clip per batch element; a sequence shorter than
+a clip gives one clip padded with its first frame, :meth:`FramePool.clips`). The shape run is
 recorded with its weights' sha256 (:func:`egopose.runs.folder.upstream_ref`).
 """
 
@@ -86,10 +87,10 @@ class Stage1Task:
             precompute_shape_masks(self.inputs, data, shape_ref, progress)
         self.model = build_stage1(model_cfg)
         self.clip = clip_frames if model_cfg.variant == "stage1_rnn" else 1
-        self.train_starts = data.train.clip_starts(self.clip)
-        self.num_train = len(self.train_starts)
+        self.train_clips = data.train.clips(self.clip)
+        self.num_train = len(self.train_clips)
         if self.num_train == 0:
-            raise ValueError(f"no {self.clip}-frame clip fits in the training sequences")
+            raise ValueError("the training pool has no frames")
         self.val_max_frames = val_max_frames
         self.run_config = RunConfig(
             stage="stage1",
@@ -101,18 +102,15 @@ class Stage1Task:
             upstream=() if shape_ref is None else (shape_ref,),
         )
 
-    def _frames(self, starts: np.ndarray) -> np.ndarray:
-        return (starts[:, None] + np.arange(self.clip)[None, :]).reshape(-1)
-
-    def _batch(self, pool: FramePool, starts: np.ndarray, mirror: np.ndarray) -> PoseBatch:
+    def _batch(self, pool: FramePool, clips: np.ndarray, mirror: np.ndarray) -> PoseBatch:
         frames = pool.batch(
-            self._frames(starts), np.repeat(mirror, self.clip), rgb=self.inputs.needs_rgb
+            clips.reshape(-1), np.repeat(mirror, self.clip), rgb=self.inputs.needs_rgb
         )
         return self.inputs.build(frames, self.clip, pool.width)
 
     def train_batch(self, indices: np.ndarray, mirror: np.ndarray, device: torch.device) -> Any:
         return pose_batch_to(
-            self._batch(self.data.train, self.train_starts[indices], mirror), device
+            self._batch(self.data.train, self.train_clips[indices], mirror), device
         )
 
     def loss(self, model: torch.nn.Module, batch: Any) -> tuple[torch.Tensor, dict[str, float]]:
@@ -120,10 +118,10 @@ class Stage1Task:
         return total_loss(out, batch.target, self.inputs.weights, stage=1)
 
     def _score(self, model: torch.nn.Module, pool: FramePool, device: torch.device) -> dict:
-        starts_all = pool.clip_starts(self.clip)
-        starts = starts_all[evenly(len(starts_all), max(1, self.val_max_frames // self.clip))]
+        clips_all = pool.clips(self.clip)
+        clips = clips_all[evenly(len(clips_all), max(1, self.val_max_frames // self.clip))]
         sums = MetricSums()
-        for chunk in validation_chunks(starts):
+        for chunk in validation_chunks(clips):
             batch = pose_batch_to(self._batch(pool, chunk, np.zeros(len(chunk), bool)), device)
             out = flat_clips(model(batch.mhi, batch.shape_input), batch.clip)
             loss, _ = total_loss(out, batch.target, self.inputs.weights, stage=1)
