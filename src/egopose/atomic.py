@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -20,7 +21,7 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["atomic_open", "json_dumps", "to_jsonable", "write_json_atomic"]
+__all__ = ["atomic_open", "json_dumps", "sha256_file", "to_jsonable", "write_json_atomic"]
 
 
 def _file_mode() -> int:
@@ -97,3 +98,13 @@ def write_json_atomic(
     text = json_dumps(data, indent=1, ndigits=ndigits)
     with atomic_open(path, "w") as fh:
         fh.write(text + "\n")
+
+
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """The sha256 (hex) of a file's bytes, read in 1 MiB chunks (the one file hasher: weights,
+    mocap files, dataset sequence files)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 20):
+            h.update(chunk)
+    return h.hexdigest()

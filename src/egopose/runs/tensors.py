@@ -7,7 +7,6 @@ checksum mismatch, non-finite values, missing/unexpected keys, shape mismatch) r
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tempfile
 from collections.abc import Mapping
@@ -16,6 +15,8 @@ from pathlib import Path
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
+
+from egopose.atomic import sha256_file
 
 __all__ = [
     "FORMAT",
@@ -33,15 +34,6 @@ FORMAT = "egopose-run"
 
 class CheckpointError(ValueError):
     """A checkpoint or run folder that cannot be used; the message names the file."""
-
-
-def sha256_file(path: Path) -> str:
-    """The sha256 (hex) of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def save_tensors_atomic(path: Path, tensors: Mapping[str, torch.Tensor], step: int) -> None:

@@ -14,18 +14,17 @@ reason instead (the builder records it as skipped).
 from __future__ import annotations
 
 import csv
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from egopose.atomic import sha256_file
 from egopose.skeleton.asf_reader import AsfInfo
 
 __all__ = [
     "MOCAP_KINDS",
     "MocapFile",
-    "file_sha256",
     "find_mocap_files",
     "manifest_row",
     "probe_mocap_file",
@@ -58,14 +57,6 @@ class MocapFile:
     kept_frames: int
     skeleton: str = ""
     skeleton_sha256: str = ""
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def find_mocap_files(folder: Path, kind: str) -> list[Path]:
@@ -122,7 +113,7 @@ def probe_mocap_file(
     from egopose.skeleton.rig_mapping import RigMappingError
     from egopose.skeleton.types import Skeleton
 
-    sha = file_sha256(path)
+    sha = sha256_file(path)
     skeleton_path, skeleton_sha = "", ""
     try:
         if kind == "amc":
@@ -138,7 +129,7 @@ def probe_mocap_file(
             amc = read_amc_info(path)
             skeleton = asf.skeleton()
             frames, fps = amc.num_frames, amc.fps
-            skeleton_path, skeleton_sha = str(asf_path), file_sha256(asf_path)
+            skeleton_path, skeleton_sha = str(asf_path), sha256_file(asf_path)
         else:
             info = read_bvh_header(path)
             skeleton = Skeleton(info.names, info.parents, np.asarray(info.offsets, dtype=float))

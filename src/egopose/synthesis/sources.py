@@ -61,7 +61,6 @@ import numpy as np
 
 from egopose.synthesis.mocap_files import (
     MOCAP_KINDS,
-    file_sha256,
     find_mocap_files,
     probe_mocap_file,
 )
@@ -75,7 +74,6 @@ __all__ = [
     "SourceSpec",
     "discover_sources",
     "expand_variants",
-    "file_sha256",
     "ids_of_sources",
     "parse_source_spec",
     "phase_offsets",
