@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import signal
 import subprocess
 import sys
 import time
@@ -22,6 +21,8 @@ import pytest
 from egopose.synthesis.config import SynthConfig
 from egopose.synthesis.dataset import build_dataset
 from egopose.synthesis.integrity import check_sequence_file
+
+from ..training.test_kill import _kill_when
 
 FRAMES = 24
 ARGS = ["--source", "procedural:3", "--image-size", "64", "--seed", "1"]
@@ -41,21 +42,6 @@ def _names(folder: Path) -> list[str]:
         return sorted(e.name for e in os.scandir(folder))
     except FileNotFoundError:
         return []
-
-
-def _kill_when(proc: subprocess.Popen, ready, timeout_s: float = 60.0) -> bool:
-    """SIGKILL ``proc`` once ``ready()`` holds; ``False`` if it finished first."""
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        if proc.poll() is not None:
-            return False
-        if ready():
-            proc.send_signal(signal.SIGKILL)
-            proc.wait()
-            return True
-        time.sleep(0.001)
-    proc.kill()
-    raise AssertionError("synth neither finished nor reached the kill point in time")
 
 
 def _assert_nothing_half_written(out: Path) -> None:
