@@ -1,31 +1,52 @@
 """The paper's benchmark protocol on the shared mocap (issue: evaluation, section 4).
 
 1. Synthesise the shared pool: the CMU sequences with the ``paper`` split (3:1 random
-   sequences) and the Bandai Namco clips as **extra training data only**
-   (``egopose synth --train-only bandai_namco_1``: always on the train side, so the test side
-   is exactly the CMU test split of a CMU-only pool).
+   sequences) and three more studios as **extra training data only**: Bandai Namco 1 and 2
+   (BVH) and HDM05 (ASF/AMC, ``amc:DIR``), each ``egopose synth --train-only NAME``: always on
+   the train side, so the test side is exactly the CMU test split of a CMU-only pool
+   (tests/data/test_split_views.py). Bandai Namco 2 and HDM05 are thinned with a per-source
+   frame stride (``--source-stride bandai_namco_2=12 --source-stride hdm05=3``: every k-th
+   frame of each loaded 30 fps sequence is a sample; the motion windows stay at 30 fps,
+   docs/dataset.md "Strides").
 2. Train every method at the ``cpu`` preset on the train side: the shape net, Stage1 (full
    variant), FullModel (stage 2), the ablations Stage1RNN, ShapeOnly, MotionOnly, NoHeight and
    HandMap, and the baselines xr-egopose, pd-egopose and HeadOnly. Validation is on whole CMU
    subjects held out of the train side (never a train-only source, never the test split).
+   Stage1RNN, pd-egopose and HeadOnly, whose inputs span consecutive frames, train on the
+   unstrided sequences only (CMU and Bandai Namco 1).
 3. FullModel again on the CMU train side alone (``--sources cmu_mocap``): what the extra data
    does.
 4. FullModel, MotionOnly and ShapeOnly on the ``by-subject`` split of the same pool
-   (``--split-method by-subject``: CMU subjects disjoint between train and test, Bandai still
-   train-only), against AllStand / AllSit.
+   (``--split-method by-subject``: CMU subjects disjoint between train and test, the extra
+   sources still train-only), against AllStand / AllSit.
 5. ``egopose eval`` on the CMU test split (and on the by-subject test side); the tables, the
    target checks of the issue, the per-job wall times, to ``benchmarks/results/paper_protocol.json``
    and ``WORK/protocol.md``.
 
 Every step is an ``egopose`` command run as a user would type it (printed before it runs).
-Resumable: finished jobs are recorded in ``WORK/protocol_state.json`` and skipped on a rerun;
-an interrupted ``egopose train`` continues from its last checkpoint and ``egopose synth`` reuses
-the sequences it already wrote.
+Resumable: finished jobs are recorded in ``WORK/protocol_state.json`` and skipped on a rerun
+(benchmarks/protocol_jobs.py); an interrupted ``egopose train`` continues from its last
+checkpoint and ``egopose synth`` reuses the sequences it already wrote.
 
-Run (80 min on the idle 2-core CPU, measured from an empty work folder; the synthesis is 9 of
-them; results and tables: docs/paper_protocol.md)::
+Run::
 
     .venv/bin/python benchmarks/paper_protocol.py --data ../shared/data --work out/paper_protocol
+
+Cost. With CMU + Bandai Namco 1 only the protocol took 79.8 min on the idle 2-core CPU (synth
+560 s of it; docs/paper_protocol.md). The strides are chosen to keep the bigger pool within
+90 min. Frames at 30 fps (discovery's header estimates): Bandai Namco 2 63 142 in 400 clips,
+HDM05 11 119 in 188 clips (bd 3294, bk 4467, dg 3358); at strides 12 and 3 (``ceil`` per clip)
+5444 + 3770 = 9214 more frames in 588 more sequence files. What an added train-side frame
+costs, from the measured run: synth 9.9 ms (560 s / 56 474 frames, ~100 frames/s on 2 workers);
+per shape net trained on the pool (``shape`` and ``bys_shape``) the growth with the pool between
+the CMU-only and the CMU + Bandai 1 jobs at the same steps: shape 2.6 ms, stage1 9.2 ms (its
+mask pass), stage2 1.7 ms, twice; ~0.5 ms for each of the ten other training jobs (loading the
+pool) — 42 ms in all; what an added sequence file costs: ~11 ms to open in each of the ~15 jobs
+that read the train side (measured: 174 Bandai files load in 7.4 s with their 31 914 frames on
+a busy machine) and 0.1 s of synth (its 8 backgrounds on 2 workers) — 0.27 s. Estimate: 9214 x
+42 ms + 588 x 0.27 s = 546 s = 9.1 min, so about **89 min**. Without strides the new sources
+would add 74 261 frames, about 55 min. ``--source-stride NAME=K`` overrides a default
+(``NAME=1``: no stride).
 
 Choices: the ``stage1_rnn`` variant trains on 16 clips of 16 frames per step (256 frames, as
 the other stage-1 runs' 64 frames cost about the same then); everything else is the preset.
@@ -35,14 +56,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
-from egopose.atomic import atomic_open, write_json_atomic
-from egopose.evaluation.table import PAPER_ROWS, format_subject_table, format_table
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from egopose.atomic import atomic_open, write_json_atomic  # noqa: E402
+from egopose.evaluation.table import PAPER_ROWS, format_subject_table, format_table  # noqa: E402
+from egopose.synthesis.strides import parse_source_strides  # noqa: E402
+from protocol_jobs import run_jobs, select_jobs, train_common  # noqa: E402
+
+TEST_SOURCE = ("cmu_mocap", "bvh")
+"""The source the test split is made of."""
+EXTRA_SOURCES = (("bandai_namco_1", "bvh"), ("bandai_namco_2", "bvh"), ("hdm05", "amc"))
+"""Folders under ``--data`` used as train-only data, with their ``--source`` kinds."""
+DEFAULT_STRIDES = {"bandai_namco_2": 12, "hdm05": 3}
+"""Per-source frame strides (module docstring, "Cost")."""
 
 # The paper's Table 1 (synthetic data; ../shared/paper, table "tab:syn"): per method, mean and
 # std of the keypoint error (cm), head V1 (f) and head V2 (u) (degrees); None where it has "--".
@@ -78,12 +108,7 @@ def _paper_results() -> dict[str, Any]:
 
 def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> list[dict]:
     """Every job of the protocol, in order: ``name`` and the ``egopose`` arguments."""
-    common = ["--data", str(ds), "--preset", "cpu"]
-    if args.max_steps:  # a smoke run of the whole pipeline, not the protocol
-        common += ["--max-steps", str(args.max_steps), "--val-every", str(args.max_steps),
-                   "--val-max-frames", "16"]  # fmt: skip
-    if not args.progress:
-        common.append("--no-progress")
+    common = train_common(ds, args)
     cmu = ["--sources", "cmu_mocap"]
     bys = ["--split-method", "by-subject"]
 
@@ -178,19 +203,48 @@ def _targets(paper: dict[str, Any]) -> dict[str, Any]:
     }  # fmt: skip
     if "FullModel-CMUonly" in m:
         out["extra_data_cm"] = {
-            "FullModel (CMU + Bandai)": round(full, 2),
+            "FullModel (CMU + extra sources)": round(full, 2),
             "FullModel (CMU alone)": round(m["FullModel-CMUonly"], 2),
             "gain": round(m["FullModel-CMUonly"] - full, 2),
         }
     return out
 
 
-def _run(job: dict, log) -> float:
-    cmd = [sys.executable, "-m", "egopose.cli", *job["args"]]
-    log("$ egopose " + " ".join(job["args"]))
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True)
-    return time.perf_counter() - t0
+def synth_job(data: Path, ds: Path, args: argparse.Namespace) -> dict:
+    """The ``egopose synth`` job: the CMU folder with the ``paper`` split and every extra
+    source as train-only, with its stride (``args.source_stride`` over :data:`DEFAULT_STRIDES`)."""
+    strides = {**DEFAULT_STRIDES, **parse_source_strides(args.source_stride or [])}
+    unknown = sorted(set(strides) - {name for name, _ in EXTRA_SOURCES})
+    if unknown:
+        names = [n for n, _ in EXTRA_SOURCES]
+        sys.exit(f"error: --source-stride {unknown}: strides are for the extra sources {names}")
+    sources = [f"{kind}:{(data / name).resolve()}" for name, kind in (TEST_SOURCE, *EXTRA_SOURCES)]
+    cmd = ["synth", *[a for src in sources for a in ("--source", src)]]
+    cmd += [a for name, _ in EXTRA_SOURCES for a in ("--train-only", name)]
+    cmd += [a for name, k in strides.items() if k != 1 for a in ("--source-stride", f"{name}={k}")]
+    cmd += ["--split-method", "paper", "--out", str(ds), "--workers", str(args.workers)]
+    if args.max_frames_per_sequence:
+        cmd += ["--max-frames-per-sequence", str(args.max_frames_per_sequence)]
+    if not args.progress:
+        cmd.append("--no-progress")
+    return {"name": "synth", "args": cmd}
+
+
+def _pool(ds: Path) -> dict[str, Any]:
+    """What the synthesised pool holds: per source its sequences and frames, and the strides
+    (from the dataset's manifest; empty before the synth has run)."""
+    path = ds / "manifest.json"
+    if not path.is_file():
+        return {}
+    m = json.loads(path.read_text(encoding="utf-8"))
+    return {
+        "source_strides": m.get("source_strides", {}),
+        "by_source": {
+            name: {k: row[k] for k in ("sequences", "frames")}
+            for name, row in m.get("window_padding", {}).get("by_source", {}).items()
+        },
+        "split_frames": m["split"].get("frames", {}),
+    }
 
 
 def main() -> None:
@@ -200,6 +254,18 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="egopose synth --workers")
     ap.add_argument("--max-frames", type=int, default=0, help="score at most N test frames")
     ap.add_argument("--max-steps", type=int, default=0, help="smoke run: N steps per training")
+    ap.add_argument(
+        "--max-frames-per-sequence",
+        type=int,
+        default=0,
+        help="smoke run: egopose synth --max-frames-per-sequence",
+    )
+    ap.add_argument(
+        "--source-stride",
+        action="append",
+        metavar="NAME=K",
+        help=f"override a default stride {DEFAULT_STRIDES} (repeatable)",
+    )
     ap.add_argument("--only", nargs="*", default=None, help="run only these job names")
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/paper_protocol.json"))
@@ -208,38 +274,15 @@ def main() -> None:
     def log(text: str) -> None:
         print(text, flush=True)
 
-    for name in ("cmu_mocap", "bandai_namco_1"):
+    for name, _ in (TEST_SOURCE, *EXTRA_SOURCES):
         if not (args.data / name).is_dir():
             sys.exit(f"error: {args.data / name} is not a folder (pass --data DIR)")
     work = args.work
     ds, runs, eval_dir = work / "dataset", work / "runs", work / "eval"
-    state_path = work / "protocol_state.json"
-    state: dict[str, Any] = (
-        json.loads(state_path.read_text(encoding="utf-8")) if state_path.is_file() else {}
+    jobs = select_jobs(
+        [synth_job(args.data, ds, args), *_jobs(ds, runs, eval_dir, args)], args.only
     )
-    synth = {
-        "name": "synth",
-        "args": ["synth", "--source", f"bvh:{(args.data / 'cmu_mocap').resolve()}",
-                 "--source", f"bvh:{(args.data / 'bandai_namco_1').resolve()}",
-                 "--train-only", "bandai_namco_1", "--split-method", "paper", "--out", str(ds),
-                 "--workers", str(args.workers),
-                 *([] if args.progress else ["--no-progress"])],
-    }  # fmt: skip
-    jobs = [synth, *_jobs(ds, runs, eval_dir, args)]
-    if args.only is not None:
-        unknown = sorted(set(args.only) - {j["name"] for j in jobs})
-        if unknown:
-            sys.exit(f"error: unknown jobs {unknown}; jobs are {[j['name'] for j in jobs]}")
-        jobs = [j for j in jobs if j["name"] in args.only]
-    for job in jobs:
-        done = state.get(job["name"])
-        if done and done.get("args") == job["args"]:
-            log(f"[done] {job['name']} ({done['seconds']:.0f} s)")
-            continue
-        seconds = _run(job, log)
-        state[job["name"]] = {"args": job["args"], "seconds": round(seconds, 1)}
-        write_json_atomic(state_path, state)
-        log(f"[{job['name']}] {seconds:.0f} s")
+    state = run_jobs(jobs, work / "protocol_state.json", log)
 
     results: dict[str, Any] = {}
     for key in ("paper", "by_subject"):
@@ -251,6 +294,7 @@ def main() -> None:
     report: dict[str, Any] = {
         "data": str(args.data.resolve()),
         "work": str(work.resolve()),
+        "pool": _pool(ds),
         "seconds": seconds,
         "total_minutes": round(sum(seconds.values()) / 60.0, 1),
         "paper_table_1": paper_table["methods"],
@@ -261,7 +305,7 @@ def main() -> None:
     write_json_atomic(args.out, report)
 
     lines = ["# Paper protocol", ""]
-    for key, title in (("paper", "CMU test split (paper split; Bandai train-only)"),
+    for key, title in (("paper", "CMU test split (paper split; Bandai 1, 2, HDM05 train-only)"),
                        ("by_subject", "by-subject split (CMU subjects disjoint)")):  # fmt: skip
         if key in results:
             r = results[key]

@@ -1,91 +1,330 @@
-"""Foreground IoU of trained shape nets on a dataset's test split (the paper's Fig. 6 comparison).
+"""Foreground IoU of trained shape nets on a dataset's test side (issue #13), and the ablation of
+the shape net's fresh-composite steps.
 
-For each ``--run`` (an ``egopose train shape`` run folder), the shape net predicts the mask of
-every test frame (or ``--max-frames`` evenly spaced ones) from the composite, at the net's input
-resolution; the rendered mask, area-resampled to that resolution, is the truth. IoU is
-accumulated over all pixels of all frames (intersection / union), and also reported per frame
-(mean over frames whose true or predicted mask is non-empty). Only the test split is read.
+Scoring. For each ``--run`` (an ``egopose train shape`` run folder), the shape net predicts the
+mask of every test frame (or ``--max-frames`` evenly spaced ones) from the composite, at the
+net's input resolution; the rendered mask, area-resampled to that resolution, is the truth. Each
+frame gets its body-view class from its rendered part labels
+(:func:`egopose.evaluation.mask_metrics.body_view_class`: none, hands_only, arms, legs, torso)
+and its sequence's source (``cmu_mocap``, ``bandai_namco_1``, ``bandai_namco_2``, ``hdm05``,
+``procedural``: the names ``--sources`` takes). Reported overall, per class and per source
+(:func:`egopose.evaluation.mask_metrics.mask_scores`): IoU summed over pixels, the per-frame mean
+IoU, the mean percentage of pixels marked foreground on the frames with no body in view, and the
+net's forward time per frame (batch ``--batch``, this process's torch threads). Issue #13's
+targets are printed beside them, met or missed (:data:`TARGETS`). ``--split-method`` scores the
+test side of the split remade at read time (``egopose eval``'s option), so one dataset gives
+the paper split's and the by-subject split's numbers.
 
-Run: ``.venv/bin/python benchmarks/shape_iou.py --data DATASET --run runs/shape
---run runs/shape-nocoord`` (prints a table, writes ``benchmarks/results/shape_iou.json``).
+Ablation (``--ablation --work DIR``): one shape net with every step of
+:data:`egopose.runs.train_config.SHAPE_AUGMENTS` on (``DIR/all``), one with each step off
+(``DIR/no-<step>``) and one with none (``DIR/none``), each ``egopose train shape --preset cpu``
+as a subprocess (benchmarks/protocol_jobs.py: printed before it runs, recorded in
+``DIR/ablation_state.json``); a run folder that already holds a finished run of the same steps is
+skipped, an interrupted one resumes. Then every run is scored as above and the table printed
+(rows: runs; columns: IoU overall and per class, no-body false positives). ``--max-steps N``
+trains N steps each (a smoke run).
+
+Run (prints, writes ``benchmarks/results/shape_iou.json``, or ``shape_ablation.json``)::
+
+    python benchmarks/shape_iou.py --data DATASET --run runs/shape --run runs/shape-nocoord
+    python benchmarks/shape_iou.py --data DATASET --run runs/shape --split-method by-subject
+    python benchmarks/shape_iou.py --ablation --data DATASET --work out/shape_ablation
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from egopose.data import SyntheticDataset, collate_samples
-from egopose.runs.inputs import resize_mask, resize_rgb
-from egopose.runs.networks import load_shape_net
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from egopose.atomic import write_json_atomic  # noqa: E402
+from egopose.commands.options import dataset_view  # noqa: E402
+from egopose.data import SyntheticDataset  # noqa: E402
+from egopose.evaluation.mask_metrics import (  # noqa: E402
+    BODY_VIEW_CLASSES,
+    MaskCounts,
+    body_view_class,
+    mask_counts,
+    mask_scores,
+)
+from egopose.runs import CheckpointError, TrainConfig, read_run_config  # noqa: E402
+from egopose.runs.inputs import mask_from_logits, resize_mask, resize_rgb, rgb_to_tensor  # noqa: E402
+from egopose.runs.networks import load_shape_net  # noqa: E402
+from egopose.runs.train_config import SHAPE_AUGMENTS  # noqa: E402
+from egopose.synthesis.sources import ids_of_sources, source_name  # noqa: E402
+from protocol_jobs import read_state, run_jobs, select_jobs  # noqa: E402
+
+TARGETS: tuple[tuple[str, str, float, str], ...] = (
+    ("iou", ">=", 0.85, "IoU overall"),
+    ("source_iou", ">=", 0.80, "IoU per source (worst)"),
+    ("none_fg_percent", "<=", 0.5, "no-body frames' foreground %"),
+)
+"""Issue #13's targets on the test side: ``(key, comparison, value, label)``."""
+
+ShapeNetFn = Callable[[torch.Tensor], torch.Tensor]
+"""``(B, 3, n, n)`` float RGB in [0, 1] → ``(B, 1, n, n)`` logits (a shape net)."""
+
+
+def sequence_sources(dataset: SyntheticDataset) -> list[str]:
+    """The source name (:func:`egopose.synthesis.sources.source_name`) of every sequence of
+    ``dataset``, in its order (``"unknown"`` for one that no ``--source`` of the build claims)."""
+    specs = [str(s) for s in dataset.manifest["sources"]]
+    name_of: dict[str, str] = {}
+    for spec in specs:
+        for seq_id in ids_of_sources([spec], specs, dataset.records):
+            name_of.setdefault(seq_id, source_name(spec))
+    return [name_of.get(rec["id"], "unknown") for rec in dataset.records]
+
+
+def score_net(
+    net: ShapeNetFn, size: int, dataset: SyntheticDataset, indices: np.ndarray, batch: int
+) -> dict[str, Any]:
+    """Scores of ``net`` (input side ``size``) on the frames ``indices`` of ``dataset`` (read with
+    the fields ``rgb``, ``mask`` and ``labels``): :func:`mask_scores` and the forward time."""
+    sources = sequence_sources(dataset)
+    counts: list[MaskCounts] = []
+    classes: list[np.ndarray] = []
+    groups: list[str] = []
+    net_s = 0.0
+    with torch.inference_mode():
+        for start in range(0, len(indices), batch):
+            idx = [int(i) for i in indices[start : start + batch]]
+            samples = [dataset[i] for i in idx]
+            seqs = np.array([dataset.locate(i)[0] for i in idx])
+            rgb = resize_rgb(rgb_to_tensor(np.stack([s.rgb for s in samples])), size)
+            truth = resize_mask(torch.from_numpy(np.stack([s.mask for s in samples])), size)
+            t0 = time.perf_counter()
+            logits = net(rgb)
+            net_s += time.perf_counter() - t0
+            counts.append(mask_counts(mask_from_logits(logits).numpy(), truth.numpy()))
+            labels = np.stack([s.labels for s in samples])
+            cls = np.zeros(len(idx), np.int64)
+            for seq in np.unique(seqs):
+                rows = seqs == seq
+                names = dataset.sequence(int(seq)).meta["part_names"]
+                cls[rows] = body_view_class(labels[rows], names)
+            classes.append(cls)
+            groups += [sources[int(seq)] for seq in seqs]
+    if not counts:
+        raise ValueError("no frames to score")
+    scores = mask_scores(MaskCounts.concat(counts), np.concatenate(classes), groups)
+    return {
+        "frames": int(len(indices)),
+        "batch": int(batch),
+        "torch_threads": torch.get_num_threads(),
+        "ms_per_frame": 1000.0 * net_s / len(indices),
+        "scores": scores,
+        "targets": check_targets(scores),
+    }
 
 
 def score_run(
     run: Path, dataset: SyntheticDataset, indices: np.ndarray, batch: int
-) -> dict[str, float]:
+) -> dict[str, Any]:
+    """:func:`score_net` of a shape run folder's net, with what the run was trained with."""
     net, config = load_shape_net(run)
-    size = net.cfg.image_size
-    inter = union = 0.0
-    per_frame: list[float] = []
-    t0 = time.perf_counter()
-    with torch.inference_mode():
-        for start in range(0, len(indices), batch):
-            b = collate_samples([dataset[int(i)] for i in indices[start : start + batch]])
-            assert b.rgb is not None and b.mask is not None
-            pred = net(resize_rgb(b.rgb, size))[:, 0] > 0
-            mask = resize_mask(b.mask, size)
-            i = (pred & mask).flatten(1).sum(1).double()
-            u = (pred | mask).flatten(1).sum(1).double()
-            inter += float(i.sum())
-            union += float(u.sum())
-            per_frame += (i[u > 0] / u[u > 0]).tolist()
-    return {
+    size = int(net.cfg.image_size)
+    out: dict[str, Any] = {
         "coord_maps": config.model_config.use_coord_maps,
-        "image_size": int(size),
-        "frames": int(len(indices)),
-        "iou": inter / union if union else 1.0,
-        "mean_frame_iou": float(np.mean(per_frame)) if per_frame else 1.0,
-        "seconds": time.perf_counter() - t0,
+        "shape_augment": list(config.train.shape_augment) if config.train else None,
+        "steps": config.step,
+        "image_size": size,
     }
+    return out | score_net(net, size, dataset, indices, batch)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, nargs="+", required=True)
-    ap.add_argument("--run", type=Path, action="append", required=True)
-    ap.add_argument("--max-frames", type=int, default=None)
-    ap.add_argument("--batch", type=int, default=32)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/shape_iou.json"))
-    args = ap.parse_args()
+def check_targets(scores: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Each of :data:`TARGETS` with its value and whether it is met (``None``: no frames to tell).
 
-    dataset = SyntheticDataset([str(d) for d in args.data], "test", fields=("rgb", "mask"))
-    n = len(dataset)
-    indices = np.arange(n)
-    if args.max_frames is not None and args.max_frames < n:
-        indices = np.linspace(0, n - 1, args.max_frames).round().astype(int)
-    results = {str(run): score_run(run, dataset, indices, args.batch) for run in args.run}
+    The per-source target is met when every source meets it; its value is the worst source's.
+    """
+    by_source = {s: r["iou"] for s, r in scores["by_source"].items() if r["iou"] is not None}
+    worst = min(by_source, key=lambda s: by_source[s]) if by_source else None
+    values = {
+        "iou": scores["overall"]["iou"],
+        "source_iou": by_source[worst] if worst is not None else None,
+        "none_fg_percent": scores["overall"]["none_fg_percent"],
+    }
+    out: dict[str, dict[str, Any]] = {}
+    for key, op, target, _ in TARGETS:
+        v = values[key]
+        met = None if v is None else (v >= target if op == ">=" else v <= target)
+        out[key] = {"value": v, "target": target, "met": met}
+    out["source_iou"]["worst_source"] = worst
+    return out
 
-    header = ("run", "coord maps", "px", "frames", "IoU", "frame IoU")
-    print(
-        f"{header[0]:40s} {header[1]:>10s} {header[2]:>4s} {header[3]:>7s} {header[4]:>6s} "
-        f"{header[5]:>9s}"
-    )
-    for run, r in results.items():
-        print(
-            f"{run:40s} {str(r['coord_maps']):>10s} {r['image_size']:4d} {r['frames']:7d} "
-            f"{r['iou']:6.3f} {r['mean_frame_iou']:9.3f}"
+
+def _f(v: float | None, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def format_run(name: str, r: dict[str, Any]) -> str:
+    """One run's table: overall, per class, per source; then the targets, met or missed."""
+    aug = ",".join(r.get("shape_augment") or []) or "none"
+    lines = [
+        f"{name}: coord maps {r.get('coord_maps')}, augment {aug}, {r.get('steps')} steps, "
+        f"{r.get('image_size')} px, {r['frames']} frames, {r['ms_per_frame']:.2f} ms/frame "
+        f"(batch {r['batch']}, {r['torch_threads']} threads)",
+        f"  {'':16s} {'frames':>7s} {'IoU':>6s} {'frame IoU':>9s} {'no-body FP %':>12s}",
+    ]
+    s = r["scores"]
+    rows = [("overall", s["overall"])]
+    rows += [(c, s["by_class"][c]) for c in BODY_VIEW_CLASSES]
+    rows += [(f"src {k}", v) for k, v in s["by_source"].items()]
+    for label, v in rows:
+        lines.append(
+            f"  {label:16s} {v['frames']:7d} {_f(v['iou'], '6.3f'):>6s} "
+            f"{_f(v['mean_frame_iou'], '9.3f'):>9s} {_f(v['none_fg_percent'], '12.2f'):>12s}"
         )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"data": [str(d) for d in args.data], "split": "test", "runs": results}
-    tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(payload, indent=2) + "\n")
-    tmp.replace(args.out)
-    print(f"wrote {args.out}")
+    for key, op, target, label in TARGETS:
+        t = r["targets"][key]
+        verdict = {True: "met", False: "MISSED", None: "n/a"}[t["met"]]
+        where = f" ({t['worst_source']})" if key == "source_iou" and t["worst_source"] else ""
+        lines.append(f"  target {label} {op} {target:g}: {_f(t['value'], '.3f')}{where} {verdict}")
+    return "\n".join(lines)
+
+
+def format_ablation(results: dict[str, dict[str, Any]]) -> str:
+    """The ablation table: one row per run; IoU overall and per body class, no-body FP %."""
+    cols = [c for c in BODY_VIEW_CLASSES if c != "none"]
+    head = f"{'run':16s} {'IoU':>6s} " + " ".join(f"{c:>10s}" for c in cols) + f" {'FP %':>6s}"
+    lines = [head]
+    for name, r in results.items():
+        s = r["scores"]
+        cells = " ".join(f"{_f(s['by_class'][c]['iou'], '10.3f'):>10s}" for c in cols)
+        fp = _f(s["overall"]["none_fg_percent"], "6.2f")
+        lines.append(f"{name:16s} {_f(s['overall']['iou'], '6.3f'):>6s} {cells} {fp:>6s}")
+    return "\n".join(lines)
+
+
+def ablation_runs() -> list[tuple[str, tuple[str, ...]]]:
+    """``(run name, steps on)``: all, each step off, none."""
+    runs = [("all", SHAPE_AUGMENTS)]
+    runs += [(f"no-{s}", tuple(x for x in SHAPE_AUGMENTS if x != s)) for s in SHAPE_AUGMENTS]
+    return [*runs, ("none", ())]
+
+
+def ablation_jobs(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The ``egopose train shape`` jobs of the ablation (:func:`ablation_runs`)."""
+    common = [a for d in args.data for a in ("--data", str(d))] + ["--preset", "cpu"]
+    if args.split_method:
+        common += ["--split-method", args.split_method]
+    if args.max_steps:  # a smoke run, not the benchmark
+        common += ["--max-steps", str(args.max_steps), "--val-every", str(args.max_steps),
+                   "--val-max-frames", "16"]  # fmt: skip
+    if not args.progress:
+        common.append("--no-progress")
+    jobs = []
+    for name, steps in ablation_runs():
+        out = ["--out", str(args.work / name), "--shape-augment", ",".join(steps) or "none"]
+        jobs.append({"name": name, "augment": steps, "args": ["train", "shape", *common, *out]})
+    return jobs
+
+
+def finished_run(run: Path, steps: tuple[str, ...], max_steps: int) -> bool:
+    """Whether ``run`` holds a finished shape run of these steps and ``max_steps``."""
+    try:
+        cfg = read_run_config(run, stage="shape")
+    except CheckpointError:
+        return False
+    return (
+        cfg.finished
+        and cfg.train is not None
+        and tuple(cfg.train.shape_augment) == tuple(steps)
+        and cfg.train.max_steps == max_steps
+    )
+
+
+def _indices(n: int, max_frames: int) -> np.ndarray:
+    if max_frames and max_frames < n:
+        return np.linspace(0, n - 1, max_frames).round().astype(int)
+    return np.arange(n)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, nargs="+", action="extend", required=True,
+                    help="dataset folder(s): shards of one build")  # fmt: skip
+    ap.add_argument("--run", type=Path, action="append", default=[], help="shape run folder")
+    ap.add_argument("--split-method", choices=("paper", "by-subject"), default=None,
+                    help="score the test side of this split, remade at read time")  # fmt: skip
+    ap.add_argument("--max-frames", type=int, default=0, help="score at most N test frames")
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--ablation", action="store_true", help="train and score the ablation")
+    ap.add_argument("--work", type=Path, default=None, help="ablation: folder of the runs")
+    ap.add_argument("--max-steps", type=int, default=0, help="ablation smoke run: N steps each")
+    ap.add_argument("--only", nargs="*", default=None, help="ablation: train only these runs")
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--out", type=Path, default=None,
+                    help="JSON (default benchmarks/results/shape_iou.json, or "
+                    "shape_ablation.json with --ablation)")  # fmt: skip
+    args = ap.parse_args(argv)
+
+    def log(text: str) -> None:
+        print(text, flush=True)
+
+    for d in args.data:
+        if not d.is_dir():
+            sys.exit(f"error: --data {d}: not a folder")
+    state: dict[str, Any] = {}
+    if args.ablation:
+        if args.work is None:
+            sys.exit("error: --ablation needs --work DIR")
+        max_steps = args.max_steps or TrainConfig.preset("shape", "cpu").max_steps
+        jobs = select_jobs(ablation_jobs(args), args.only)
+        todo = []
+        for job in jobs:
+            if finished_run(args.work / job["name"], job["augment"], max_steps):
+                log(f"[done] {job['name']} (finished run folder {args.work / job['name']})")
+            else:
+                todo.append({"name": job["name"], "args": job["args"]})
+        state_path = args.work / "ablation_state.json"
+        run_jobs(todo, state_path, log)
+        state = read_state(state_path)
+        runs = {j["name"]: args.work / j["name"] for j in jobs}
+    elif args.run:
+        runs = {str(r): r for r in args.run}
+    else:
+        sys.exit("error: give --run RUN (repeatable), or --ablation --work DIR")
+
+    view = dataset_view(args.split_method, None, None)
+    dataset = SyntheticDataset(
+        [str(d) for d in args.data], "test", fields=("rgb", "mask", "labels"), **view
+    )
+    if len(dataset) == 0:
+        sys.exit(f"error: the test side of {', '.join(map(str, args.data))} has no frames")
+    indices = _indices(len(dataset), args.max_frames)
+    results: dict[str, dict[str, Any]] = {}
+    for name, run in runs.items():
+        results[name] = {"run": str(run)} | score_run(run, dataset, indices, args.batch)
+        log(format_run(name, results[name]))
+    if args.ablation:
+        log("\nshape-net ablation (IoU on the test side; FP %: foreground on no-body frames)")
+        log(format_ablation(results))
+
+    default = "shape_ablation.json" if args.ablation else "shape_iou.json"
+    out = args.out or Path("benchmarks/results") / default
+    payload: dict[str, Any] = {
+        "data": [str(d) for d in args.data],
+        "split": "test",
+        "split_method": args.split_method or "stored",
+        "test_frames": len(dataset),
+        "targets": {k: {"op": op, "value": v} for k, op, v, _ in TARGETS},
+        "runs": results,
+    }
+    if args.ablation:
+        payload["train_seconds"] = {k: v["seconds"] for k, v in state.items()}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out, payload, ndigits=6)
+    log(f"wrote {out}")
 
 
 if __name__ == "__main__":

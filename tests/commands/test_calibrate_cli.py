@@ -12,18 +12,23 @@ from typer.testing import CliRunner
 
 from egopose.camera.rig import head_camera
 from egopose.cli import app
-from egopose.device import Calibration, Trajectory, calibrate_squat
+from egopose.device import Calibration, Trajectory, calibrate_squat, tilt_rotation
 from egopose.motion import ActionSpec, generate_script
 from egopose.skeleton.body import body_poses
 
 runner = CliRunner()
 
 
-def _write_tum(path: Path, seed: int = 3, scale: float = 0.4) -> tuple[Trajectory, float]:
+def _write_tum(
+    path: Path, seed: int = 3, scale: float = 0.4, tilt_deg: float = 0.0
+) -> tuple[Trajectory, float]:
+    """A stand-then-squat head camera in a rotated, scaled, shifted world (of a camera tilted
+    ``tilt_deg`` down from the head camera)."""
     motion = generate_script([ActionSpec("idle", 3.0), ActionSpec("squat", 4.0)], seed=seed)
     cam = head_camera(body_poses(motion))
     R = Rotation.from_euler("xyz", [30.0, -50.0, 110.0], degrees=True).as_matrix()
     Ts = cam.Ts_world_cam.copy()
+    Ts[:, :3, :3] = Ts[:, :3, :3] @ tilt_rotation(tilt_deg)  # T_world_cam = T_world_head_cam @ R
     Ts[:, :3, :3] = R @ Ts[:, :3, :3]
     Ts[:, :3, 3] = scale * Ts[:, :3, 3] @ R.T + [1.0, -2.0, 0.5]
     t = 100.0 + np.arange(cam.num_frames) / cam.fps
@@ -90,3 +95,28 @@ def test_floor_only_on_an_aria_trajectory(tmp_path: Path) -> None:
     assert cal.height_source == "standing"
     assert cal.standing_cam_height_m == pytest.approx(1.6, abs=1e-3)  # 1.716 * 1.585 / 1.70
     assert cal.floor_point_world[1] == pytest.approx(0.501, abs=1e-3)  # Aria z -> our y
+
+
+def test_calibrate_undoes_a_tilted_camera(tmp_path: Path) -> None:
+    """The camera's image-up is an up cue: a camera pitched 30 deg down biases it, unless the
+    tilt is given (--camera-tilt-deg, or R_train_cam in --camera)."""
+    _, up_true = _write_tum(tmp_path / "level.txt")
+    _write_tum(tmp_path / "tilted.txt", tilt_deg=30.0)
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps({"model": "equidistant", "width": 64, "height": 64, "fx": 20.0,
+                               "fy": 20.0, "cx": 31.5, "cy": 31.5,
+                               "R_train_cam": tilt_rotation(30.0).tolist()}))  # fmt: skip
+    ups = {}
+    for name, file, extra in (("level", "level.txt", []),
+                              ("tilted", "tilted.txt", []),
+                              ("option", "tilted.txt", ["--camera-tilt-deg", "30"]),
+                              ("file", "tilted.txt", ["--camera", str(cam)])):  # fmt: skip
+        out = tmp_path / f"{name}.json"
+        args = ["calibrate", "--trajectory", str(tmp_path / file), "--format", "tum"]
+        res = runner.invoke(app, [*args, "--segment", "100", "107", "--out", str(out), *extra])
+        assert res.exit_code == 0, res.output
+        ups[name] = Calibration.from_json(out.read_text()).up_world
+    np.testing.assert_allclose(ups["option"], ups["level"], atol=1e-6)
+    np.testing.assert_allclose(ups["file"], ups["level"], atol=1e-6)
+    assert np.degrees(np.arccos(ups["level"] @ up_true)) < 4.0
+    assert np.degrees(np.arccos(np.clip(ups["tilted"] @ ups["level"], -1, 1))) > 5.0

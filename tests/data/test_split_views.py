@@ -9,7 +9,9 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "synthesis"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "skeleton"))
 
+from acclaim_files import write_actor  # noqa: E402
 from synth_fake_backend import fake_backend  # noqa: E402
 
 from egopose.data import DatasetError, SyntheticDataset  # noqa: E402
@@ -35,16 +37,32 @@ def pools(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         [f"take_{s}.bvh" for s in seeds],
         ["actor_a", "actor_a", "actor_b"],
     )
+    # Two more studios, as the paper protocol adds Bandai Namco 2 (BVH) and HDM05 (ASF/AMC).
+    studio2 = root / "studio2"
+    write_motion_folder([generate_sequence(103, 2.0, 30.0)], studio2, ["take.bvh"], ["unknown"])
+    acclaim = root / "acclaim"
+    write_actor(acclaim, "bd", {"walk_001": 40, "walk_002": 30})
     sources = ["procedural:8", f"bvh:{studio}"]
+    extras = [f"bvh:{studio}", f"bvh:{studio2}", f"amc:{acclaim}"]
     out = {"studio": studio}
     for name, kw in {
         "mixed": {},
         "pinned": {"train_only": ["studio"]},
         "alone": {},
         "extra": {"train_only": ["studio"]},
+        "many": {
+            "train_only": ["studio", "studio2", "acclaim"],
+            "source_strides": {"studio2": 2, "acclaim": 3},
+        },
+        "named": {"split": "by-subject", "test_subjects": ["procedural:1", "acclaim:bd"]},
     }.items():
         build_dataset(
-            {"alone": ["procedural:8"], "extra": [f"bvh:{studio}"]}.get(name, sources),
+            {
+                "alone": ["procedural:8"],
+                "extra": [f"bvh:{studio}"],
+                "many": ["procedural:8", *extras],
+                "named": ["procedural:4", f"amc:{acclaim}"],
+            }.get(name, sources),
             root / name,
             CONFIG,
             backend=fake_backend(),
@@ -97,6 +115,21 @@ def test_train_only_source_at_build_time(pools: dict[str, Path]) -> None:
     assert not any(i.startswith("studio-") for i in _ids(test))
     # The test side is exactly the test side of the pool without the extra source.
     assert _ids(test) == _ids(alone) and len(test) == len(alone) > 0
+    # Several train-only sources, two of them strided (BVH and ASF/AMC): the test side is still
+    # exactly the one-source pool's, under the stored split and a by-subject remake alike.
+    many = {side: SyntheticDataset(pools["many"], side, fields=()) for side in ("train", "test")}
+    extra_ids = {i for i in _ids(many["train"]) if not i.startswith("procedural-")}
+    assert {i.split("-")[0] for i in extra_ids} == {"studio", "studio2", "acclaim"}
+    assert len(extra_ids) == 3 + 1 + 2 and set(many["train"].split.train_only) == extra_ids
+    assert _ids(many["test"]) == _ids(alone) and len(many["test"]) == len(alone)
+    assert many["test"].split.frames["test"] == alone.split.frames["test"]
+    strides = {r["id"].split("-")[0]: r["stride"] for r in many["train"].records}
+    assert strides == {"procedural": 1, "studio": 1, "studio2": 2, "acclaim": 3}
+    for method in ("by-subject", "paper"):
+        te = SyntheticDataset(pools["many"], "test", fields=(), split_method=method)
+        assert _ids(te) == _ids(
+            SyntheticDataset(pools["alone"], "test", fields=(), split_method=method)
+        )
     with pytest.raises(SynthError, match="--train-only: unknown source 'nope'"):
         build_dataset(
             ["procedural:2"], pools["alone"].parent / "bad", CONFIG,
@@ -161,3 +194,39 @@ def test_an_extra_data_build_read_beside_a_pool(pools: dict[str, Path]) -> None:
     # Builds that share sequences under other splits cannot be read together.
     with pytest.raises(DatasetError, match="also in"):
         SyntheticDataset([pools["alone"], pools["mixed"]], "train", fields=())
+
+
+def test_named_test_subjects() -> None:
+    ids = [f"s{i}" for i in range(8)]
+    subjects = {i: f"p:{int(i[1:]) % 4}" for i in ids}  # 4 subjects, 2 sequences each
+    frames = dict.fromkeys(ids, 10)
+    split = make_split(
+        "by-subject", [*ids, "x0"], subjects={**subjects, "x0": "extra:0"}, frames=frames,
+        seed=0, train_only=["x0"], test_subjects=["p:3", "p:1"],
+    )  # fmt: skip
+    assert split.test == ("s1", "s3", "s5", "s7") and split.train == ("s0", "s2", "s4", "s6", "x0")
+    assert split.test_subjects == ("p:1", "p:3") and split.frames == {"train": 40, "test": 40}
+    assert type(split).from_dict(split.to_dict()) == split
+    bad = {"subjects": subjects, "frames": frames, "seed": 0}
+    with pytest.raises(ValueError, match="'p:9' is not a subject of the split.*p:0, p:1, p:2, p:3"):
+        make_split("by-subject", ids, test_subjects=["p:9"], **bad)
+    with pytest.raises(ValueError, match="leaves no training subject"):
+        make_split("by-subject", ids, test_subjects=["p:0", "p:1", "p:2", "p:3"], **bad)
+    with pytest.raises(ValueError, match="needs the by-subject split method"):
+        make_split("paper", ids, test_subjects=["p:1"], **bad)
+    with pytest.raises(ValueError, match="'extra:0' is not a subject"):  # train-only: not testable
+        make_split("by-subject", [*ids, "x0"], subjects={**subjects, "x0": "extra:0"},
+                   frames=frames, seed=0, train_only=["x0"], test_subjects=["extra:0"])  # fmt: skip
+
+
+def test_named_test_subjects_at_build_and_read_time(pools: dict[str, Path]) -> None:
+    test = SyntheticDataset(pools["named"], "test", fields=())
+    train = SyntheticDataset(pools["named"], "train", fields=())
+    assert {r["subject"] for r in test.records} == {"procedural:1", "acclaim:bd"}
+    assert {r["subject"] for r in train.records} == {"procedural:0", "procedural:2", "procedural:3"}
+    assert test.split.test_subjects == ("acclaim:bd", "procedural:1")
+    # Remade by-subject at read time (extra train-only sources pinned) the named subjects stay.
+    remade = SyntheticDataset(pools["named"], "test", fields=(), split_method="by-subject")
+    assert _ids(remade) == _ids(test)
+    only_proc = SyntheticDataset(pools["named"], "test", fields=(), sources=["procedural"])
+    assert {r["subject"] for r in only_proc.records} == {"procedural:1"}

@@ -50,7 +50,9 @@ def test_json_round_trip(preset: str, variant: str) -> None:
 
 def test_from_dict_missing_fields_take_preset_values() -> None:
     cfg = ModelConfig.from_dict({"preset": "cpu", "variant": "no_height"})
-    assert cfg == ModelConfig.preset("cpu", variant="no_height")
+    # ... except the shape net's decoder: a config without the field predates the choice, when
+    # every shape net had the paper's.
+    assert cfg == ModelConfig.preset("cpu", variant="no_height", shape_net_decoder="paper")
 
 
 @pytest.mark.parametrize(

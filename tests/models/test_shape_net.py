@@ -161,3 +161,30 @@ def test_shape_net_gradients_reach_every_parameter() -> None:
     for name, p in net.named_parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
         assert float(p.grad.abs().max()) > 0.0, name
+
+
+def test_unet_decoder_shapes_and_the_paper_decoder_stays_selectable() -> None:
+    torch.manual_seed(0)
+    unet = ModelConfig.preset("cpu", shape_net_decoder="unet")
+    net = ShapeNet(unet).eval()
+    assert not hasattr(net, "skips") and len(net.ups) == 3
+    assert [m[0].out_channels for m in net.ups] == list(unet.shape_net_decoder_widths)
+    logits = net(torch.rand(2, 3, 128, 128))
+    assert logits.shape == (2, 1, 128, 128) and torch.isfinite(logits).all()
+    # Logits are made at 1/2 and upsampled bilinearly: a 2x2 block's mean equals the 64-px value
+    # only approximately, but the map is smooth: neighbouring pixels differ far less than the range.
+    step = (logits[..., 1:] - logits[..., :-1]).abs().max()
+    assert float(step) < 0.5 * float(logits.max() - logits.min())
+    paper = ShapeNet(ModelConfig.preset("cpu", shape_net_decoder="paper"))
+    assert hasattr(paper, "skips") and not hasattr(paper, "ups")
+
+
+def test_config_saved_before_the_decoder_choice_loads_the_paper_decoder() -> None:
+    saved = ModelConfig.preset("cpu", shape_net_decoder="unet").to_dict()
+    assert ModelConfig.from_dict(saved).shape_net_decoder == "unet"
+    del saved["shape_net_decoder"]
+    assert ModelConfig.from_dict(saved).shape_net_decoder == "paper"
+    # A bad name: the ValueError of the config (or, under the test suite's run-time type checks,
+    # the type error of the Literal annotation, which comes first).
+    with pytest.raises((ValueError, TypeError), match="shape_net_decoder|fpn"):
+        ModelConfig.preset("cpu", shape_net_decoder="fpn")

@@ -13,7 +13,13 @@ from typer.testing import CliRunner
 
 from egopose.camera import FisheyeCamera
 from egopose.cli import app
-from egopose.device import Calibration, VideoWriter, iter_video
+from egopose.device import (
+    Calibration,
+    VideoWriter,
+    iter_video,
+    tilt_rotation,
+    training_camera_poses,
+)
 from egopose.features.pose_volume import camera_pose_from_head
 from egopose.runtime.infer import schedule_ticks
 from egopose.runtime.reposition import head_heading
@@ -180,6 +186,31 @@ def test_infer_errors(bundle: dict[str, Path], tmp_path: Path) -> None:
     r = runner.invoke(app, args)
     assert r.exit_code == 1 and "160x160" in r.output and "200x200" in r.output
     assert not (tmp_path / "b" / "poses.jsonl").exists()
+
+
+def test_infer_with_a_tilted_camera_estimates_in_the_training_camera(
+    bundle: dict[str, Path], tmp_path: Path
+) -> None:
+    """A camera JSON with R_train_cam: the remap turns the rays and the poses are the training
+    camera's, ``T_world_cam @ T_cam_train`` (--camera-tilt-deg too: tests/commands)."""
+    R = tilt_rotation(15.0)
+    tilted = tmp_path / "tilted.json"
+    tilted.write_text(json.dumps({**json.loads(bundle["camera"].read_text()),
+                                  "R_train_cam": R.tolist()}))  # fmt: skip
+    traj = ["--trajectory", str(bundle["trajectory"]), "--metric", "--up-axis", "y",
+            "--time-offset-s", "1000", "--max-frames", "2", "--no-overlay"]  # fmt: skip
+    args = ["infer", "--video", str(bundle["video"]), "--run", str(bundle["run"]), *traj]
+    r = runner.invoke(app, [*args, "--camera", str(tilted), "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    npz, gt = np.load(tmp_path / "a" / "poses.npz"), np.load(bundle["gt"])
+    want = training_camera_poses(gt["Ts_world_cam"][:2], R)
+    np.testing.assert_allclose(npz["T_world_cam"], want, atol=2e-6)
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    np.testing.assert_allclose(summary["R_train_cam"], R, atol=1e-6)
+    assert 0.5 < summary["remap"]["coverage"] < 0.99  # the 200 deg lens, turned 15 deg, sees less
+    r = runner.invoke(app, [*args, "--camera", str(tilted), "--out", str(tmp_path / "c"),
+                            "--camera-tilt-deg", "15"])  # fmt: skip
+    assert r.exit_code == 2 and "already gives R_train_cam" in r.output
 
 
 def test_rerun_recording(bundle: dict[str, Path], tmp_path: Path) -> None:

@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from egopose.data import SyntheticDataset
 from egopose.models import ModelConfig, ShapeNet
 from egopose.runs.inputs import resize_rgb
-from egopose.training.data import open_training_data
+from egopose.training.data import FramePool, open_training_data
 from egopose.training.frame_inputs import PoseInputs
 
 
@@ -53,14 +54,32 @@ def test_precomputed_masks_equal_the_nets_and_mirror_exactly(
     np.testing.assert_array_equal(got[~mirror], want[~mirror])
     np.testing.assert_array_equal(got[mirror], want[mirror][..., ::-1])
     np.testing.assert_array_equal(lazy.masks(plain).numpy(), want)  # the per-batch path
-    # The cache: one file per pool, reused (a net that would give other masks is never run).
+    # The cache: one file per sequence, reused (a net that would give other masks is never run).
+    ids = [*data.train.sequence_ids, *data.val.sequence_ids]
     files = sorted(p.name for p in tmp_path.glob("*.npy"))
-    assert len(files) == 2 and files[0].startswith("train-") and files[1].startswith("val-")
+    assert len(files) == len(ids) and sorted(f.rsplit("-", 1)[0] for f in files) == sorted(ids)
     reused = _inputs(data, copy.deepcopy(net))
     reused.shape_net.predict_mask = None  # type: ignore[assignment]  # fails if it runs
     reused.precompute([data.train, data.val], cache_dir=tmp_path, cache_key="k")
     np.testing.assert_array_equal(reused._pool_masks["train"], pre._pool_masks["train"])
+    # Another pool of some of the same sequences (another --sources view) reuses their files
+    # and predicts only the rest.
+    dataset = SyntheticDataset(tiny_dataset, "train", fields=())
+    part = FramePool(dataset, data.train.sequence_ids[1:], fields=("rgb",), name="p")
+    calls: list[int] = []
+    inner = net.predict_mask
+
+    def counting(rgb: torch.Tensor) -> torch.Tensor:
+        calls.append(len(rgb))
+        return inner(rgb)
+
+    partial = _inputs(data, copy.deepcopy(net))
+    partial.shape_net.predict_mask = counting  # type: ignore[assignment]
+    partial.precompute([part], cache_dir=tmp_path, cache_key="k")
+    assert calls == []
+    first = int(np.sum(data.train.sequence_of_frame == 0))
+    np.testing.assert_array_equal(partial._pool_masks["p"], pre._pool_masks["train"][first:])
     # Another key (another shape run or dataset) does not reuse it.
     other = _inputs(data, net)
     other.precompute([data.train], cache_dir=tmp_path, cache_key="other")
-    assert len(list(tmp_path.glob("train-*.npy"))) == 2
+    assert len(list(tmp_path.glob("*.npy"))) == len(ids) + len(data.train.sequence_ids)

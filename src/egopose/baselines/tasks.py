@@ -45,7 +45,6 @@ from egopose.baselines.xr_egopose import (
 from egopose.camera import FisheyeCamera
 from egopose.data import SyntheticDataset
 from egopose.data.sequence_arrays import SequenceArrays
-from egopose.features import mhi_windows
 from egopose.losses import LossWeights, PoseTarget, total_loss
 from egopose.runs.config import BASELINE_STAGES, BaselineStage, RunConfig
 from egopose.runs.train_config import TrainConfig
@@ -110,6 +109,9 @@ class BaselineSpec(Generic[C]):
         inputs: ``(cfg, frames) -> Tensor``, the network input of :class:`InputFrames`.
         clip: frames per estimate the network runs over (``(B, L, ...)`` in, outputs ``(B, L)``;
             the estimate is the last), or 1 for a per-frame network.
+        full_rate: its input spans several consecutive frames (a clip, a window of poses), so
+            it trains on unstrided sequences only (``open_training_data(full_rate_only=True)``,
+            :mod:`egopose.synthesis.strides`).
     """
 
     stage: BaselineStage
@@ -119,6 +121,7 @@ class BaselineSpec(Generic[C]):
     arrays: tuple[str, ...]
     inputs: Callable[[C, InputFrames], torch.Tensor]
     clip: Callable[[C], int]
+    full_rate: bool = False
 
 
 def _xr_inputs(cfg: XREgoPoseConfig, x: InputFrames) -> torch.Tensor:
@@ -155,9 +158,9 @@ SPECS: dict[str, BaselineSpec[Any]] = {
         BaselineSpec("xr_egopose", "xr-egopose", XREgoPoseConfig, XREgoPose,
                      ("uv", "visible"), _xr_inputs, lambda cfg: 1),
         BaselineSpec("pd_egopose", "pd-egopose", PDEgoPoseConfig, PDEgoPose,
-                     ("mhi_windows",), _pd_inputs, lambda cfg: cfg.clip_frames),
+                     ("mhi_windows",), _pd_inputs, lambda cfg: cfg.clip_frames, full_rate=True),
         BaselineSpec("head_only", "HeadOnly", HeadOnlyConfig, HeadOnly,
-                     ("Ts_world_cam",), _head_inputs, lambda cfg: 1),
+                     ("Ts_world_cam",), _head_inputs, lambda cfg: 1, full_rate=True),
     )
 }  # fmt: skip
 assert tuple(SPECS) == BASELINE_STAGES, "one spec per baseline stage of egopose.runs"
@@ -170,8 +173,7 @@ def sequence_arrays(
     out = {}
     for name in spec.arrays:
         if name == "mhi_windows":
-            columns = np.asarray(seq["mhi"]).T.astype(np.float64)
-            out[name] = mhi_windows(columns, cfg.window).astype(np.float32)
+            out[name] = seq.motion_windows(cfg.window)
         else:
             out[name] = np.asarray(seq[name])
     return out

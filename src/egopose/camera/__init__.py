@@ -1,4 +1,5 @@
-"""Camera models: the fisheye camera (equidistant / Kannala–Brandt) and the head rig.
+"""Camera models: the fisheye camera (equidistant / Kannala–Brandt), the OCamCalib
+omnidirectional camera and the head rig.
 
 Conventions (OpenCV camera frame, pixel centres at integers): docs/conventions.md.
 """
@@ -11,10 +12,18 @@ from egopose.camera.distortion import (
 )
 from egopose.camera.fisheye import FisheyeCamera
 from egopose.camera.intrinsics import normalized_to_pixels, pixels_to_normalized
+from egopose.camera.ocam import OCamCamera
 from egopose.camera.projection import equidistant_project, equidistant_unproject, ray_theta
 
+CameraModel = FisheyeCamera | OCamCamera
+"""A real camera's lens as egopose reads it (docs/camera.md); the training camera is always a
+:class:`FisheyeCamera`. Both give ``project``, ``unproject``, ``pixel_rays``, ``valid_mask``,
+``scaled``, ``pixels_per_radian`` and ``to_dict``."""
+
 __all__ = [
+    "CameraModel",
     "FisheyeCamera",
+    "OCamCamera",
     "equidistant_project",
     "equidistant_unproject",
     "kb_distort",

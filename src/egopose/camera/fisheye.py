@@ -298,6 +298,11 @@ class FisheyeCamera:
         return math.radians(self.fov_deg) / 2.0
 
     @property
+    def pixels_per_radian(self) -> tuple[float, float]:
+        """``(du/dθ, dv/dθ)`` on the optical axis: ``(fx, fy)`` (as :class:`OCamCamera`'s)."""
+        return (self.fx, self.fy)
+
+    @property
     def theta_d_max(self) -> float:
         """``θ_d`` of the image circle (the distorted angle-plane radius at ``θ = fov/2``)."""
         return float(kb_distort_theta(np.float64(self.half_fov_rad), self.k))

@@ -2,9 +2,12 @@
 
 ``egopose calibrate --trajectory FILE --format tum|aria|colmap|euroc --segment START END
 [--out FILE.json] [--height-m H] [--metric] [--up-method fused|camera|squat] [--up-axis z]
-[--timestamp-unit s|ms|us|ns] [--timestamp-regex RE | --trajectory-fps FPS] [--floor-only]``
-reads the trajectory, calibrates it from the stand-then-squat segment ``[START, END]`` (seconds,
-in the trajectory's clock) with :func:`egopose.device.calibrate_squat`, prints the result and, with
+[--timestamp-unit s|ms|us|ns] [--timestamp-regex RE | --trajectory-fps FPS] [--floor-only]
+[--camera CAM.json] [--camera-tilt-deg PITCH]`` reads the trajectory, turns a tilted camera's
+into the training camera's (the camera file's ``R_train_cam`` or ``--camera-tilt-deg``, as
+``egopose infer`` does: the camera's image-up is an up cue, docs/camera.md "Mounted cameras"),
+calibrates it from the stand-then-squat segment ``[START, END]`` (seconds, in the trajectory's
+clock) with :func:`egopose.device.calibrate_squat`, prints the result and, with
 ``--out``, saves it as JSON (:meth:`egopose.device.Calibration.to_json`). ``--floor-only``
 (metric, gravity-aligned trajectories such as Aria MPS or EuRoC) only finds the floor from a
 standing segment with :func:`egopose.device.floor_from_standing`.
@@ -18,7 +21,13 @@ from typing import Literal
 import typer
 
 from egopose.commands.errors import BadArgument, BadData
-from egopose.commands.options import TimestampRegex, TimestampUnit, TrajectoryFps, UpAxis
+from egopose.commands.options import (
+    CameraTiltDeg,
+    TimestampRegex,
+    TimestampUnit,
+    TrajectoryFps,
+    UpAxis,
+)
 from egopose.commands.outputs import check_output_file
 from egopose.device.readers import TrajectoryFormat
 
@@ -51,18 +60,25 @@ def calibrate(
     floor_only: bool = typer.Option(
         False, "--floor-only", help="Metric +y-up trajectory: only find the floor (standing)."
     ),
+    camera: Path | None = typer.Option(
+        None, "--camera", help="Camera JSON whose R_train_cam (a tilted mount) to undo first."
+    ),
+    camera_tilt_deg: CameraTiltDeg = None,
 ) -> None:
     """Calibrate a trajectory from a stand-then-squat segment; print (and save) the result."""
     if out is not None:
         check_output_file(out)
     import numpy as np
 
+    from egopose.commands.user_camera import user_mount
     from egopose.device import (
         CalibrationError,
+        CameraFileError,
         TrajectoryError,
         calibrate_squat,
         floor_from_standing,
         read_trajectory,
+        training_camera_trajectory,
     )
 
     if not trajectory.is_file():
@@ -72,7 +88,10 @@ def calibrate(
         raise BadArgument(f"--segment END must be after START, got {start_s} {end_s}")
     kwargs = reader_kwargs(format, up_axis, timestamp_unit, timestamp_regex, trajectory_fps)
     try:
-        traj = read_trajectory(trajectory, format, **kwargs)
+        R_train_cam = user_mount(camera, camera_tilt_deg)
+        traj = training_camera_trajectory(
+            read_trajectory(trajectory, format, **kwargs), R_train_cam
+        )
         if floor_only:
             cal = floor_from_standing(
                 traj, start_s, end_s, **({"height_m": height_m} if height_m else {})
@@ -86,6 +105,8 @@ def calibrate(
                 metric=metric,
                 up_method=up_method,
             )
+    except CameraFileError as exc:
+        raise BadData(str(exc)) from exc
     except (TrajectoryError, CalibrationError, ValueError) as exc:
         raise BadData(str(exc), hint=_hint(exc)) from exc
     fmt = np.array2string

@@ -1,8 +1,11 @@
 """``egopose eval``: score trained runs and the constant baselines (docs/evaluation.md).
 
 Every method is scored on the same frames by the same code (:mod:`egopose.evaluation`); the
-command prints the paper's Table 1 and writes ``results.json`` (stable schema), ``results.md`` and
-the figures into ``--out``.
+command prints the paper's Table 1, then the temporal table (acceleration error, jitter), and writes
+``results.json`` (stable schema), ``results.md`` and the figures into ``--out``. Table 1 scores
+the networks' raw per-frame estimates; ``--smooth`` adds every run once more, as
+``NAME+smooth``, through the causal smoother ``egopose infer`` uses
+(:mod:`egopose.runtime.smoothed_predictor`).
 """
 
 from __future__ import annotations
@@ -73,6 +76,11 @@ def eval_command(
     ),
     seed: int = typer.Option(0, "--seed", help="Seeds the choice of the qualitative frames."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
+    smooth: bool = typer.Option(
+        False,
+        "--smooth/--no-smooth",
+        help="Also score every run through egopose infer's causal smoother (NAME+smooth).",
+    ),
 ) -> None:
     """Score runs and baselines on a dataset; print the paper's table, write results and figures."""
     check_output_dir(out)
@@ -83,7 +91,14 @@ def eval_command(
     from egopose.evaluation.figures import write_figures
     from egopose.evaluation.prediction import evenly_spaced
     from egopose.evaluation.run_predictor import RunPredictor
-    from egopose.evaluation.table import evaluate, format_table, paper_order, write_results
+    from egopose.evaluation.table import (
+        evaluate,
+        format_table,
+        format_temporal_table,
+        paper_order,
+        temporal_note,
+        write_results,
+    )
     from egopose.runs import CheckpointError, read_run_config
 
     run_args = [*runs, *ctx.args]
@@ -121,6 +136,8 @@ def eval_command(
             )
             for name, path in parsed
         ]
+        if smooth:
+            predictors = _with_smoothed(predictors)
         if wanted:
             train = SyntheticDataset([str(r) for r in data], "train", fields=(), **view)
             makers: dict[str, Callable[[SyntheticDataset], Predictor]] = {
@@ -163,6 +180,22 @@ def eval_command(
         "(keypoints in cm, head angles in degrees; mean (std)):"
     )
     typer.echo(format_table(results))
+    temporal = format_temporal_table(results)
+    if temporal:
+        typer.echo(temporal_note(results))
+        typer.echo(temporal)
     typer.echo(f"wrote {json_path}, {md_path}")
     for f in figures:
         typer.echo(f"figure {f}")
+
+
+def _with_smoothed(predictors: list[Predictor]) -> list[Predictor]:
+    """Every predictor followed by its ``+smooth`` twin (one network pass for both)."""
+    from egopose.runtime.smoothed_predictor import MemoPredictor, SmoothedPredictor
+    from egopose.runtime.smoothing import SmoothingConfig
+
+    out: list[Predictor] = []
+    for p in predictors:
+        memo = MemoPredictor(p)
+        out += [memo, SmoothedPredictor(memo, SmoothingConfig())]
+    return out

@@ -10,6 +10,7 @@ import typer
 from egopose.commands.errors import BadArgument, BadData, config_arguments
 from egopose.commands.options import (
     Backend,
+    CameraTiltDeg,
     Device,
     TimestampRegex,
     TimestampUnit,
@@ -30,7 +31,10 @@ def register(app: typer.Typer) -> None:
 def infer(
     video: Path = typer.Option(..., "--video", help="The fisheye video (any FFmpeg format)."),
     trajectory: Path = typer.Option(..., "--trajectory", help="Camera trajectory file."),
-    camera: Path = typer.Option(..., "--camera", help="Camera intrinsics JSON (docs/runtime.md)."),
+    camera: Path = typer.Option(
+        ..., "--camera", help="Camera JSON: lens, optional R_train_cam (docs/camera.md)."
+    ),
+    camera_tilt_deg: CameraTiltDeg = None,
     run: Path = typer.Option(..., "--run", help="Trained stage-2 (or stage-1) run folder."),
     out: Path = typer.Option(..., "--out", help="Output folder."),
     format: TrajectoryFormat = typer.Option("tum", "--format", help="The trajectory's format."),
@@ -60,6 +64,9 @@ def infer(
         "motion window, 1 s).",
     ),
     overlay: bool = typer.Option(True, "--overlay/--no-overlay", help="Write overlay.mp4."),
+    smooth: bool = typer.Option(
+        True, "--smooth/--no-smooth", help="Smooth the estimates causally (One-Euro filter)."
+    ),
     rerun: Path | None = typer.Option(
         None, "--rerun", help="Also write a Rerun recording (.rrd; needs egopose[viz])."
     ),
@@ -72,16 +79,17 @@ def infer(
     import numpy as np
 
     from egopose.commands.calibrate import reader_kwargs
+    from egopose.commands.user_camera import read_user_camera
     from egopose.device import (
         Calibration,
         CameraFileError,
         TrajectoryError,
         VideoError,
-        read_camera_json,
         read_trajectory,
     )
     from egopose.runs import CheckpointError
     from egopose.runtime.infer import InferConfig, InferError, infer_video
+    from egopose.runtime.smoothing import SmoothingConfig
 
     with config_arguments():
         config = InferConfig(
@@ -92,8 +100,9 @@ def infer(
             max_trajectory_gap_s=max_trajectory_gap_s,
             overlay=overlay,
             rerun_path=None if rerun is None else str(rerun),
+            smoothing=SmoothingConfig() if smooth else None,
         )
-    for path, opt in ((video, "--video"), (trajectory, "--trajectory"), (camera, "--camera")):
+    for path, opt in ((video, "--video"), (trajectory, "--trajectory")):
         if not path.is_file():
             raise BadArgument(f"{opt} {path}: no such file")
     if not run.is_dir():
@@ -104,13 +113,13 @@ def infer(
             raise BadArgument("--metric applies to tum (aria and euroc are metric; colmap is not)")
         kwargs["metric"] = True
     try:
+        cam = read_user_camera(camera, camera_tilt_deg)
         if device_cam is not None:
             T = np.asarray(json.loads(device_cam.read_text(encoding="utf-8")), dtype=np.float64)
             if T.shape != (4, 4):
                 raise BadData(f"want a 4x4 matrix T_device_cam, got shape {T.shape}",
                               file=device_cam)  # fmt: skip
             kwargs["T_device_cam"] = T
-        cam = read_camera_json(camera)
         traj = read_trajectory(trajectory, format, **kwargs)
         cal = None
         if calibration is not None:
@@ -125,10 +134,11 @@ def infer(
         summary = infer_video(
             video,
             traj,
-            cam,
+            cam.lens,
             run,
             out,
             calibration=cal,
+            R_train_cam=cam.R_train_cam,
             config=config,
             progress=progress,
         )
@@ -144,10 +154,16 @@ def infer(
         raise BadData(str(exc)) from exc
     counts = ", ".join(f"{k} {v}" for k, v in summary["status_counts"].items() if v)
     lat = summary["latency_ms"]
+    sm = summary["stream_config"]["smoothing"]
+    smoothing = (
+        "off"
+        if sm is None
+        else "on (One-Euro " + ", ".join(f"{k}={v:g}" for k, v in sm.items()) + ")"
+    )
     typer.echo(
         f"{summary['ticks']} frames at {summary['fps']:g} fps ({counts}); "
         f"median {lat['median']:.1f} ms/frame ({backend}, {device}); remap coverage "
-        f"{summary['remap']['coverage']:.3f}"
+        f"{summary['remap']['coverage']:.3f}; smoothing {smoothing}"
     )
     for line in summary["warnings"]:
         typer.echo(f"warning: {line}", err=True)

@@ -14,6 +14,7 @@ import typer
 
 __all__ = [
     "Backend",
+    "CameraTiltDeg",
     "Data",
     "DatasetView",
     "Device",
@@ -58,6 +59,14 @@ TrainOnly = Annotated[
 Sources = Annotated[
     list[str] | None,
     typer.Option("--sources", help="Only the sequences of these sources (e.g. cmu_mocap)."),
+]
+CameraTiltDeg = Annotated[
+    float | None,
+    typer.Option(
+        "--camera-tilt-deg",
+        help="The camera looks this many degrees below the training camera (a pitch about its "
+        "x axis; negative: above). Or give R_train_cam in the camera JSON.",
+    ),
 ]
 Backend = Literal["torch", "onnx"]
 """Where the networks run: PyTorch, or the ONNX graphs in onnxruntime."""

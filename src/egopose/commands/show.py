@@ -5,6 +5,11 @@ attaches the virtual head camera (:func:`egopose.camera.rig.head_camera`), compu
 history image over the whole sequence (so the first column of the window has its true motion)
 and draws one window of it above skeleton snapshots of the same window
 (:func:`egopose.viz.mhi_figure`).
+
+``egopose show mask IMAGE_OR_VIDEO --camera CAM.json --run RUN --out PNG [--frame-index N]
+[--save-mask MASK.png] [--camera-tilt-deg PITCH]`` remaps a user's frame into the run's training
+camera as ``egopose infer`` does and draws the shape net's mask over it, beside the frame
+(:func:`egopose.runtime.frame_mask.frame_mask`, :func:`egopose.viz.mask_view.mask_view_figure`).
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import numpy as np
 import typer
 
 from egopose.commands.errors import BadArgument, BadData
-from egopose.commands.options import Data
+from egopose.commands.options import CameraTiltDeg, Data
 from egopose.commands.outputs import check_output_dir, check_output_file
 from egopose.skeleton.types import BodyPoses
 
@@ -181,3 +186,77 @@ def show_stats(
         f"standing {stats['g_standing_fraction']:.3f}, lowered {stats['g_lowered_fraction']:.3f}"
     )
     typer.echo(f"wrote {folder / 'stats.json'} and {png}")
+
+
+@show_app.command("mask")
+def show_mask(
+    source: Path = typer.Argument(
+        ..., metavar="IMAGE_OR_VIDEO", help="An image file (.png, .jpg, ...) or a video."
+    ),
+    camera: Path = typer.Option(
+        ..., "--camera", help="Camera JSON: lens, optional R_train_cam (docs/camera.md)."
+    ),
+    run: Path = typer.Option(
+        ..., "--run", help="A shape run, or a stage-1/stage-2 run that records its shape run."
+    ),
+    out: Path = typer.Option(..., "--out", help="PNG to write (atomically)."),
+    frame_index: int = typer.Option(
+        0, "--frame-index", help="Which frame of a video (0-based; an image has only 0)."
+    ),
+    save_mask: Path | None = typer.Option(
+        None,
+        "--save-mask",
+        help="Also write the mask as a PNG (0/255) in the training camera's pixels, at the "
+        "shape net's image size (config.json: model.image_size).",
+    ),
+    camera_tilt_deg: CameraTiltDeg = None,
+) -> None:
+    """Draw what the shape net sees of the wearer in your own frame (remapped as infer does)."""
+    check_output_file(out)
+    if save_mask is not None:
+        check_output_file(save_mask, option="--save-mask")
+    if not source.is_file():
+        raise BadArgument(f"IMAGE_OR_VIDEO {source}: no such file")
+    if not run.is_dir():
+        raise BadArgument(f"--run {run}: not a run folder")
+    from egopose.commands.user_camera import read_user_camera
+    from egopose.device import read_frame
+    from egopose.device.mount import tilt_deg
+    from egopose.device.video import IMAGE_SUFFIXES
+    from egopose.runs import load_run_shape_net
+    from egopose.runtime.frame_mask import frame_mask
+    from egopose.viz import save_figure
+    from egopose.viz.io import save_png
+    from egopose.viz.mask_view import mask_view_figure
+
+    cam = read_user_camera(camera, camera_tilt_deg)
+    frame = read_frame(source, frame_index)
+    shape = load_run_shape_net(run)  # a run's errors name its files
+    try:
+        got = frame_mask(frame, cam.lens, shape, R_train_cam=cam.R_train_cam)
+    except ValueError as exc:
+        raise BadData(f"{exc} ({source.name})", file=camera) from exc
+    target = got.remap.target
+    n = int(got.mask.shape[0])
+    tilt = tilt_deg(got.remap.R_train_cam)
+    where = "" if source.suffix.lower() in IMAGE_SUFFIXES else f", frame {frame_index}"
+    fig = mask_view_figure(
+        got.frame,
+        got.remapped,
+        got.mask,
+        circle=(target.cx, target.cy, target.fx * target.theta_d_max),
+        left_title=f"{source.name}{where} ({cam.lens.width}x{cam.lens.height})",
+        right_title=f"training camera {target.width}x{target.height}"
+        + (f", tilt {tilt:.1f} deg" if tilt > 1e-9 else "")
+        + f": predicted mask ({n}x{n})",
+        title=f"What the shape net sees ({got.shape_run.name}); lens coverage "
+        f"{got.remap.coverage:.3f}",
+    )
+    written = [save_figure(fig, out)]
+    if save_mask is not None:
+        written.append(save_png(np.where(got.mask, 255, 0).astype(np.uint8), save_mask))
+    typer.echo(
+        f"mask: {int(got.mask.sum())} of {n * n} pixels ({got.mask.mean():.3f}); "
+        f"remap coverage {got.remap.coverage:.3f}"
+    )
+    typer.echo("wrote " + ", ".join(str(p) for p in written))

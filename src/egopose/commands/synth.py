@@ -5,8 +5,8 @@ sequences, renders every frame's self-view (mask, part labels, RGB composite on 
 records the poses, head vectors, motion history columns and keypoint visibility, and writes
 ``DIR/sequences/<id>.npz`` plus ``DIR/manifest.json`` and ``DIR/splits.json``. Reruns resume;
 ``--shard I/N`` builds one slice of a SLURM array; ``--phases K`` and ``--speeds LIST`` add
-time-phase and playback-speed variants of every source as sequences of their own
-(docs/dataset.md).
+time-phase and playback-speed variants of every source as sequences of their own;
+``--source-stride NAME=K`` keeps every K-th frame of a train-only source (docs/dataset.md).
 """
 
 from __future__ import annotations
@@ -43,6 +43,18 @@ def synth(
         help="A source (folder name, e.g. bandai_namco_1) used as extra training data only: "
         "always on the train side; the split is made over the others. Repeatable.",
     ),
+    test_subjects: list[str] | None = typer.Option(
+        None,
+        "--test-subjects",
+        help="by-subject: a subject of the test side (e.g. cmu:06, acclaim:dg) instead of the "
+        "frame-balanced choice. Repeatable.",
+    ),
+    source_stride: list[str] | None = typer.Option(
+        None,
+        "--source-stride",
+        help="NAME=K: keep every K-th frame of a --train-only source's sequences (motion "
+        "windows stay at --fps). Repeatable.",
+    ),
     fps: float = typer.Option(30.0, "--fps", help="Frame rate to resample to."),
     image_size: int = typer.Option(256, "--image-size", help="Square image side in pixels."),
     fov_deg: float = typer.Option(180.0, "--fov-deg", help="Field of view of the fisheye lens."),
@@ -73,6 +85,7 @@ def synth(
     from egopose.synthesis.config import SynthConfig, parse_speeds
     from egopose.synthesis.dataset import SynthError, build_dataset, parse_shard
     from egopose.synthesis.sources import parse_source_spec
+    from egopose.synthesis.strides import parse_source_strides
 
     if workers < 1:
         raise BadArgument(f"--workers must be >= 1, got {workers}")
@@ -81,6 +94,7 @@ def synth(
     with config_arguments():  # SourceSpecError is a ValueError too
         specs = [parse_source_spec(s) for s in source]
         shard_ij = parse_shard(shard)
+        strides = parse_source_strides(list(source_stride or ()))
         config = SynthConfig(
             fps=fps,
             image_size=image_size,
@@ -98,6 +112,8 @@ def synth(
             config,
             split=split_method,
             train_only=list(train_only or ()),
+            test_subjects=list(test_subjects or ()),
+            source_strides=strides,
             shard=shard_ij,
             workers=workers,
             strict=strict,
@@ -121,6 +137,11 @@ def synth(
             for name, row in padding["by_source"].items()
         )
     )
+    if any(k != 1 for k in strides.values()):
+        typer.echo(
+            "strided (every K-th frame kept, motion windows at --fps): "
+            + ", ".join(f"{name} K={k}" for name, k in strides.items() if k != 1)
+        )
     if report.phases_limited:
         typer.echo(
             f"{len(report.phases_limited)} sources have fewer than --phases {phases} phases "

@@ -66,6 +66,12 @@ def train_command(
         True, "--coord-maps/--no-coord-maps", help="Shape net with/without coordinate maps."
     ),
     mirror: bool = typer.Option(True, "--mirror/--no-mirror", help="Left/right mirroring."),
+    shape_augment: str | None = typer.Option(
+        None,
+        "--shape-augment",
+        help="Shape net: fresh-composite steps, comma-separated from background, negatives, "
+        "recolour, prints, sensor; 'none' for the stored composites (default: the preset's, all).",
+    ),
     kp1_noise_cm: float = typer.Option(
         0.0, "--kp1-noise-cm", help="Stage 2: jitter stage-1 keypoints by N(0, s) cm in training."
     ),
@@ -82,7 +88,8 @@ def train_command(
     from egopose.runs import STAGES, CheckpointError, TrainConfig, read_run_config
     from egopose.training.data import open_training_data
     from egopose.training.loop import init_distributed, train
-    from egopose.training.shape_task import ShapeTask
+    from egopose.training.shape_augment import ShapeAugment
+    from egopose.training.shape_task import ShapeTask, labels_size_for
     from egopose.training.stage1_task import Stage1Task
     from egopose.training.stage2_task import Stage2Task
 
@@ -110,6 +117,7 @@ def train_command(
             val_max_frames=val_max_frames,
             checkpoint_every=checkpoint_every,
             mirror=mirror,
+            **({"shape_augment": _augment_names(shape_augment)} if stage == "shape" else {}),
         )
     try:
         ctx = init_distributed(device)
@@ -119,18 +127,29 @@ def train_command(
         task: TrainTask
         if stage == "shape":
             model_cfg = ModelConfig.preset(preset, use_coord_maps=coord_maps)
+            augment = ShapeAugment(enabled=cfg.shape_augment)
+            needs_labels = augment.on("recolour") or augment.on("prints")
             tdata = open_training_data(
                 data,
-                fields=("mask", "rgb"),
+                fields=("mask", "rgb", "labels") if needs_labels else ("mask", "rgb"),
                 window=None,
                 val_subjects=subjects,
                 seed=cfg.seed,
+                labels_size=labels_size_for(model_cfg),
                 **view,
             )
-            task = ShapeTask(model_cfg, tdata, val_max_frames=cfg.val_max_frames)
+            task = ShapeTask(
+                model_cfg, tdata, val_max_frames=cfg.val_max_frames, augment=augment, seed=cfg.seed
+            )
         elif stage in BASELINE_STAGES:
             tdata = open_training_data(
-                data, fields=(), window=None, val_subjects=subjects, seed=cfg.seed, **view
+                data,
+                fields=(),
+                window=None,
+                val_subjects=subjects,
+                seed=cfg.seed,
+                full_rate_only=SPECS[stage].full_rate,
+                **view,
             )
             model_cfg = SPECS[stage].config()
             task = BaselineTask(stage, model_cfg, tdata, val_max_frames=cfg.val_max_frames)
@@ -143,6 +162,7 @@ def train_command(
                 window=model_cfg.mhi_window,
                 val_subjects=subjects,
                 seed=cfg.seed,
+                full_rate_only=variant == "stage1_rnn",  # clips of consecutive frames
                 **view,
             )
             task = Stage1Task(
@@ -187,3 +207,20 @@ def train_command(
         import torch.distributed as dist
 
         dist.destroy_process_group()
+
+
+def _augment_names(value: str | None) -> tuple[str, ...] | None:
+    """``--shape-augment``: ``None`` keeps the preset's steps, ``none`` turns them all off."""
+    from egopose.runs.train_config import SHAPE_AUGMENTS
+
+    if value is None:
+        return None
+    names = tuple(n.strip() for n in value.split(",") if n.strip())
+    if names == ("none",):
+        return ()
+    bad = [n for n in names if n not in SHAPE_AUGMENTS]
+    if bad:
+        raise BadArgument(
+            f"--shape-augment {','.join(bad)}: want 'none' or names of {', '.join(SHAPE_AUGMENTS)}"
+        )
+    return names

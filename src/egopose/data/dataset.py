@@ -20,9 +20,11 @@ reading it raises :class:`~egopose.data.manifest.DamagedSequenceError` naming th
 file (a skipped sequence would silently change the training set and the test scores);
 ``egopose check`` lists every damaged sequence at once, ``egopose synth`` rebuilds them.
 
-Motion windows are cut at read time from the stored ``(N, 13)`` motion history columns with
+Motion windows are cut at read time from the stored motion history columns with
 :func:`egopose.features.mhi_windows` (causal, padded "standing still" before the first frame),
-never across sequences.
+never across sequences (:meth:`~egopose.data.sequence_arrays.SequenceArrays.motion_windows`: a
+strided sequence's windows are the full-rate ones ending at each stored frame's
+``frame_index``, :mod:`egopose.synthesis.strides`).
 """
 
 from __future__ import annotations
@@ -40,7 +42,6 @@ from egopose.data.manifest import DamagedSequenceError, DatasetError, load_manif
 from egopose.data.samples import Sample
 from egopose.data.sequence_arrays import SequenceArrays
 from egopose.data.split_views import resplit
-from egopose.features import mhi_windows
 from egopose.synthesis.integrity import file_digest
 from egopose.synthesis.sources import ids_of_sources
 
@@ -225,10 +226,7 @@ class SyntheticDataset:
         if self.window is None:
             return None
         if s not in self._windows:
-            columns = self.sequence(s)["mhi"].T
-            self._windows[s] = mhi_windows(columns.astype(np.float64), self.window).astype(
-                np.float32
-            )
+            self._windows[s] = self.sequence(s).motion_windows(self.window)
         return self._windows[s][frame]
 
     def _sample(self, s: int, k: int, fields: Sequence[str]) -> Sample:
@@ -279,10 +277,7 @@ class SyntheticDataset:
         if not self.records:
             return np.zeros((0, 13, window), np.float32)
         return np.concatenate(
-            [
-                mhi_windows(self.sequence(s)["mhi"].T.astype(np.float64), window).astype(np.float32)
-                for s in range(len(self.records))
-            ]
+            [self.sequence(s).motion_windows(window) for s in range(len(self.records))]
         )
 
     def array(self, name: str) -> np.ndarray:
@@ -293,6 +288,8 @@ class SyntheticDataset:
             )
         if not self.records:
             return np.zeros((0,))
+        if name == "mhi":  # a strided sequence's mhi holds the full-rate columns
+            return np.concatenate([self.sequence(s).frame_mhi() for s in range(len(self.records))])
         return np.concatenate([self.sequence(s)[name] for s in range(len(self.records))])
 
 

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from egopose.data.manifest import DamagedSequenceError
+from egopose.features import mhi_windows
 from egopose.synthesis import storage
 from egopose.synthesis.integrity import MEMBER_SHAPES
 
@@ -69,6 +70,35 @@ class SequenceArrays:
     def num_frames(self) -> int:
         return int(self.meta["num_frames"])
 
+    @property
+    def loaded_frames(self) -> int:
+        """Frames of the loaded sequence before the stride (the rows of ``mhi``;
+        :mod:`egopose.synthesis.strides`): ``num_frames`` for an unstrided sequence."""
+        return int(self.meta.get("loaded_frames", self.num_frames))
+
+    def frame_mhi(self) -> np.ndarray:
+        """``(N, 13)`` the motion history column of every stored frame (``mhi`` at
+        ``frame_index``)."""
+        mhi = self["mhi"]
+        return mhi if self.loaded_frames == self.num_frames else mhi[self._frame_rows()]
+
+    def motion_windows(self, window: int) -> np.ndarray:
+        """``(N, 13, window)`` float32 motion history windows of the stored frames, each the
+        ``window`` full-rate columns ending at the frame's ``frame_index``
+        (:func:`egopose.features.mhi_windows`; the one rule for every reader)."""
+        windows = mhi_windows(self["mhi"].T.astype(np.float64), window).astype(np.float32)
+        return windows if self.loaded_frames == self.num_frames else windows[self._frame_rows()]
+
+    def _frame_rows(self) -> np.ndarray:
+        rows = np.asarray(self["frame_index"], np.int64)
+        if rows.size and (rows.min() < 0 or rows.max() >= self.loaded_frames):
+            raise _damaged(
+                self.path,
+                f"frame_index runs {rows.min()}..{rows.max()}, outside the {self.loaded_frames} "
+                "loaded frames",
+            )
+        return rows
+
     def __getitem__(self, name: str) -> np.ndarray:
         if name not in self._arrays:
             if name not in storage.SEQUENCE_ARRAYS:
@@ -78,7 +108,9 @@ class SequenceArrays:
             except _READ_ERRORS as exc:
                 raise _damaged(self.path, f"array {name!r}: {_reason(exc)}") from None
             lead = MEMBER_SHAPES[name][0]
-            want = {"N": self.num_frames, "N1": self.num_frames + 1}.get(str(lead))
+            want = {"N": self.num_frames, "N1": self.num_frames + 1, "L": self.loaded_frames}.get(
+                str(lead)
+            )
             if want is not None and (array.ndim == 0 or array.shape[0] != want):
                 raise _damaged(
                     self.path, f"array {name!r} has shape {array.shape}, want {want} rows"

@@ -5,7 +5,8 @@ manifest. A reader may look at the same sequences through another split: another
 (``"paper"`` or ``"by-subject"``, with the dataset's seed and frames balanced on the rendered
 counts) or more sources pinned to the train side (:func:`resplit`). The dataset's own
 train-only sequences stay on the train side, and a phase/speed variant stays with its source
-(its ``group``).
+(its ``group``); a ``by-subject`` split made with named test subjects (``--test-subjects``)
+keeps them when it is remade ``by-subject``.
 """
 
 from __future__ import annotations
@@ -36,14 +37,16 @@ def resplit(
         pinned = set(stored.train_only) | set(
             ids_of_sources(list(train_only), manifest["sources"], records)
         )
+        method = method or stored.method
         return make_split(
-            method or stored.method,
+            method,
             [rec["id"] for rec in records],
             subjects={rec["id"]: rec["subject"] for rec in records},
             frames={rec["id"]: int(rec["frames"]) for rec in records},
             groups={rec["id"]: rec.get("group") or rec["id"] for rec in records},
             seed=stored.seed,
             train_only=sorted(pinned),
+            test_subjects=stored.test_subjects if method == "by-subject" else (),
         )
     except ValueError as exc:
         raise DatasetError(f"cannot remake the split: {exc}") from None

@@ -1,42 +1,80 @@
-"""Camera calibration files: the intrinsics of a real fisheye camera, from JSON.
+"""Camera calibration files: the intrinsics of a real camera and its mounting, from JSON.
 
-:func:`read_camera_json` reads one of three spellings (our :meth:`FisheyeCamera.to_dict`,
-OpenCV-fisheye ``K``/``D``, or plain equidistant) into a :class:`~egopose.camera.FisheyeCamera`
-and names the file and the field when one is wrong (:class:`CameraFileError`). Geometry
-conventions (OpenCV camera frame, pixel centres at integers): docs/conventions.md.
+:func:`read_camera_file` reads one of four spellings (our :meth:`FisheyeCamera.to_dict`,
+OpenCV-fisheye ``K``/``D``, plain equidistant, or an OCamCalib omnidirectional lens) into a
+:data:`~egopose.camera.CameraModel`, with the optional mounting rotation ``R_train_cam``
+(:mod:`egopose.device.mount`), and names the file and the field when one is wrong
+(:class:`CameraFileError`); :func:`read_camera_json` is its lens alone. Geometry conventions
+(OpenCV camera frame, pixel centres at integers, ``R_train_cam``): docs/conventions.md; the
+fields of each model: docs/camera.md.
 """
 
 from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from egopose.camera import FisheyeCamera
+import numpy as np
+from jaxtyping import Float
 
-__all__ = ["CameraFileError", "read_camera_json"]
+from egopose.camera import CameraModel, FisheyeCamera, OCamCamera
+from egopose.device.mount import rotation_matrix
+
+__all__ = ["CameraFile", "CameraFileError", "read_camera_file", "read_camera_json"]
 
 
 class CameraFileError(ValueError):
     """A camera calibration file that cannot be used; the message names the file and field."""
 
 
-_MODELS = ("kannala_brandt", "opencv_fisheye", "equidistant")
+_MODELS = ("kannala_brandt", "opencv_fisheye", "equidistant", "ocamcalib")
 _MAX_SIDE_PX = 65536
+_MOUNT_FIELD = "R_train_cam"
 
 
-def read_camera_json(path: str | os.PathLike[str]) -> FisheyeCamera:
-    """The fisheye camera described by a JSON file.
+@dataclass(frozen=True, eq=False)
+class CameraFile:
+    """What a camera file says.
+
+    Attributes:
+        path: the file.
+        lens: the real camera's lens and image size.
+        R_train_cam: ``(3, 3)`` the real camera's orientation in the training camera's frame
+            (identity when the file gives none; :mod:`egopose.device.mount`).
+    """
+
+    path: Path
+    lens: CameraModel
+    R_train_cam: Float[np.ndarray, "3 3"]
+
+    @property
+    def mounted(self) -> bool:
+        """Whether the file gives a mounting rotation other than the identity."""
+        return not np.array_equal(self.R_train_cam, np.eye(3))
+
+
+def read_camera_json(path: str | os.PathLike[str]) -> CameraModel:
+    """The lens of a camera file (:func:`read_camera_file`; its ``R_train_cam`` left out)."""
+    return read_camera_file(path).lens
+
+
+def read_camera_file(path: str | os.PathLike[str]) -> CameraFile:
+    """The camera described by a JSON file.
 
     Accepted documents (``fov_deg``, the field of view the calibration holds over, defaults to
-    180):
+    180; every model may also give ``"R_train_cam"``, a 3×3 rotation as a list of rows):
 
     * ``{"model": "kannala_brandt", "width", "height", "fx", "fy", "cx", "cy", "k": [k1..k4]}``
       (what :meth:`FisheyeCamera.to_dict` writes; the model key may be left out);
     * ``{"model": "opencv_fisheye", "width", "height", "K": 3×3, "D": [k1..k4]}``
       (``cv2.fisheye.calibrate`` output);
-    * ``{"model": "equidistant", "width", "height", "fx", "fy", "cx", "cy"}`` (``r = f θ``).
+    * ``{"model": "equidistant", "width", "height", "fx", "fy", "cx", "cy"}`` (``r = f θ``);
+    * ``{"model": "ocamcalib", "width", "height", "cx", "cy", "poly": [a0, a1, ...]}`` with
+      optional ``"invpol"`` and the affine ``"c", "d", "e"`` (:class:`OCamCamera`; ``cx`` is the
+      column, OCamCalib's ``yc``, and ``cy`` the row, its ``xc``).
 
     Raises:
         CameraFileError: unreadable JSON, an unknown model, a missing/unknown/bad field.
@@ -55,8 +93,18 @@ def read_camera_json(path: str | os.PathLike[str]) -> FisheyeCamera:
     model = data.get("model", "kannala_brandt")
     if model not in _MODELS:
         raise CameraFileError(f"{path}: field 'model' is {model!r}; want one of {_MODELS}")
+    R_train_cam = np.eye(3)
+    if _MOUNT_FIELD in data:
+        data = dict(data)
+        try:
+            R_train_cam = rotation_matrix(data.pop(_MOUNT_FIELD), _MOUNT_FIELD)
+        except ValueError as exc:
+            raise CameraFileError(f"{path}: field {_MOUNT_FIELD!r}: {exc}") from None
+    camera: CameraModel
     try:
-        if model == "opencv_fisheye":
+        if model == "ocamcalib":
+            camera = OCamCamera.from_dict(data)
+        elif model == "opencv_fisheye":
             _check_fields(data, {"model", "width", "height", "K", "D"}, {"fov_deg"})
             camera = FisheyeCamera.from_opencv(
                 data["K"],
@@ -73,10 +121,10 @@ def read_camera_json(path: str | os.PathLike[str]) -> FisheyeCamera:
             camera = FisheyeCamera.from_dict(data)
     except (TypeError, ValueError, KeyError, OverflowError) as exc:
         raise CameraFileError(f"{path}: {exc}") from None
-    return _check_size(path, camera)
+    return CameraFile(path, _check_size(path, camera), R_train_cam)
 
 
-def _check_size(path: Path, camera: FisheyeCamera) -> FisheyeCamera:
+def _check_size(path: Path, camera: CameraModel) -> CameraModel:
     """Refuse an image size no real camera has (a damaged number would allocate it later)."""
     for name in ("width", "height"):
         if not getattr(camera, name) <= _MAX_SIDE_PX:

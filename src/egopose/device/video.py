@@ -2,7 +2,7 @@
 
 * :func:`iter_video` decodes a video with OpenCV (``opencv-python-headless``, FFmpeg inside):
   RGB frames with their presentation times in seconds; :func:`video_info` reports its size,
-  rate and length.
+  rate and length; :func:`read_frame` gives one frame of a video, or an image file.
 * :class:`VideoWriter` writes RGB frames to a temporary file beside the target and renames it
   when closed cleanly, so an interrupted run never leaves a truncated video under the final
   name.
@@ -21,7 +21,10 @@ import numpy as np
 
 from egopose.atomic import _file_mode
 
-__all__ = ["VideoError", "VideoWriter", "iter_video", "video_info"]
+__all__ = ["IMAGE_SUFFIXES", "VideoError", "VideoWriter", "iter_video", "read_frame", "video_info"]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+"""Files :func:`read_frame` reads as one image (anything else is decoded as a video)."""
 
 
 class VideoError(RuntimeError):
@@ -82,6 +85,38 @@ def iter_video(path: str | os.PathLike[str]) -> Iterator[tuple[int, float, np.nd
         cap.release()
     if index == 0:
         raise VideoError(f"{path}: no frame could be decoded")
+
+
+def read_frame(path: str | os.PathLike[str], frame_index: int = 0) -> np.ndarray:
+    """One RGB frame ``(H, W, 3)`` uint8: the image file ``path`` (:data:`IMAGE_SUFFIXES`; its
+    only frame is 0), or frame ``frame_index`` (0-based, in decoding order) of a video.
+
+    Raises:
+        VideoError: no such file, not decodable, or no frame ``frame_index`` (the message says
+            how many frames there are).
+    """
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise VideoError(f"{path}: no such file")
+    if frame_index < 0:
+        raise VideoError(f"{path}: frame {frame_index} does not exist (frames count from 0)")
+    if path.suffix.lower() in IMAGE_SUFFIXES:
+        if frame_index != 0:
+            raise VideoError(f"{path}: an image has one frame, 0; got frame {frame_index}")
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise VideoError(f"{path}: cannot decode as an image (OpenCV)")
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    count = 0
+    for index, _t, rgb in iter_video(path):
+        if index == frame_index:
+            return rgb
+        count = index + 1
+    raise VideoError(
+        f"{path}: no frame {frame_index}; the video has {count} frame(s) (0..{count - 1})"
+    )
 
 
 class VideoWriter:

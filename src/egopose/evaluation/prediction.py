@@ -19,6 +19,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from egopose.data import SyntheticDataset
+from egopose.evaluation.temporal import consecutive_runs
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "by_sequence",
     "check_indices",
     "evenly_spaced",
+    "frame_runs",
 ]
 
 
@@ -103,6 +105,15 @@ def by_sequence(dataset: SyntheticDataset, indices: np.ndarray) -> dict[int, np.
     starts = np.asarray(dataset._starts)
     seq = np.searchsorted(starts, indices, side="right") - 1
     return {int(s): np.flatnonzero(seq == s) for s in np.unique(seq)}
+
+
+def frame_runs(dataset: SyntheticDataset, indices: np.ndarray) -> list[np.ndarray]:
+    """Positions in ``indices`` grouped into runs of consecutive frames of one sequence, each in
+    time order (:func:`egopose.evaluation.temporal.consecutive_runs`)."""
+    idx = np.asarray(indices, dtype=np.int64)
+    starts = np.asarray(dataset._starts)
+    seq = np.searchsorted(starts, idx, side="right") - 1
+    return consecutive_runs(seq, idx - starts[seq])
 
 
 def check_indices(dataset: PoseArrays, indices: Any) -> np.ndarray:

@@ -6,7 +6,9 @@ frames and scores them with :func:`~egopose.evaluation.metrics.frame_errors` and
 :func:`~egopose.evaluation.metrics.summarize`. The result is the ``results.json`` document
 (schema: docs/evaluation.md, stable); :func:`format_table` and :func:`results_markdown` render
 it as the paper's Table 1 (rows Keypoints, Head V1, Head V2 as ``mean (std)``; one column per
-method).
+method). The temporal metrics (:mod:`egopose.evaluation.temporal`: acceleration error, jitter)
+are a second table (:func:`format_temporal_table`, :data:`TEMPORAL_ROWS`), so Table 1 keeps the
+paper's rows; they are computed on the runs of consecutive scored frames of each sequence.
 """
 
 from __future__ import annotations
@@ -22,19 +24,24 @@ from egopose.evaluation.ground_truth import GroundTruth, ground_truth
 from egopose.evaluation.metrics import (
     VISIBILITY_CLASSES,
     frame_errors,
+    mean_std,
     summarize,
     visibility_counts,
 )
-from egopose.evaluation.prediction import Prediction, Predictor
+from egopose.evaluation.prediction import Prediction, Predictor, frame_runs
+from egopose.evaluation.temporal import temporal_errors, temporal_summary
 
 __all__ = [
     "PAPER_METHODS",
     "PAPER_ROWS",
+    "TEMPORAL_ROWS",
     "paper_order",
     "dataset_info",
     "evaluate",
     "format_table",
+    "format_temporal_table",
     "results_markdown",
+    "temporal_note",
     "write_results",
 ]
 
@@ -80,6 +87,13 @@ _EXTRA_ROWS: tuple[tuple[str, str], ...] = (
     ("Upper body", "upper_cm"),
     ("Lower body", "lower_cm"),
 )
+TEMPORAL_ROWS: tuple[tuple[str, str], ...] = (
+    ("Accel error", "accel_error_cm"),
+    ("Jitter", "jitter_cm"),
+    ("Jitter / truth", "jitter_ratio"),
+)
+"""The rows of the temporal table: acceleration error (cm/frame²), jitter (cm/frame³) and the
+jitter's ratio to the truth's own (docs/evaluation.md)."""
 
 
 def dataset_info(dataset: SyntheticDataset, indices: np.ndarray) -> dict[str, Any]:
@@ -122,6 +136,7 @@ def evaluate(
         raise ValueError(f"method names {dup} appear twice; name runs apart with NAME=RUN_DIR")
     idx = np.asarray(indices, dtype=np.int64)
     gt = ground_truth(dataset, idx)
+    runs = frame_runs(dataset, idx)
     methods: dict[str, Any] = {}
     predictions: dict[str, Prediction] = {}
     for p in tqdm(predictors, desc="methods", unit="method", disable=not progress):
@@ -130,12 +145,21 @@ def evaluate(
             raise ValueError(f"{p.name}: {len(pred)} predictions for {len(idx)} frames")
         errors = frame_errors(pred.keypoints, pred.f, pred.u, gt.keypoints, gt.f, gt.u)
         entry = summarize(errors, gt.visibility, gt.subjects if len(gt.subjects) else None)
+        temporal = temporal_errors(pred.keypoints, gt.keypoints, runs)
+        entry.update(temporal_summary(temporal))
         source = getattr(p, "source", None)
         entry["source"] = source() if callable(source) else {"kind": type(p).__name__}
         methods[p.name] = entry
         predictions[p.name] = pred
     info = dataset_info(dataset, idx)
     info["visibility_frames"] = dict(visibility_counts(gt.visibility))
+    truth = temporal_errors(gt.keypoints, gt.keypoints, runs)
+    info["temporal"] = {
+        "runs": len(runs),
+        "accel_terms": int(len(truth.accel_error_cm)),
+        "jitter_terms": int(len(truth.gt_jitter_cm)),
+        "gt_jitter_cm": mean_std(truth.gt_jitter_cm),
+    }
     results = {
         "dataset": info,
         "split": dataset.side,
@@ -145,7 +169,9 @@ def evaluate(
     return results, gt, predictions
 
 
-def _cell(stat: Mapping[str, Any]) -> str:
+def _cell(stat: Any) -> str:
+    if stat is None or isinstance(stat, int | float):  # a ratio (None: no terms)
+        return "–" if stat is None else f"{stat:.2f}"
     if stat.get("mean") is None:
         return "–"
     return f"{stat['mean']:.2f} ({stat['std']:.2f})"
@@ -153,7 +179,7 @@ def _cell(stat: Mapping[str, Any]) -> str:
 
 def _rows(results: Mapping[str, Any], rows: Sequence[tuple[str, str]]) -> list[list[str]]:
     methods = results["methods"]
-    return [[label] + [_cell(methods[m][key]) for m in methods] for label, key in rows]
+    return [[label] + [_cell(methods[m].get(key)) for m in methods] for label, key in rows]
 
 
 def format_table(results: Mapping[str, Any], *, extra_rows: bool = False) -> str:
@@ -162,6 +188,29 @@ def format_table(results: Mapping[str, Any], *, extra_rows: bool = False) -> str
     lower body too)."""
     body = _rows(results, PAPER_ROWS + (_EXTRA_ROWS if extra_rows else ()))
     return _plain(["", *results["methods"]], body)
+
+
+def temporal_note(results: Mapping[str, Any]) -> str:
+    """What the temporal table was computed on, with the truth's own jitter."""
+    t = results["dataset"].get("temporal")
+    if t is None:
+        return ""
+    gt = t["gt_jitter_cm"]
+    own = "–" if gt["mean"] is None else f"{gt['mean']:.3f}"
+    return (
+        f"Temporal metrics over {t['runs']} runs of consecutive frames ({t['accel_terms']} "
+        f"acceleration, {t['jitter_terms']} jitter terms); acceleration error in cm/frame², "
+        f"jitter in cm/frame³; the truth's own jitter is {own} cm/frame³."
+    )
+
+
+def format_temporal_table(results: Mapping[str, Any]) -> str:
+    """The temporal table as plain text (:data:`TEMPORAL_ROWS`; one column per method); empty
+    for a ``results.json`` written before the temporal metrics were."""
+    methods = results["methods"]
+    if not methods or any("accel_error_cm" not in e for e in methods.values()):
+        return ""
+    return _plain(["", *methods], _rows(results, TEMPORAL_ROWS))
 
 
 def _plain(header: list[str], body: list[list[str]]) -> str:
@@ -214,6 +263,17 @@ def results_markdown(results: Mapping[str, Any], figures: Sequence[str] = ()) ->
         "",
         *_md(["", *methods], _rows(results, PAPER_ROWS + _EXTRA_ROWS)),
         "",
+    ]
+    if format_temporal_table(results):
+        out += [
+            "## Temporal",
+            "",
+            temporal_note(results) + " Jitter / truth: the prediction's jitter over the truth's.",
+            "",
+            *_md(["", *methods], _rows(results, TEMPORAL_ROWS)),
+            "",
+        ]
+    out += [
         "## By visibility",
         "",
         "Keypoint error (cm) by what of the body the frame shows (`none`: empty mask; "

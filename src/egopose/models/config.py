@@ -30,12 +30,14 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol, get_args, overload
 
 from egopose.features.motion_history import HEIGHT_ROW
 
-__all__ = ["PRESETS", "VARIANTS", "ModelConfig", "Variant"]
+__all__ = ["PRESETS", "SHAPE_DECODERS", "VARIANTS", "ModelConfig", "ShapeDecoder", "Variant"]
 
 PRESETS: tuple[str, ...] = ("paper", "cpu")
 Variant = Literal["full", "motion_only", "shape_only", "no_height", "stage1_rnn", "hand_map"]
 """The ablation variants (module docstring)."""
 VARIANTS: tuple[str, ...] = get_args(Variant)
+ShapeDecoder = Literal["paper", "unet"]
+SHAPE_DECODERS: tuple[str, ...] = get_args(ShapeDecoder)
 
 SHAPE_NET_STAGES = 4
 """Stride-2 stages of the shape net (features at 1/2 … 1/16): the image side must divide by 16."""
@@ -85,7 +87,13 @@ class ModelConfig:
             ``mask_size`` grid.
         shape_net_widths: channels of the shape net's four stages (at 1/2, 1/4, 1/8, 1/16).
         shape_net_skip_channels: channels each scale is projected to before upsampling.
-        shape_net_head_channels: hidden channels of the full-resolution 1×1 head.
+        shape_net_head_channels: hidden channels of the full-resolution 1×1 head (``paper``
+            decoder).
+        shape_net_decoder: how the shape net turns its four scales into logits: ``"paper"``
+            (each scale projected, upsampled to the input and fused by a 1×1 head, paper 3.2.2)
+            or ``"unet"`` (a top-down decoder from 1/16 to 1/2 with skip connections, logits at
+            1/2 upsampled bilinearly; :class:`egopose.models.shape_net.ShapeNet`).
+        shape_net_decoder_widths: channels of the ``unet`` decoder at 1/8, 1/4 and 1/2.
         motion_net_widths: channels of the motion feature net's two conv stages.
         shape_feature_widths: channels of the shape feature net's four stride-2 convolutions.
         shape_feature_hidden: length of the (unbalanced) shape feature after the conv stack.
@@ -118,6 +126,8 @@ class ModelConfig:
     shape_net_widths: tuple[int, ...] = (16, 32, 48, 64)
     shape_net_skip_channels: int = 8
     shape_net_head_channels: int = 16
+    shape_net_decoder: ShapeDecoder = "paper"
+    shape_net_decoder_widths: tuple[int, ...] = (32, 24, 16)
     motion_net_widths: tuple[int, ...] = (32, 64)
     shape_feature_widths: tuple[int, ...] = (16, 32, 64, 64)
     shape_feature_hidden: int = 256
@@ -132,6 +142,11 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
             raise ValueError(f"ModelConfig.preset must be one of {PRESETS}, got {self.preset!r}")
+        if self.shape_net_decoder not in SHAPE_DECODERS:
+            raise ValueError(
+                f"ModelConfig.shape_net_decoder must be one of {SHAPE_DECODERS}, "
+                f"got {self.shape_net_decoder!r}"
+            )
         if self.variant not in VARIANTS:
             raise ValueError(f"ModelConfig.variant must be one of {VARIANTS}, got {self.variant!r}")
         if not isinstance(self.use_coord_maps, bool):
@@ -159,6 +174,7 @@ class ModelConfig:
             _check_positive_int(name, getattr(self, name))
         for name, length in (
             ("shape_net_widths", SHAPE_NET_STAGES),
+            ("shape_net_decoder_widths", SHAPE_NET_STAGES - 1),
             ("motion_net_widths", 2),
             ("shape_feature_widths", SHAPE_FEATURE_STAGES),
             ("volume_net_widths", VOLUME_NET_STAGES),
@@ -239,6 +255,8 @@ class ModelConfig:
         values: dict[str, Any] = {
             k: tuple(v) if isinstance(v, list) else v for k, v in data.items()
         }
+        # Configs saved before the decoder was a choice had the paper's, whatever their preset.
+        values.setdefault("shape_net_decoder", "paper")
         return _preset(cls, values.pop("preset", "paper"), **values)
 
 
@@ -276,7 +294,9 @@ _PRESET_VALUES: dict[str, dict[str, Any]] = {
     "paper": {},
     "cpu": {
         "image_size": 128,
-        "shape_net_widths": (12, 24, 32, 48),
+        "shape_net_widths": (16, 32, 48, 64),
+        "shape_net_decoder": "unet",
+        "shape_net_decoder_widths": (32, 24, 16),
         "shape_net_skip_channels": 8,
         "shape_net_head_channels": 8,
         "motion_net_widths": (16, 32),

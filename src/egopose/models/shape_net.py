@@ -9,11 +9,20 @@ Design
 convolutional, so on its own it would be translation invariant; the paper makes it *spatially
 variant* by appending two coordinate maps (:func:`coordinate_maps`), normalised x and y, to the
 image (5 input channels). The encoder has four VGG-style stages (features at 1/2, 1/4, 1/8, 1/16
-of the input); each stage's features are projected by a 1×1 block to a few channels, bilinearly
-upsampled to the target (input) resolution and concatenated — with the coordinate maps again, so
-the full-resolution head sees the spatial prior at pixel precision — and a two-layer 1×1 head gives
-one logit per pixel. :meth:`ShapeNet.predict_mask` thresholds the probability at 0.5 (paper),
-i.e. the logit at 0.
+of the input). Two decoders (``cfg.shape_net_decoder``):
+
+* ``"paper"``: each stage's features are projected by a 1×1 block to a few channels, bilinearly
+  upsampled to the target (input) resolution and concatenated — with the coordinate maps again, so
+  the full-resolution head sees the spatial prior at pixel precision — and a two-layer 1×1 head
+  gives one logit per pixel;
+* ``"unet"``: a top-down path from 1/16 to 1/2, each step upsampling by 2, concatenating the
+  encoder's features of that scale and mixing them with a 3×3 B block, then a 1×1 layer gives
+  logits at 1/2 that are upsampled bilinearly to the input. The paper's head sees each pixel
+  through 1×1 layers only, so it cannot shape a boundary from its neighbours; the top-down path
+  can, and it spends its compute at 1/2 and below (a 64-px mask upsampled to 128 px keeps an IoU
+  of 0.987 with the 128-px truth on the CMU test split, so the output scale costs little).
+
+:meth:`ShapeNet.predict_mask` thresholds the probability at 0.5 (paper), i.e. the logit at 0.
 
 :class:`ShapeFeatureNet` turns the foreground shape, downsampled to ``mask_size`` by
 :func:`mask_to_shape_input` (area average: each cell holds its foreground fraction), into the
@@ -84,13 +93,21 @@ class ShapeNet(nn.Module):
         w = cfg.shape_net_widths
         ins = (cfg.shape_net_in_channels, *w[:-1])
         self.stages = nn.ModuleList(conv_stage(a, b, stride=2) for a, b in zip(ins, w, strict=True))
-        k = cfg.shape_net_skip_channels
-        self.skips = nn.ModuleList(conv_bn_relu(c, k, kernel=1, padding=0) for c in w)
-        head_in = len(w) * k + (2 if cfg.use_coord_maps else 0)
-        self.head = nn.Sequential(
-            conv_bn_relu(head_in, cfg.shape_net_head_channels, kernel=1, padding=0),
-            nn.Conv2d(cfg.shape_net_head_channels, 1, kernel_size=1),
-        )
+        if cfg.shape_net_decoder == "unet":
+            d = cfg.shape_net_decoder_widths
+            below = (w[-1], *d[:-1])
+            self.ups = nn.ModuleList(
+                conv_bn_relu(a + b, c) for a, b, c in zip(below, reversed(w[:-1]), d, strict=True)
+            )
+            self.head: nn.Module = nn.Conv2d(d[-1], 1, kernel_size=1)
+        else:
+            k = cfg.shape_net_skip_channels
+            self.skips = nn.ModuleList(conv_bn_relu(c, k, kernel=1, padding=0) for c in w)
+            head_in = len(w) * k + (2 if cfg.use_coord_maps else 0)
+            self.head = nn.Sequential(
+                conv_bn_relu(head_in, cfg.shape_net_head_channels, kernel=1, padding=0),
+                nn.Conv2d(cfg.shape_net_head_channels, 1, kernel_size=1),
+            )
         n = cfg.image_size
         self.register_buffer("coords", coordinate_maps(n, n)[None], persistent=False)
 
@@ -107,6 +124,8 @@ class ShapeNet(nn.Module):
         check_shape(rgb, (None, 3, n, n), "ShapeNet input rgb")
         coords = self.coords.expand(rgb.shape[0], -1, -1, -1)
         x = torch.cat((rgb, coords), dim=1) if self.cfg.use_coord_maps else rgb
+        if self.cfg.shape_net_decoder == "unet":
+            return self._unet(x, n)
         pieces = []
         for stage, skip in zip(self.stages, self.skips, strict=True):
             x = stage(x)
@@ -114,6 +133,18 @@ class ShapeNet(nn.Module):
         if self.cfg.use_coord_maps:
             pieces.append(coords)
         return self.head(torch.cat(pieces, dim=1))
+
+    def _unet(self, x: Tensor, n: int) -> Tensor:
+        """The ``unet`` decoder (module docstring)."""
+        scales = []
+        for stage in self.stages:
+            x = stage(x)
+            scales.append(x)
+        y = scales[-1]
+        for up, skip in zip(self.ups, reversed(scales[:-1]), strict=True):
+            y = F.interpolate(y, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            y = up(torch.cat((y, skip), dim=1))
+        return F.interpolate(self.head(y), size=(n, n), mode="bilinear", align_corners=False)
 
     @torch.no_grad()
     def predict_mask(self, rgb: Float[Tensor, "b 3 h w"]) -> Bool[Tensor, "b h w"]:

@@ -29,7 +29,14 @@ from egopose.runs.folder import (
     upstream_ref,
     verify_upstream,
 )
-from egopose.runs.networks import RunNetworks, load_networks, load_shape_net, load_stage1
+from egopose.runs.networks import (
+    RunNetworks,
+    RunShapeNet,
+    load_networks,
+    load_run_shape_net,
+    load_shape_net,
+    load_stage1,
+)
 from egopose.runs.tensors import CheckpointError, load_state_dict_into, read_tensors, sha256_file
 from egopose.runs.train_config import PRESETS, STAGES, TrainConfig
 
@@ -44,6 +51,7 @@ __all__ = [
     "DatasetIdentity",
     "RunConfig",
     "RunNetworks",
+    "RunShapeNet",
     "SplitIdentity",
     "TrainConfig",
     "TrainOutcome",
@@ -54,6 +62,7 @@ __all__ = [
     "load_checkpoint",
     "load_networks",
     "load_run",
+    "load_run_shape_net",
     "load_shape_net",
     "load_stage1",
     "load_state_dict_into",

@@ -6,7 +6,8 @@ each upstream run with :func:`egopose.runs.folder.verify_upstream` (stage and we
 loads every module with :func:`egopose.runs.tensors.load_state_dict_into` and returns them frozen
 (eval mode, no gradients) in a :class:`RunNetworks`, with the camera and head-to-camera offset of
 the stage-1 run's training data. Training (stage 2 on a stage-1 run), evaluation and streaming all
-load runs here.
+load runs here. :func:`load_run_shape_net` is the shape net alone, of a shape run or of the shape
+run a stage-1 or stage-2 run records (``egopose show mask``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,14 @@ from egopose.runs.config import MODEL_NAME, RunConfig
 from egopose.runs.folder import load_run, read_run_config, verify_upstream
 from egopose.runs.tensors import load_state_dict_into
 
-__all__ = ["RunNetworks", "load_networks", "load_shape_net", "load_stage1"]
+__all__ = [
+    "RunNetworks",
+    "RunShapeNet",
+    "load_networks",
+    "load_run_shape_net",
+    "load_shape_net",
+    "load_stage1",
+]
 
 _M = TypeVar("_M", bound=torch.nn.Module)
 
@@ -146,3 +154,54 @@ def load_networks(run_dir: Path, *, shape_net: bool = True) -> RunNetworks:
         config=config,
         stage1_config=s1_config,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class RunShapeNet:
+    """The shape net of a run and the camera its frames must come in.
+
+    Attributes:
+        net: the trained shape net (eval mode, frozen); its masks are ``net.cfg.image_size``
+            square, the camera scaled to that size.
+        camera: the training camera of the run asked for (the stage-1 run's dataset camera for a
+            stage-1 or stage-2 run, as :class:`RunNetworks`; the shape run's for a shape run).
+        shape_run: the shape run's folder.
+    """
+
+    net: ShapeNet
+    camera: FisheyeCamera
+    shape_run: Path
+
+
+def load_run_shape_net(run_dir: Path) -> RunShapeNet:
+    """The shape net of a ``shape`` run, or of the shape run that a ``stage1`` run (or a
+    ``stage2`` run's stage-1 run) was trained on, each upstream run verified by its sha256.
+
+    Raises:
+        CheckpointError: not a run folder, missing or changed upstream runs.
+        ValueError: a run of another stage, or a stage-1 run trained on rendered masks
+            (``--gt-mask``: no shape run recorded).
+    """
+    run_dir = Path(run_dir)
+    config = read_run_config(run_dir)
+    if config.stage == "shape":
+        net, shape_cfg = load_shape_net(run_dir)
+        return RunShapeNet(net, shape_cfg.require_dataset().fisheye, run_dir)
+    if config.stage == "stage2":
+        ref1 = config.upstream_run("stage1")
+        s1_config = verify_upstream(ref1, run_dir, "stage1")
+        assert ref1 is not None
+        stage1_dir = ref1.path
+    elif config.stage == "stage1":
+        s1_config, stage1_dir = config, run_dir
+    else:
+        raise ValueError(f"{run_dir}: a {config.stage!r} run; want a shape, stage1 or stage2 run")
+    ref = s1_config.upstream_run("shape")
+    if ref is None:
+        raise ValueError(
+            f"{stage1_dir}: trained on rendered masks (--gt-mask), so it records no shape run; "
+            "give the shape run itself"
+        )
+    verify_upstream(ref, stage1_dir, "shape")
+    net, _ = load_shape_net(ref.path)
+    return RunShapeNet(net, s1_config.require_dataset().fisheye, ref.path)

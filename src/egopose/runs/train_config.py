@@ -17,12 +17,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
-__all__ = ["PRESETS", "STAGES", "Stage", "TrainConfig"]
+__all__ = ["PRESETS", "SHAPE_AUGMENTS", "STAGES", "Stage", "TrainConfig"]
 
 Stage = Literal["shape", "stage1", "stage2"]
 """The paper's three training stages (a run folder's ``stage``; baselines add theirs)."""
 STAGES: tuple[str, ...] = get_args(Stage)
 PRESETS = ("cpu", "paper")
+SHAPE_AUGMENTS: tuple[str, ...] = ("background", "negatives", "recolour", "prints", "sensor")
+"""The shape net's fresh-composite steps, in run order (:mod:`egopose.training.shape_augment`)."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,9 @@ class TrainConfig:
         seed: seeds the initialisation, the data order and the augmentation.
         mirror: left/right mirror each training frame with probability 1/2
             (:mod:`egopose.training.augment`).
+        shape_augment: the shape net's fresh-composite steps that run (names of
+            :data:`SHAPE_AUGMENTS`, stored in that order; empty: the stored composites as they
+            are, which is also what a run written before the field existed did).
     """
 
     stage: Stage = "stage1"
@@ -61,8 +66,17 @@ class TrainConfig:
     log_every: int = 10
     seed: int = 0
     mirror: bool = True
+    shape_augment: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        unknown = sorted(set(self.shape_augment) - set(SHAPE_AUGMENTS))
+        if unknown:
+            raise ValueError(
+                f"TrainConfig.shape_augment {unknown}: want names of {', '.join(SHAPE_AUGMENTS)}"
+            )
+        object.__setattr__(
+            self, "shape_augment", tuple(n for n in SHAPE_AUGMENTS if n in set(self.shape_augment))
+        )
         if self.stage not in STAGES:
             raise ValueError(f"TrainConfig.stage={self.stage!r}: want one of {', '.join(STAGES)}")
         for name in ("max_steps", "batch_size", "val_every", "val_max_frames", "log_every"):
@@ -110,7 +124,10 @@ class TrainConfig:
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"unknown TrainConfig fields {unknown}")
-        return cls(**dict(data))
+        values = dict(data)
+        if "shape_augment" in values:  # a JSON list
+            values["shape_augment"] = tuple(values["shape_augment"])
+        return cls(**values)
 
     def differences(self, other: TrainConfig) -> dict[str, tuple[Any, Any]]:
         """Fields whose values differ: ``{name: (self's, other's)}``."""
@@ -122,8 +139,8 @@ class TrainConfig:
 # (docs/training.md, "Presets"); the paper preset is for one GPU.
 _PRESET_VALUES: dict[str, dict[str, dict[str, Any]]] = {
     "cpu": {
-        "shape": {"max_steps": 800, "batch_size": 8, "lr": 2e-3, "warmup_steps": 50,
-                  "val_every": 200, "val_max_frames": 256},
+        "shape": {"max_steps": 2000, "batch_size": 16, "lr": 3e-3, "warmup_steps": 100,
+                  "val_every": 500, "val_max_frames": 512, "shape_augment": SHAPE_AUGMENTS},
         "stage1": {"max_steps": 2000, "batch_size": 64, "lr": 1e-3, "warmup_steps": 100,
                    "val_every": 250, "val_max_frames": 1024},
         "stage2": {"max_steps": 1000, "batch_size": 32, "lr": 5e-4, "warmup_steps": 50,
@@ -131,7 +148,7 @@ _PRESET_VALUES: dict[str, dict[str, dict[str, Any]]] = {
     },
     "paper": {
         "shape": {"max_steps": 30000, "batch_size": 32, "lr": 1e-3, "warmup_steps": 500,
-                  "val_every": 1000, "val_max_frames": 2048},
+                  "val_every": 1000, "val_max_frames": 2048, "shape_augment": SHAPE_AUGMENTS},
         "stage1": {"max_steps": 60000, "batch_size": 256, "lr": 1e-3, "warmup_steps": 1000,
                    "val_every": 1000, "val_max_frames": 8192},
         "stage2": {"max_steps": 40000, "batch_size": 64, "lr": 5e-4, "warmup_steps": 1000,

@@ -24,7 +24,10 @@ Geometry conventions: docs/conventions.md; the behaviour of each step: docs/runt
    that covers less than half of the training camera's image circle, and
    frames left out are a line in the summary's ``warnings``; a remap covering nothing is an error
    (:mod:`egopose.runtime.video_faults`).
-3. **Lens.** Each frame is remapped into the run's training camera (:class:`LensRemap`).
+3. **Lens.** Each frame is remapped into the run's training camera (:class:`LensRemap`), through
+   the camera's mounting rotation ``R_train_cam`` when it is tilted; the trajectory is turned
+   into the training camera's by the same rotation (:mod:`egopose.device.mount`), so the motion
+   history image, the repositioning and the outputs' ``T_world_cam`` are the training camera's.
 4. **Estimate.** :class:`~egopose.runtime.streaming.StreamingEstimator` (torch or onnxruntime),
    global repositioning included.
 5. **Outputs** (written atomically, in ``out_dir``): ``poses.jsonl`` (one object per tick, NaN as
@@ -46,8 +49,10 @@ from typing import Any, Literal
 import numpy as np
 
 from egopose.atomic import atomic_open, json_dumps, to_jsonable, write_json_atomic
-from egopose.camera import FisheyeCamera
+from egopose.camera import CameraModel
 from egopose.device import Calibration, LensRemap, Trajectory, VideoWriter, iter_video, video_info
+from egopose.device.mount import training_camera_trajectory
+from egopose.runtime.smoothing import SmoothingConfig
 from egopose.runtime.stream_config import STATUSES, EgoPose, StreamConfig
 from egopose.runtime.streaming import StreamingEstimator
 from egopose.runtime.video_faults import coverage_warning, missing_ticks, stream_warnings
@@ -77,6 +82,8 @@ class InferConfig:
         max_trajectory_gap_s: trajectory samples further apart than this (seconds) are a hole,
             not interpolated across (module docstring, step 2); ``None``: the motion window's
             duration, ``mhi_window / fps`` (1 s for the default 30 frames at 30 fps).
+        smoothing: the estimator's causal smoother (``StreamConfig.smoothing``; on by default
+            here, ``None``: the raw per-frame estimates).
     """
 
     time_offset_s: float = 0.0
@@ -89,6 +96,7 @@ class InferConfig:
     trajectory_every_s: float = 1.0
     rerun_path: str | None = None
     max_trajectory_gap_s: float | None = None
+    smoothing: SmoothingConfig | None = SmoothingConfig()
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.time_offset_s):
@@ -171,11 +179,12 @@ def _world_of(
 def infer_video(
     video: str | Path,
     trajectory: Trajectory,
-    camera: FisheyeCamera,
+    camera: CameraModel,
     run_dir: str | Path,
     out_dir: str | Path,
     *,
     calibration: Calibration | None = None,
+    R_train_cam: np.ndarray | None = None,
     config: InferConfig = InferConfig(),
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -188,6 +197,8 @@ def infer_video(
         run_dir: a trained stage-2 (or stage-1) run.
         out_dir: where the outputs go (created).
         calibration: brings ``trajectory`` into our world (module docstring, step 1).
+        R_train_cam: ``(3, 3)`` the camera's orientation in the training camera's frame (module
+            docstring, step 3; ``None``: it looks where the training camera looks).
         config: the settings.
         progress: show a progress bar.
 
@@ -212,13 +223,15 @@ def infer_video(
             f"{camera.width}x{camera.height}"
         )
     world, stream_cfg = _world_of(trajectory, calibration)
+    stream_cfg = replace(stream_cfg, smoothing=config.smoothing)
     if config.fps is not None:
         stream_cfg = replace(stream_cfg, fps=float(config.fps))
     fps = stream_cfg.fps
     est = StreamingEstimator.from_run(
         run_dir, config.backend, device=config.device, config=stream_cfg
     )
-    remap = LensRemap.between(camera, est.camera)
+    remap = LensRemap.between(camera, est.camera, R_train_cam)
+    world = training_camera_trajectory(world, remap.R_train_cam)
     if remap.coverage <= 0.0:
         raise InferError(
             f"{video}: the camera's lens sees none of the training camera's image circle "
@@ -378,6 +391,7 @@ def infer_video(
         "warnings": warnings,
         "camera": camera.to_dict(),
         "training_camera": est.camera.to_dict(),
+        "R_train_cam": remap.R_train_cam,
         "remap": {"prescale": remap.prescale, "coverage": round(remap.coverage, 4)},
         "stream_config": asdict(stream_cfg),
         "run": str(Path(run_dir).resolve()),

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from egopose.camera.rig import HeadRigConfig
+from egopose.runtime.smoothing import SmoothingConfig
 from egopose.skeleton.height import REFERENCE_HEIGHT_M
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
@@ -81,6 +82,10 @@ class StreamConfig:
         max_angular_speed_deg_s: likewise for the camera rotation (1800°/s = 60° per frame).
         warmup_frames: poses in the window before estimates are ``"ok"``; ``None``: the run's
             ``mhi_window`` (a full window).
+        smoothing: the causal One-Euro smoother of the estimates
+            (:mod:`egopose.runtime.smoothing`), or ``None`` for the networks' raw per-frame
+            output (the default here, as the offline evaluation scores it; ``egopose infer``
+            turns it on with :class:`SmoothingConfig`'s measured defaults).
     """
 
     fps: float = 30.0
@@ -90,6 +95,7 @@ class StreamConfig:
     max_speed_m_s: float = 30.0
     max_angular_speed_deg_s: float = 1800.0
     warmup_frames: int | None = None
+    smoothing: SmoothingConfig | None = None
 
     def __post_init__(self) -> None:
         for name in ("fps", "height_m", "max_gap_periods", "max_speed_m_s"):
@@ -109,6 +115,10 @@ class StreamConfig:
         w = self.warmup_frames
         if w is not None and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
             raise ValueError(f"StreamConfig.warmup_frames must be an int >= 1, got {w!r}")
+        if self.smoothing is not None and not isinstance(self.smoothing, SmoothingConfig):
+            raise ValueError(
+                f"StreamConfig.smoothing must be a SmoothingConfig or None, got {self.smoothing!r}"
+            )
 
     @property
     def standing_cam_m(self) -> float:

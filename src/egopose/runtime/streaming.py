@@ -23,7 +23,12 @@ as the offline path (training and :mod:`egopose.evaluation`), those of
    frame's height" rule, so the first frames of a stream match the first frames of a sequence);
 4. stage 1; 5. :func:`egopose.features.pose_volume.camera_pose_from_head` and
    :func:`~egopose.features.pose_volume.pose_volume` of the mask (the camera scaled to the mask's
-   resolution, as in training); 6. stage 2 (stage-2 runs only).
+   resolution, as in training); 6. stage 2 (stage-2 runs only); 7. with
+   ``StreamConfig.smoothing`` set, the causal One-Euro smoother
+   (:class:`~egopose.runtime.smoothing.PoseSmoother`: no lookahead, zero frames of latency) over
+   the keypoints, the head vectors and the eye point, with the frame timestamps; it restarts with
+   the motion window (``reset()``, tracking loss, a jump or a gap), so it never smooths across
+   a discontinuity.
 
 **Global repositioning** (paper 4.2, :mod:`egopose.runtime.reposition`): the body pose is yawed
 so that the predicted head heading matches the tracked camera's and shifted so that the predicted
@@ -73,6 +78,7 @@ from jaxtyping import Float
 from torch import Tensor
 
 from egopose.features.motion_history import MotionHistoryConfig
+from egopose.features.pose_volume import camera_pose_from_head
 from egopose.runs.inputs import (
     mask_camera,
     mask_from_logits,
@@ -86,6 +92,7 @@ from egopose.runs.inputs import (
 from egopose.runs.networks import RunNetworks
 from egopose.runtime.backends import Networks, TorchNetworks, load_run_networks
 from egopose.runtime.reposition import reposition_to_world
+from egopose.runtime.smoothing import PoseSmoother
 from egopose.runtime.stream_config import EgoPose, StreamConfig, lost_pose
 
 __all__ = ["STAGES", "StreamingEstimator", "image_to_tensor"]
@@ -97,6 +104,7 @@ STAGES: tuple[str, ...] = (
     "stage1",
     "pose_volume",
     "stage2",
+    "smooth",
     "reposition",
 )
 """Timed parts of :meth:`StreamingEstimator.step` (``last_timings_s`` also has ``"total"``)."""
@@ -193,6 +201,8 @@ class StreamingEstimator:
         self._last_t: float | None = None
         self._last_good_t: float | None = None
         self._gap_pending = False
+        smoothing = self.config.smoothing
+        self._smoother = None if smoothing is None else PoseSmoother(smoothing)
 
     @classmethod
     def from_run(
@@ -231,7 +241,8 @@ class StreamingEstimator:
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the motion window, the GRU state and the timestamps (a new stream)."""
+        """Forget the motion window, the GRU state, the smoother and the timestamps (a new
+        stream)."""
         self._restart()
         self._last_t = None
         self._last_good_t = None
@@ -241,6 +252,8 @@ class StreamingEstimator:
         self._poses.clear()
         self._window_frames = 0
         self._hidden = None
+        if self._smoother is not None:
+            self._smoother.reset()
 
     @property
     def window_frames(self) -> int:
@@ -389,10 +402,23 @@ class StreamingEstimator:
         if self.has_stage2:
             with self._timed("stage2"):
                 kp = self.backend.stage2(volume, mf, kp)
+        kp_body = kp[0].double().cpu().numpy()
+        R_np = R[0].double().cpu().numpy()
+        p_np = p[0].double().cpu().numpy()
+        if self._smoother is not None:
+            with self._timed("smooth"):
+                kp_body, f_s, u_s, eye = self._smoother(
+                    t, kp_body, R_np[:, 2], -R_np[:, 1], p_np[None]
+                )
+                assert eye is not None
+                R_s, _ = camera_pose_from_head(
+                    torch.zeros(1, 3, dtype=torch.float64),
+                    torch.from_numpy(f_s)[None],
+                    torch.from_numpy(u_s)[None],
+                    (0.0, 0.0, 0.0),
+                )
+                R_np, p_np = R_s[0].numpy(), eye[0]
         with self._timed("reposition"):
-            kp_body = kp[0].double().cpu().numpy()
-            R_np = R[0].double().cpu().numpy()
-            p_np = p[0].double().cpu().numpy()
             kp_world, T_world_body = reposition_to_world(kp_body, R_np, p_np, T)
             p_cam = (kp_world - T[:3, 3]) @ T[:3, :3]
             _, in_view = self.camera.project(p_cam)

@@ -14,7 +14,9 @@ Design. A build is three steps:
    the head camera, and per frame render the self-view, shade it, paste it on a background,
    augment it and test the keypoints against the rendered depth
    (:func:`~egopose.synthesis.sequence.synthesize_sequence`, with the functions of a
-   :class:`~egopose.synthesis.backend.SynthBackend`). The arrays go into
+   :class:`~egopose.synthesis.backend.SynthBackend`); a source given a stride
+   (``--source-stride NAME=K``, train-only sources only) keeps every ``K``-th frame of the
+   loaded sequence (:mod:`egopose.synthesis.strides`). The arrays go into
    ``sequences/<id>.npz`` (:mod:`egopose.synthesis.storage`), atomically.
 3. **Record** ``manifest.json`` (``manifest.shard-I-of-N.json`` for a shard) and
    ``splits.json``, atomically (:mod:`egopose.synthesis.provenance`). The manifest's
@@ -52,7 +54,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,6 +81,7 @@ from egopose.synthesis.sources import (
     source_name,
 )
 from egopose.synthesis.splits import SPLIT_METHODS, make_split
+from egopose.synthesis.strides import apply_strides, stored_frames, stride_frames
 from egopose.synthesis.workers import SequenceTask, iter_results
 
 __all__ = ["BuildReport", "SynthError", "build_dataset", "parse_shard", "window_padding"]
@@ -116,20 +119,26 @@ def window_padding(
     frames of ``records`` whose ``window``-frame motion window (default: the
     :class:`~egopose.features.motion_history.MotionHistoryConfig` default, 30) starts before
     their clip (:func:`~egopose.features.motion_history.padded_window_frames`), and the clips
-    shorter than the window."""
+    shorter than the window. A strided sequence's windows are cut at the full rate, so its
+    padded frames are the stored frames ``j·k < window - 1`` and it is short when its loaded
+    sequence is (``loaded_frames``)."""
     window = MotionHistoryConfig().window if window is None else window
     by_source: dict[str, dict[str, int]] = {}
     for spec in specs:
         ids = set(ids_of_sources([str(spec)], specs, records))
-        frames = [int(r["frames"]) for r in records if r["id"] in ids]
+        mine = [r for r in records if r["id"] in ids]
         row = by_source.setdefault(
             source_name(spec),
             {"sequences": 0, "frames": 0, "padded_frames": 0, "shorter_than_window": 0},
         )
-        row["sequences"] += len(frames)
-        row["frames"] += sum(frames)
-        row["padded_frames"] += sum(padded_window_frames(n, window) for n in frames)
-        row["shorter_than_window"] += sum(n < window for n in frames)
+        for r in mine:
+            n, k = int(r["frames"]), int(r.get("stride", 1))
+            loaded = int(r.get("loaded_frames", n))
+            row["sequences"] += 1
+            row["frames"] += n
+            # Stored frames j·k whose full-rate window starts before the clip (j·k < window-1).
+            row["padded_frames"] += stride_frames(padded_window_frames(loaded, window), k)
+            row["shorter_than_window"] += loaded < window
     return {"window": window, "by_source": by_source}
 
 
@@ -177,6 +186,8 @@ def build_dataset(
     *,
     split: str = "paper",
     train_only: Sequence[str] = (),
+    test_subjects: Sequence[str] = (),
+    source_strides: Mapping[str, int] | None = None,
     shard: tuple[int, int] = (0, 1),
     workers: int = 1,
     strict: bool = False,
@@ -193,6 +204,10 @@ def build_dataset(
         train_only: sources (:func:`~egopose.synthesis.sources.source_name`, e.g.
             ``bandai_namco_1``) whose sequences are extra training data only: always on the train
             side, and the split is made over the other sources.
+        test_subjects: with ``split="by-subject"``, the subjects of the test side (``cmu:06``,
+            ``acclaim:dg``) instead of a frame-balanced choice (:func:`make_split`).
+        source_strides: source name → stride: keep every k-th frame of that source's sequences
+            (``--source-stride``; only train-only sources; :mod:`egopose.synthesis.strides`).
         shard: ``(I, N)``: build only sequences whose discovery index ``% N == I``.
         workers: processes (spawn); 1 builds in-process.
         strict: fail on the first skipped file instead of recording it.
@@ -241,18 +256,23 @@ def build_dataset(
         pinned = ids_of_sources(list(train_only), specs, [dataclasses.asdict(s) for s in sequences])
     except ValueError as exc:
         raise SynthError(f"--train-only: {exc}") from None
+    strides = dict(source_strides or {})
+    try:
+        sequences = apply_strides(sequences, strides, specs, list(train_only))
+    except ValueError as exc:
+        text = str(exc) if "--source-stride" in str(exc) else f"--source-stride: {exc}"
+        raise SynthError(text) from None
+    cap = config.max_frames_per_sequence
     try:
         the_split = make_split(
             split,
             [s.id for s in sequences],
             subjects={s.id: s.subject for s in sequences},
             groups={s.id: s.group for s in sequences},
-            frames={
-                s.id: min(s.estimated_frames, config.max_frames_per_sequence or s.estimated_frames)
-                for s in sequences
-            },
+            frames={s.id: stored_frames(s, cap) for s in sequences},
             seed=config.seed,
             train_only=pinned,
+            test_subjects=test_subjects,
         )
     except ValueError as exc:
         raise SynthError(str(exc)) from None
@@ -283,9 +303,7 @@ def build_dataset(
     late_skips: list[dict[str, str]] = []
     damaged: list[dict[str, str]] = []
     built = reused = 0
-    total = sum(
-        min(s.estimated_frames, config.max_frames_per_sequence or s.estimated_frames) for s in mine
-    )
+    total = sum(stored_frames(s, cap) for s in mine)
     with tqdm(
         total=total, unit="frame", desc="synth", disable=not progress, dynamic_ncols=True
     ) as bar:
@@ -323,6 +341,7 @@ def build_dataset(
         "code": code_version(),
         "camera": config.camera().to_dict(),
         "sources": [str(s) for s in specs],
+        "source_strides": {name: k for name, k in strides.items() if k != 1},
         "source_files": {
             **{s.source: s.sha256 for s in sequences if s.kind != "procedural"},
             **{s.skeleton: s.skeleton_sha256 for s in sequences if s.skeleton},

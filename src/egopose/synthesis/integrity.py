@@ -39,7 +39,8 @@ _CHUNK = 1 << 20
 
 MEMBER_SHAPES: dict[str, tuple[str | int, ...]] = {
     # per member: its shape in symbols (N frames, K keypoints, H x W image, P packed mask bytes,
-    # N1 = N + 1, "B" any length)
+    # N1 = N + 1, L the loaded sequence's frames before the stride, meta_json's loaded_frames,
+    # N when not recorded; "B" any length)
     "frame_index": ("N",),
     "keypoints_body_m": ("N", "K", 3),
     "keypoints_cam_m": ("N", "K", 3),
@@ -49,7 +50,7 @@ MEMBER_SHAPES: dict[str, tuple[str | int, ...]] = {
     "Ts_world_body": ("N", 4, 4),
     "cam_height_m": ("N",),
     "g": ("N",),
-    "mhi": ("N", 13),
+    "mhi": ("L", 13),
     "uv": ("N", "K", 2),
     "in_fov": ("N", "K"),
     "visible": ("N", "K"),
@@ -93,11 +94,14 @@ def file_digest(path: Path) -> tuple[str, int]:
     return h.hexdigest(), n
 
 
-def _expected_shape(name: str, frames: int, size: tuple[int, int] | None) -> tuple[int | None, ...]:
+def _expected_shape(
+    name: str, frames: int, size: tuple[int, int] | None, loaded: int | None = None
+) -> tuple[int | None, ...]:
     h, w = size if size is not None else (None, None)
     sym: dict[str, int | None] = {
         "N": frames,
         "N1": frames + 1,
+        "L": frames if loaded is None else loaded,
         "K": len(KEYPOINTS),
         "H": h,
         "W": w,
@@ -147,6 +151,10 @@ def _structure(
     if frames is not None and meta_frames is not None and meta_frames != frames:
         problems.append(f"holds {meta_frames} frames, the manifest says {frames}")
     n = frames if frames is not None else meta_frames
+    loaded = meta.get("loaded_frames") if meta is not None else None
+    if loaded is not None and not (isinstance(loaded, int) and n is not None and loaded >= n):
+        problems.append(f"meta_json loaded_frames is {loaded!r}, want an integer >= {n}")
+        loaded = None
     meta_size = meta.get("image_size") if meta is not None else None
     if size is None and isinstance(meta_size, list) and len(meta_size) >= 2:
         size = (int(meta_size[0]), int(meta_size[1]))
@@ -161,7 +169,7 @@ def _structure(
             problems.append(f"array {name!r} has dtype {dtype}, want {want_dtype}")
         if n is None:
             continue
-        want = _expected_shape(name, n, size)
+        want = _expected_shape(name, n, size, loaded)
         if len(shape) != len(want) or any(
             w is not None and s != w for s, w in zip(shape, want, strict=True)
         ):

@@ -63,12 +63,14 @@ def content_config(config: SynthConfig, backend: SynthBackend) -> dict[str, Any]
 def sequence_config_hash(content: dict[str, Any], src: SequenceSource) -> str:
     """The hash a sequence file records: content config, id, source hash, kind, an AMC file's
     skeleton hash and, for a variant only (so the real-time phase-0 sequence keeps the hash it
-    had before variants existed), the group, phase and speed."""
+    had before variants existed), the group, phase and speed; a stride other than 1 likewise."""
     key = {**content, "id": src.id, "source_sha256": src.sha256, "kind": src.kind}
     if src.skeleton_sha256:  # only AMC sources have one, so BVH hashes are unchanged
         key["skeleton_sha256"] = src.skeleton_sha256
     if src.is_variant:
         key["variant"] = {"group": src.group, "phase_frames": src.phase_frames, "speed": src.speed}
+    if src.stride != 1:
+        key["stride"] = src.stride
     return json_sha256(key)
 
 
@@ -100,6 +102,7 @@ def sequence_identity(src: SequenceSource) -> dict[str, Any]:
         "group": src.group,
         "phase_frames": src.phase_frames,
         "speed": src.speed,
+        "stride": src.stride,
         "kind": src.kind,
         "source": src.source,
         "sha256": src.sha256,
@@ -112,14 +115,21 @@ def sequence_identity(src: SequenceSource) -> dict[str, Any]:
 
 
 def manifest_record(
-    src: SequenceSource, frames: int, path: Path, config_hash: str, digest: tuple[str, int]
+    src: SequenceSource,
+    frames: int,
+    path: Path,
+    config_hash: str,
+    digest: tuple[str, int],
+    loaded_frames: int | None = None,
 ) -> dict[str, Any]:
     """A sequence's entry in the manifest's ``sequences`` list; ``digest`` is the sequence
     file's ``(sha256, size in bytes)`` (``file_sha256``, ``file_bytes``: what ``egopose check``
-    and a resumed build verify the file against)."""
+    and a resumed build verify the file against); ``loaded_frames`` the frames of the loaded
+    sequence before the stride (default ``frames``: :mod:`egopose.synthesis.strides`)."""
     return {
         **sequence_identity(src),
         "frames": int(frames),
+        "loaded_frames": int(frames if loaded_frames is None else loaded_frames),
         "file": f"sequences/{path.name}",
         "config_hash": config_hash,
         "file_sha256": digest[0],

@@ -7,7 +7,10 @@ camera with the subject's mount jitter, and renders the self-view in batches of
 the sequence's appearance, pasted on one of the sequence's backgrounds, augmented
 photometrically and stored as JPEG (black outside the image circle, as a real fisheye records).
 Keypoints and hand centres are projected and tested against the rendered depth
-(:mod:`egopose.synthesis.visibility`).
+(:mod:`egopose.synthesis.visibility`). A strided source (``src.stride = k``) renders every
+``k``-th frame of the loaded sequence only; its camera and motion history image are computed at
+the full rate first, and ``mhi`` keeps all the loaded sequence's columns
+(:mod:`egopose.synthesis.strides`).
 
 Determinism: every draw comes from a ``SeedSequence(global seed, name)`` stream
 (:func:`~egopose.synthesis.sources.seed_sequence`): the body shape and the mount jitter from
@@ -37,6 +40,7 @@ from egopose.synthesis.backend import SynthBackend
 from egopose.synthesis.config import SynthConfig
 from egopose.synthesis.provenance import sequence_identity
 from egopose.synthesis.sources import SequenceSource, seed_sequence
+from egopose.synthesis.strides import stride_indices
 from egopose.synthesis.visibility import (
     HAND_PARTS,
     KEYPOINT_PARTS,
@@ -59,16 +63,19 @@ def _np(x: Any) -> np.ndarray:
     return np.asarray(x)
 
 
-def _slice_body(body: BodyPoses, stop: int) -> BodyPoses:
-    if stop >= body.num_frames:
-        return body
+def _take_frames(body: BodyPoses, frames: np.ndarray | slice) -> BodyPoses:
+    """``body`` at some of its frames (every per-frame array indexed by ``frames``)."""
     changes = {
-        f.name: getattr(body, f.name)[:stop]
+        f.name: getattr(body, f.name)[frames]
         for f in dataclasses.fields(body)
         if isinstance(getattr(body, f.name), np.ndarray)
         and getattr(body, f.name).shape[:1] == (body.num_frames,)
     }
     return dataclasses.replace(body, **changes)
+
+
+def _slice_body(body: BodyPoses, stop: int) -> BodyPoses:
+    return body if stop >= body.num_frames else _take_frames(body, slice(0, stop))
 
 
 def _load_body(src: SequenceSource, config: SynthConfig, backend: SynthBackend) -> BodyPoses:
@@ -152,9 +159,8 @@ def synthesize_sequence(
     Raises:
         SkipSequence: the input cannot be loaded (bad BVH, unmappable rig).
     """
-    body = _load_body(src, config, backend)
+    loaded = _load_body(src, config, backend)
     camera = config.camera()
-    N = body.num_frames
     H = W = config.image_size
 
     # Subject-level draws: body shape and mount jitter (same for all of a subject's sequences).
@@ -175,12 +181,19 @@ def synthesize_sequence(
     )
     appearance = backend.sample_appearance(rng_app)
 
-    traj = head_camera(body, rig)
-    Ts_world_cam = np.asarray(traj.Ts_world_cam, dtype=np.float64)
+    # The camera and the motion history image at the full rate of the loaded sequence; then
+    # the stride keeps every k-th frame (egopose.synthesis.strides): the motion history keeps
+    # all its columns, so a kept frame's window is the full-rate one ending at its frame_index.
+    traj = head_camera(loaded, rig)
+    Ts_full = np.asarray(traj.Ts_world_cam, dtype=np.float64)
+    mhi = motion_history_image(Ts_full, loaded.height_m, traj.standing_cam_height_m)
+    kept = stride_indices(loaded.num_frames, src.stride)
+    body = loaded if src.stride == 1 else _take_frames(loaded, kept)
+    N = body.num_frames
+    Ts_world_cam = Ts_full[kept]
     Ts_cam_world = invert_transform(Ts_world_cam)
     kp_cam = transform_points(Ts_cam_world[:, None], np.asarray(body.keypoints_world_m))
     hands_cam = transform_points(Ts_cam_world[:, None], hand_centres_world(body))
-    mhi = motion_history_image(Ts_world_cam, body.height_m, traj.standing_cam_height_m)
 
     part_names = tuple(backend.part_names)
     own_kp = part_table(part_names, [KEYPOINT_PARTS[k] for k in KEYPOINTS])
@@ -236,15 +249,15 @@ def synthesize_sequence(
     offsets = np.zeros(N + 1, np.int64)
     offsets[1:] = np.cumsum([len(j) for j in jpegs])
     arrays: dict[str, np.ndarray] = {
-        "frame_index": np.arange(N, dtype=np.int32),
+        "frame_index": kept.astype(np.int32),
         "keypoints_body_m": np.asarray(body.keypoints_body_m, np.float32),
         "keypoints_cam_m": kp_cam.astype(np.float32),
-        "f_body": np.asarray(traj.f_body, np.float32),
-        "u_body": np.asarray(traj.u_body, np.float32),
+        "f_body": np.asarray(traj.f_body, np.float32)[kept],
+        "u_body": np.asarray(traj.u_body, np.float32)[kept],
         "Ts_world_cam": Ts_world_cam.astype(np.float32),
         "Ts_world_body": np.asarray(body.Ts_world_body, np.float32),
-        "cam_height_m": np.asarray(traj.cam_height_m, np.float32),
-        "g": (np.asarray(traj.cam_height_m) / traj.standing_cam_height_m).astype(np.float32),
+        "cam_height_m": np.asarray(traj.cam_height_m, np.float32)[kept],
+        "g": (np.asarray(traj.cam_height_m)[kept] / traj.standing_cam_height_m).astype(np.float32),
         "mhi": np.ascontiguousarray(mhi.T, dtype=np.float32),
         "uv": uv.astype(np.float32),
         "in_fov": in_fov,
@@ -264,6 +277,7 @@ def synthesize_sequence(
         "rig": body.meta.get("rig", src.rig),
         "derived_keypoints": to_jsonable(body.meta.get("derived_keypoints", {})),
         "num_frames": N,
+        "loaded_frames": loaded.num_frames,
         "fps": float(body.fps),
         "height_m": float(body.height_m),
         "standing_cam_height_m": float(traj.standing_cam_height_m),

@@ -122,7 +122,8 @@ class SequenceSource:
         sha256: the mocap file's sha256 (``""`` for procedural sources).
         rig: the detected rig name (``""`` for procedural sources).
         estimated_frames: frames at the target rate (from the header or the drawn duration),
-            before ``--max-frames-per-sequence``; used to balance splits and size progress bars.
+            before ``--max-frames-per-sequence`` and the stride; used to balance splits and size
+            progress bars (:func:`egopose.synthesis.strides.stored_frames`).
         procedural_index: ``k`` of a procedural sequence (-1 otherwise).
         duration_s: a procedural sequence's duration (0 otherwise).
         group: the id of the source this variant comes from (its own id when not a variant;
@@ -133,6 +134,8 @@ class SequenceSource:
         source_frames: a mocap file's frames after the rig's leading drop (0 for procedural).
         skeleton: an AMC file's ``.asf`` (``""`` otherwise).
         skeleton_sha256: that ``.asf``'s sha256 (``""`` otherwise).
+        stride: keep every ``stride``-th frame of the loaded sequence
+            (:mod:`egopose.synthesis.strides`; ``--source-stride``).
     """
 
     id: str
@@ -151,6 +154,7 @@ class SequenceSource:
     source_frames: int = 0
     skeleton: str = ""
     skeleton_sha256: str = ""
+    stride: int = 1
 
     def __post_init__(self) -> None:
         if not self.group:

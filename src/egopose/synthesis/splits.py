@@ -13,7 +13,10 @@ a group never straddles the split, or the test side would hold a resampling of a
   test subjects is chosen whose frame total is as near as possible to a quarter of all frames:
   exhaustively for up to :data:`EXHAUSTIVE_MAX_SUBJECTS` subjects (ties broken by the seeded
   subject order), otherwise a seeded greedy fill followed by single-swap improvement. Both sides
-  get at least one subject when there are two or more.
+  get at least one subject when there are two or more. The test subjects may instead be named
+  (``test_subjects``, ``--test-subjects``): the test side is then exactly their sequences, e.g.
+  the CMU subjects a CMU-only ``by-subject`` split chose plus one actor of another studio held
+  out of every training pool (benchmarks/pool_ablation.py).
 
 The variants of a group share its subject, so ``by-subject`` keeps groups together as it is
 (a group spanning two subjects is an error). Frames are the discovery estimates (header frame
@@ -51,6 +54,8 @@ class Split:
     test: tuple[str, ...]
     frames: dict[str, int] = field(default_factory=dict)
     train_only: tuple[str, ...] = ()
+    test_subjects: tuple[str, ...] = ()
+    """The named test subjects of a ``by-subject`` split (empty: chosen by frames)."""
 
     def side_of(self, seq_id: str) -> str:
         if seq_id in self.train:
@@ -67,6 +72,7 @@ class Split:
             "test": list(self.test),
             "frames": dict(self.frames),
             **({"train_only": list(self.train_only)} if self.train_only else {}),
+            **({"test_subjects": list(self.test_subjects)} if self.test_subjects else {}),
         }
 
     @classmethod
@@ -78,6 +84,7 @@ class Split:
             test=tuple(data["test"]),
             frames={k: int(v) for k, v in dict(data.get("frames", {})).items()},
             train_only=tuple(data.get("train_only", ())),
+            test_subjects=tuple(data.get("test_subjects", ())),
         )
 
 
@@ -133,16 +140,31 @@ def _choose_test_subjects(totals: np.ndarray, target: float, rng: np.random.Gene
 
 
 def _by_subject(
-    ids: Sequence[str], subjects: Mapping[str, str], frames: Mapping[str, int], seed: int
+    ids: Sequence[str],
+    subjects: Mapping[str, str],
+    frames: Mapping[str, int],
+    seed: int,
+    named: Sequence[str] = (),
 ) -> tuple[list[str], list[str]]:
     names = sorted({subjects[i] for i in ids})
     if len(names) < 2:
         raise ValueError(f"--split by-subject needs at least two subjects, found {names or 'none'}")
-    totals = np.array([sum(frames[i] for i in ids if subjects[i] == s) for s in names], float)
-    test_idx = _choose_test_subjects(
-        totals, TEST_FRACTION * totals.sum(), np.random.default_rng(seed)
-    )
-    test_subjects = {names[k] for k in test_idx}
+    if named:
+        unknown = sorted(set(named) - set(names))
+        if unknown:
+            raise ValueError(
+                f"--test-subjects {unknown[0]!r} is not a subject of the split (train-only "
+                f"sources excluded); its subjects are {', '.join(names)}"
+            )
+        if set(named) >= set(names):
+            raise ValueError(f"--test-subjects {sorted(set(named))} leaves no training subject")
+        test_subjects = set(named)
+    else:
+        totals = np.array([sum(frames[i] for i in ids if subjects[i] == s) for s in names], float)
+        test_idx = _choose_test_subjects(
+            totals, TEST_FRACTION * totals.sum(), np.random.default_rng(seed)
+        )
+        test_subjects = {names[k] for k in test_idx}
     order = sorted(ids)
     return (
         [i for i in order if subjects[i] not in test_subjects],
@@ -159,6 +181,7 @@ def make_split(
     seed: int,
     groups: Mapping[str, str] | None = None,
     train_only: Sequence[str] = (),
+    test_subjects: Sequence[str] = (),
 ) -> Split:
     """Split sequence ``ids`` into train and test, keeping each group on one side.
 
@@ -174,10 +197,13 @@ def make_split(
         train_only: ids that always go to the train side; the split is made over the rest
             (ids not in ``ids`` are ignored). When every id is train-only the test side is
             empty: a dataset of extra training data, read beside another (``--data A --data B``).
+        test_subjects: (``by-subject`` only) the subjects whose sequences make the test side,
+            instead of the frame-balanced choice; recorded in the split.
 
     Raises:
-        ValueError: an unknown method, repeated ids, or (``by-subject``) a group whose
-            sequences have different subjects.
+        ValueError: an unknown method, repeated ids, (``by-subject``) a group whose sequences
+            have different subjects, or ``test_subjects`` with another method, naming a subject
+            that is not among the non-train-only ids, or naming all of them.
 
     Example:
         >>> s = make_split("paper", [f"s{i}" for i in range(8)], subjects={}, frames={}, seed=0)
@@ -188,6 +214,8 @@ def make_split(
         raise ValueError(f"split method {method!r} is not one of {', '.join(SPLIT_METHODS)}")
     if len(set(ids)) != len(ids):
         raise ValueError("sequence ids are not unique")
+    if test_subjects and method != "by-subject":
+        raise ValueError(f"--test-subjects needs the by-subject split method, not {method!r}")
     extra = set(train_only) & set(ids)
     pinned = sorted(extra)
     ids = [i for i in ids if i not in extra]
@@ -207,10 +235,11 @@ def make_split(
                     f"group {group_of[i]!r} holds sequences of subjects {known!r} and "
                     f"{subjects[i]!r}"
                 )
-        train, test = _by_subject(ids, subjects, frames, seed)
+        train, test = _by_subject(ids, subjects, frames, seed, test_subjects)
     train = sorted([*train, *pinned])
     counted = {
         "train": int(sum(frames.get(i, 0) for i in train)),
         "test": int(sum(frames.get(i, 0) for i in test)),
     }
-    return Split(method, int(seed), tuple(train), tuple(test), counted, tuple(pinned))
+    named = tuple(sorted(set(test_subjects)))
+    return Split(method, int(seed), tuple(train), tuple(test), counted, tuple(pinned), named)

@@ -48,6 +48,8 @@ FORMAT_VERSION = 1
 SEQUENCE_ARRAYS: dict[str, tuple[str, str]] = {
     # name: (dtype, shape per sequence; N frames, K = 17 keypoints, H x W image)
     "frame_index": ("int32", "(N,) frame number in the loaded sequence (at the dataset fps)"),
+    # (a strided sequence, egopose.synthesis.strides, stores every k-th frame: frame_index
+    # 0, k, 2k, ...; its mhi keeps all L columns of the loaded sequence, L = meta loaded_frames)
     "keypoints_body_m": ("float32", "(N, K, 3) keypoints in the body-local frame"),
     "keypoints_cam_m": ("float32", "(N, K, 3) keypoints in the camera frame"),
     "f_body": ("float32", "(N, 3) camera forward axis in the body-local frame"),
@@ -56,7 +58,7 @@ SEQUENCE_ARRAYS: dict[str, tuple[str, str]] = {
     "Ts_world_body": ("float32", "(N, 4, 4) body-local frame in the world"),
     "cam_height_m": ("float32", "(N,) camera height above the floor"),
     "g": ("float32", "(N,) camera height / standing camera height"),
-    "mhi": ("float32", "(N, 13) motion history columns (row t = column t of the image)"),
+    "mhi": ("float32", "(L, 13) motion history columns (row t = column t of the image)"),
     "uv": ("float32", "(N, K, 2) keypoint pixels (NaN where not projectable)"),
     "in_fov": ("bool", "(N, K) keypoint projects validly into the image"),
     "visible": ("bool", "(N, K) in_fov and not occluded in the rendered depth"),

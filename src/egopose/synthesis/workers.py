@@ -64,7 +64,10 @@ def _existing(task: SequenceTask) -> tuple[dict[str, Any] | None, str | None]:
     if not check.ok or check.frames is None or check.sha256 is None or check.nbytes is None:
         return None, "; ".join(check.problems) or "unreadable"
     digest = (check.sha256, check.nbytes)
-    return manifest_record(task.src, check.frames, task.path, task.config_hash, digest), None
+    loaded = check.meta.get("loaded_frames") if check.meta is not None else None
+    loaded = loaded if isinstance(loaded, int) else None  # files of builds before strides
+    record = manifest_record(task.src, check.frames, task.path, task.config_hash, digest, loaded)
+    return record, None
 
 
 def run_task(task: SequenceTask, progress: Callable[[int], None] | None = None) -> dict[str, Any]:
@@ -83,7 +86,9 @@ def run_task(task: SequenceTask, progress: Callable[[int], None] | None = None) 
     except OSError as exc:
         return {"id": task.src.id, "write_error": f"{task.path}: could not write: {_reason(exc)}"}
     return {
-        **manifest_record(task.src, meta["num_frames"], task.path, task.config_hash, digest),
+        **manifest_record(
+            task.src, meta["num_frames"], task.path, task.config_hash, digest, meta["loaded_frames"]
+        ),
         "reused": False,
         **({"damaged": damage} if damage else {}),
     }

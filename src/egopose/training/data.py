@@ -34,7 +34,7 @@ import torch
 
 from egopose.camera import FisheyeCamera
 from egopose.data import SyntheticDataset
-from egopose.features import mhi_windows, window_frame_indices
+from egopose.features import window_frame_indices
 from egopose.runs.config import DatasetIdentity, SplitIdentity
 from egopose.runs.inputs import rgb_to_tensor
 from egopose.synthesis import storage
@@ -125,6 +125,7 @@ class FrameBatch:
         motion: ``(B, 13, T)`` motion history windows, or ``None``.
         mask: ``(B, H, W)`` bool ground-truth foreground, or ``None``.
         rgb: ``(B, 3, H, W)`` float32 in [0, 1], or ``None``.
+        labels: ``(B, h, w)`` uint8 part labels at the pool's ``labels_size``, or ``None``.
         hand_uv: ``(B, 2, 2)`` left/right hand pixels; ``hand_visible``: ``(B, 2)`` bool.
         indices: ``(B,)`` pool indices; ``mirrored``: ``(B,)`` bool.
         pool: the name of the pool the frames come from (keys memoised per-frame outputs).
@@ -141,6 +142,7 @@ class FrameBatch:
     motion: torch.Tensor | None = None
     mask: torch.Tensor | None = None
     rgb: torch.Tensor | None = None
+    labels: torch.Tensor | None = None
 
     def to(self, device: torch.device) -> FrameBatch:
         def move(t: Any) -> Any:
@@ -155,9 +157,12 @@ class FramePool:
     Args:
         dataset: the opened dataset (any side).
         sequence_ids: the sequences to load (``None``: all of the dataset's side).
-        fields: per-pixel fields to keep: ``"mask"``, ``"rgb"``.
+        fields: per-pixel fields to keep: ``"mask"``, ``"rgb"``, ``"labels"``.
         window: motion history columns per window (``None``: no motion).
         name: what the pool is (``"train"``, ``"val"``); batches carry it.
+        labels_size: side the part labels are kept at (nearest: every ``H/labels_size``-th
+            pixel, from the cell's centre; ``None``: full size). Labels take a byte per pixel,
+            so a pool keeps them small.
     """
 
     def __init__(
@@ -168,11 +173,12 @@ class FramePool:
         fields: Sequence[str] = (),
         window: int | None = None,
         name: str = "",
+        labels_size: int | None = None,
     ) -> None:
         self.name = name
-        bad = sorted(set(fields) - {"mask", "rgb"})
+        bad = sorted(set(fields) - {"mask", "rgb", "labels"})
         if bad:
-            raise ValueError(f"FramePool fields {bad}: want 'mask' and/or 'rgb'")
+            raise ValueError(f"FramePool fields {bad}: want 'mask', 'rgb' and/or 'labels'")
         wanted = list(dataset.sequence_ids) if sequence_ids is None else list(sequence_ids)
         position = {sid: s for s, sid in enumerate(dataset.sequence_ids)}
         missing = [sid for sid in wanted if sid not in position]
@@ -197,10 +203,20 @@ class FramePool:
         }
         motion: list[np.ndarray] = []
         masks: list[np.ndarray] = []
+        labels: list[np.ndarray] = []
         jpegs: list[np.ndarray] = []
         offsets: list[np.ndarray] = []
         seq_of_frame: list[np.ndarray] = []
         byte_base = 0
+        side = self.camera.height
+        self.labels_size = side if labels_size is None else int(labels_size)
+        if "labels" in self.fields and (
+            self.camera.width != side or self.labels_size < 1 or side % self.labels_size
+        ):
+            raise ValueError(
+                f"labels_size {self.labels_size} must divide the square {side}-px frames"
+            )
+        step = side // self.labels_size
         for k, sid in enumerate(wanted):
             seq = dataset.sequence(position[sid])
             n = seq.num_frames
@@ -208,11 +224,11 @@ class FramePool:
             for name in cols:
                 cols[name].append(np.asarray(seq[name]))
             if window is not None:
-                motion.append(
-                    mhi_windows(seq["mhi"].T.astype(np.float64), window).astype(np.float32)
-                )
+                motion.append(seq.motion_windows(window))
             if "mask" in self.fields:
                 masks.append(np.asarray(seq["mask_bits"]))
+            if "labels" in self.fields:
+                labels.append(np.asarray(seq["labels"])[:, step // 2 :: step, step // 2 :: step])
             if "rgb" in self.fields:
                 jpegs.append(np.asarray(seq["rgb_jpeg"]))
                 offsets.append(np.asarray(seq["rgb_offsets"][:-1]) + byte_base)
@@ -232,6 +248,7 @@ class FramePool:
         self.motion = cat(motion, np.float32) if window is not None else None
         self.mask_bits = cat(masks, np.uint8) if "mask" in self.fields else None
         self.rgb_jpeg = cat(jpegs, np.uint8) if "rgb" in self.fields else None
+        self.labels = cat(labels, np.uint8) if "labels" in self.fields else None
         if "rgb" in self.fields:
             self.rgb_offsets = np.concatenate([*offsets, [byte_base]]).astype(np.int64)
         self.sequence_of_frame = cat(seq_of_frame, np.int32)
@@ -313,6 +330,7 @@ class FramePool:
         motion = None if self.motion is None else self.motion[idx]
         mask = None if self.mask_bits is None else self._masks(idx)
         rgb_u8 = None if self.rgb_jpeg is None or not rgb else self._rgb(idx)
+        labels = None if self.labels is None else self.labels[idx]
         if flip.any():
             kp, f, u = kp.copy(), f.copy(), u.copy()
             kp[flip] = augment.mirror_keypoints(kp[flip])
@@ -328,6 +346,11 @@ class FramePool:
                 mask[flip] = augment.mirror_image(mask[flip], cx, channels_last=False)
             if rgb_u8 is not None:
                 rgb_u8[flip] = augment.mirror_image(rgb_u8[flip], cx, channels_last=True)
+            if labels is not None:
+                scale = self.labels_size / self.width
+                labels[flip] = augment.mirror_labels(
+                    labels[flip], self.part_names, (cx + 0.5) * scale - 0.5
+                )
         return FrameBatch(
             keypoints_body_m=torch.from_numpy(np.ascontiguousarray(kp)),
             f_body=torch.from_numpy(np.ascontiguousarray(f)),
@@ -340,6 +363,7 @@ class FramePool:
             motion=None if motion is None else torch.from_numpy(np.ascontiguousarray(motion)),
             mask=None if mask is None else torch.from_numpy(mask),
             rgb=None if rgb_u8 is None else rgb_to_tensor(rgb_u8),
+            labels=None if labels is None else torch.from_numpy(labels),
         )
 
 
@@ -362,12 +386,19 @@ def open_training_data(
     split_method: str | None = None,
     train_only: list[str] | None = None,
     sources: list[str] | None = None,
+    full_rate_only: bool = False,
+    labels_size: int | None = None,
 ) -> TrainingData:
     """Open the train side of ``roots``, hold out validation subjects, load both pools.
 
     ``split_method``, ``train_only`` and ``sources`` choose the dataset view
     (:class:`~egopose.data.SyntheticDataset`); the run records them and the ids of the train side,
     so evaluation can check that it never scores a sequence the run was trained on.
+    ``full_rate_only`` leaves strided sequences (``--source-stride``,
+    :mod:`egopose.synthesis.strides`) out of the training pool: for tasks whose input spans
+    several consecutive frames (``stage1_rnn`` clips, pd-egopose, HeadOnly), which a strided
+    sequence does not have at the dataset's fps. (Validation never holds strided sequences: only
+    train-only sources may be strided.)
     """
     dataset = SyntheticDataset(
         [str(r) for r in roots],
@@ -378,8 +409,14 @@ def open_training_data(
         sources=sources,
     )
     train_ids, val_ids, held_out = holdout_subjects(dataset, val_subjects, seed)
-    train = FramePool(dataset, train_ids, fields=fields, window=window, name="train")
-    val = FramePool(dataset, val_ids, fields=fields, window=window, name="val")
+    if full_rate_only:
+        strided = {r["id"] for r in dataset.records if int(r.get("stride", 1)) != 1}
+        train_ids = [i for i in train_ids if i not in strided]
+    train = FramePool(
+        dataset, train_ids, fields=fields, window=window, name="train", labels_size=labels_size
+    )
+    val_fields = tuple(f for f in fields if f != "labels")  # validation never recomposes
+    val = FramePool(dataset, val_ids, fields=val_fields, window=window, name="val")
     info = DatasetIdentity(
         roots=tuple(str(Path(r).resolve()) for r in roots),
         manifest_hash=manifest_hash(dataset),

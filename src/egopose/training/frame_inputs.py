@@ -114,10 +114,12 @@ class PoseInputs:
 
         The mask of a mirrored training frame is then the mirrored mask of the frame (an exact
         pixel flip about the centred principal point), so the frozen net runs once per frame,
-        not once per draw. With ``cache_dir`` the packed masks are kept there as
-        ``<pool>-<key>.npy`` (key: ``cache_key``, the net's input size and the pool's sequences
-        and frame count), written atomically, and reused by later runs on the same shape run
-        and data (the ablation variants). A no-op without a shape net.
+        not once per draw. With ``cache_dir`` the packed masks are kept there one file per
+        sequence, ``<sequence id>-<key>.npy`` (key: ``cache_key``, the net's input size, the
+        sequence's id and frame count), written atomically, and reused by later runs on the same
+        shape run and data: the ablation variants, and pools that share sequences (the same
+        dataset read through other ``--sources`` views; benchmarks/pool_ablation.py). A no-op
+        without a shape net.
         """
         import hashlib
         import json
@@ -133,35 +135,42 @@ class PoseInputs:
         for pool in pools:
             if pool.name in self._pool_masks or len(pool) == 0 or "rgb" not in pool.fields:
                 continue
-            ident = json.dumps([cache_key, n, pool.sequence_ids, len(pool)])
-            digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
-            path = None if cache_dir is None else Path(cache_dir) / f"{pool.name}-{digest}.npy"
-            if path is not None and path.is_file():
-                bits = np.load(path, allow_pickle=False)
-                if bits.shape == (len(pool), nbytes) and bits.dtype == np.uint8:
-                    self._pool_masks[pool.name] = bits
-                    continue
             bits = np.empty((len(pool), nbytes), np.uint8)
+            bounds = np.searchsorted(pool.sequence_of_frame, np.arange(len(pool.sequence_ids) + 1))
+            todo: list[tuple[int, int, Path | None]] = []  # (first frame, end, cache file)
+            for k, sid in enumerate(pool.sequence_ids):
+                a, b = int(bounds[k]), int(bounds[k + 1])
+                ident = json.dumps([cache_key, n, sid, b - a])
+                digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
+                path = None if cache_dir is None else Path(cache_dir) / f"{sid}-{digest}.npy"
+                if path is not None and path.is_file():
+                    cached = np.load(path, allow_pickle=False)
+                    if cached.shape == (b - a, nbytes) and cached.dtype == np.uint8:
+                        bits[a:b] = cached
+                        continue
+                todo.append((a, b, path))
+            frames = np.concatenate([np.arange(a, b) for a, b, _ in todo] or [np.zeros(0, int)])
             chunk = 128
             with (
                 torch.no_grad(),
                 tqdm(
-                    total=len(pool),
+                    total=len(frames),
                     unit="frame",
                     desc=f"masks ({pool.name})",
-                    disable=not progress,
+                    disable=not progress or not len(frames),
                     dynamic_ncols=True,
                 ) as bar,
             ):
-                for a in range(0, len(pool), chunk):
-                    idx = np.arange(a, min(a + chunk, len(pool)))
+                for c in range(0, len(frames), chunk):
+                    idx = frames[c : c + chunk]
                     rgb = resize_rgb(rgb_to_tensor(pool.rgb_frames(idx)), n)
                     pred = self.shape_net.predict_mask(rgb).numpy()
                     bits[idx] = np.packbits(pred.reshape(len(idx), -1), axis=1)
                     bar.update(len(idx))
-            if path is not None:
-                with atomic_open(path, "wb") as fh:
-                    np.save(fh, bits, allow_pickle=False)
+            for a, b, path in todo:
+                if path is not None:
+                    with atomic_open(path, "wb") as fh:
+                        np.save(fh, bits[a:b], allow_pickle=False)
             self._pool_masks[pool.name] = bits
 
     @property

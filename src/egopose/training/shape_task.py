@@ -1,8 +1,17 @@
-"""The shape net's training task (paper 3.4): the RGB composites against the rendered masks.
+"""The shape net's training task (paper 3.4): composites against the rendered masks.
 
-Loss: per-pixel binary cross-entropy, at the net's ``image_size`` (composites area-resized, masks
-by area fraction, :mod:`egopose.runs.inputs`); validation: loss and IoU on held-out subjects next
-to the training pool's IoU.
+Inputs: the stored composite and mask of each frame at the net's ``image_size`` (composites
+area-resized, masks by area fraction, :mod:`egopose.runs.inputs`), rebuilt at every step into a
+fresh composite by :func:`egopose.training.shape_augment.recompose` when the run's
+``shape_augment`` steps are on (new background, re-dressed body, empty views, another sensor; the
+part labels it needs are kept in the pool at half the net's size and enlarged by repetition).
+The draws of a step are a function of the run's seed and the step's frames, so a resumed run
+builds the same batches.
+
+Loss: per-pixel binary cross-entropy plus ``dice_weight`` × the soft Dice loss over the batch
+(``1 − 2ΣPM / (ΣP + ΣM)``), which weighs a small foreground as much as a large one as the IoU
+does. Validation: loss and IoU on held-out subjects (stored composites, never augmented) next to
+the training pool's IoU.
 """
 
 from __future__ import annotations
@@ -16,38 +25,109 @@ import torch.nn.functional as F
 
 from egopose.models import ModelConfig, ShapeNet
 from egopose.runs.config import RunConfig
-from egopose.runs.inputs import resize_mask, resize_rgb
+from egopose.runs.inputs import mask_camera, resize_mask, resize_rgb
 from egopose.training.data import FrameBatch, FramePool, TrainingData
 from egopose.training.metrics import VAL_BATCH, evenly, validate_pools
+from egopose.training.shape_augment import BackgroundBank, ShapeAugment, recompose
 
-__all__ = ["ShapeTask"]
+__all__ = ["BACKGROUND_BANK_SIZE", "ShapeTask", "labels_size_for", "soft_dice_loss"]
+
+BACKGROUND_BANK_SIZE = 384
+"""Procedural backgrounds drawn per run (each seen at any rotation, mirrored or not)."""
+
+
+def labels_size_for(model_cfg: ModelConfig) -> int:
+    """The side the pool keeps part labels at for this net: half its input."""
+    return model_cfg.image_size // 2
+
+
+def soft_dice_loss(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``1 − (2 Σ p·m + 1) / (Σ p + Σ m + 1)`` over the whole batch (``p = σ(logits)``)."""
+    p = torch.sigmoid(logits)
+    m = mask.to(p.dtype)
+    return 1.0 - (2.0 * (p * m).sum() + 1.0) / (p.sum() + m.sum() + 1.0)
 
 
 class ShapeTask:
-    """The shape net on composites against rendered masks (binary cross-entropy)."""
+    """The shape net on fresh composites against rendered masks (module docstring)."""
 
-    def __init__(self, model_cfg: ModelConfig, data: TrainingData, *, val_max_frames: int) -> None:
+    def __init__(
+        self,
+        model_cfg: ModelConfig,
+        data: TrainingData,
+        *,
+        val_max_frames: int,
+        augment: ShapeAugment | None = None,
+        seed: int = 0,
+        dice_weight: float = 0.5,
+    ) -> None:
         self.cfg = model_cfg
         self.data = data
         self.model = ShapeNet(model_cfg)
         self.num_train = len(data.train)
         self.val_max_frames = val_max_frames
         self.run_config = RunConfig(stage="shape", model=model_cfg, dataset=data.info)
+        self.augment = augment if augment is not None and augment.enabled else None
+        self.seed = seed
+        self.dice_weight = dice_weight
+        n = model_cfg.image_size
+        camera = mask_camera(data.train.camera, n)
+        self.circle = np.asarray(camera.valid_mask(), bool)
+        self.bank = None
+        if self.augment is not None:
+            if (self.augment.on("recolour") or self.augment.on("prints")) and (
+                data.train.labels is None or data.train.labels_size * 2 != n
+            ):
+                raise ValueError(
+                    f"the recolour and prints steps need the pool's part labels at {n // 2} px"
+                )
+            if self.augment.on("background") or self.augment.on("negatives"):
+                self.bank = BackgroundBank(camera, BACKGROUND_BANK_SIZE, seed)
 
     def _inputs(self, batch: FrameBatch) -> tuple[torch.Tensor, torch.Tensor]:
         assert batch.rgb is not None and batch.mask is not None
         n = self.cfg.image_size
         return resize_rgb(batch.rgb, n), resize_mask(batch.mask, n)
 
+    def _recompose(
+        self, batch: FrameBatch, rgb: torch.Tensor, mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        assert self.augment is not None
+        n = self.cfg.image_size
+        if batch.labels is not None:
+            labels = np.repeat(np.repeat(batch.labels.numpy(), 2, axis=1), 2, axis=2)
+        else:
+            labels = np.zeros((len(batch.indices), n, n), np.uint8)
+        draws = [self.seed, 0x5A9, *batch.indices.tolist(), *batch.mirrored.astype(int).tolist()]
+        rng = np.random.default_rng(draws)
+        images, masks = recompose(
+            rgb.permute(0, 2, 3, 1).numpy(),
+            mask.numpy(),
+            labels,
+            part_names=self.data.train.part_names,
+            circle=self.circle,
+            bank=self.bank,
+            rng=rng,
+            config=self.augment,
+        )
+        return torch.from_numpy(images).permute(0, 3, 1, 2).contiguous(), torch.from_numpy(masks)
+
     def train_batch(self, indices: np.ndarray, mirror: np.ndarray, device: torch.device) -> Any:
-        rgb, mask = self._inputs(self.data.train.batch(indices, mirror))
+        batch = self.data.train.batch(indices, mirror)
+        rgb, mask = self._inputs(batch)
+        if self.augment is not None:
+            rgb, mask = self._recompose(batch, rgb, mask)
         return rgb.to(device), mask.to(device)
 
     def loss(self, model: torch.nn.Module, batch: Any) -> tuple[torch.Tensor, dict[str, float]]:
         rgb, mask = batch
         logits = model(rgb)[:, 0]
         bce = F.binary_cross_entropy_with_logits(logits, mask.float())
-        return bce, {"bce": float(bce.detach())}
+        if not self.dice_weight:
+            return bce, {"bce": float(bce.detach())}
+        dice = soft_dice_loss(logits, mask)
+        terms = {"bce": float(bce.detach()), "dice": float(dice.detach())}
+        return bce + self.dice_weight * dice, terms
 
     def _score(self, model: torch.nn.Module, pool: FramePool, device: torch.device) -> dict:
         inter = union = 0.0

@@ -1,0 +1,256 @@
+"""The streaming smoother's settings measured on held-out data (issue #14, item 3).
+
+For each ``--runs`` (a ``stage1`` or ``stage2`` run folder, ``RUN`` or ``NAME=RUN``) the run
+predicts every frame of the test side's sequences (``--max-sequences`` of them, evenly spread
+over the test side; at most the first ``--max-frames-per-sequence`` frames of each), whole
+sequences in order, as ``egopose eval`` does (:class:`egopose.evaluation.run_predictor.
+RunPredictor`: a frame's estimate does not depend on the batch). The raw estimates are then
+passed through the causal One-Euro smoother (:func:`egopose.runtime.smoothing.smooth_track`,
+what ``StreamingEstimator`` applies frame by frame) for every ``(min_cutoff_hz, beta)`` of the
+grid, from a fresh filter at each sequence's first frame, at the dataset's frame rate. Every
+setting is scored by the evaluation's code: keypoint error (cm) and Head V1/V2 (degrees)
+(:mod:`egopose.evaluation.metrics`), acceleration error (cm/frame²) and jitter (cm/frame³) with
+its ratio to the truth's own jitter (:mod:`egopose.evaluation.temporal`).
+
+Issue #14's targets, marked per setting (:data:`TARGETS`): jitter ≤ 1.5 × the truth's, the
+acceleration error at least 30 % below the raw estimate's, and at most 0.2 cm of keypoint error
+added. The suggested setting is the one meeting all three with the lowest keypoint error (or,
+when none does, the one meeting most, then with the lowest acceleration error).
+
+Run (prints the table, writes ``benchmarks/results/smoothing.json``)::
+
+    python benchmarks/smoothing.py --data DATASET --runs FullModel=runs/stage2 --max-sequences 4
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egopose.atomic import write_json_atomic
+from egopose.data import SyntheticDataset
+from egopose.evaluation.ground_truth import ground_truth
+from egopose.evaluation.metrics import angle_deg, mpjpe_cm
+from egopose.evaluation.prediction import Prediction, frame_runs
+from egopose.evaluation.run_predictor import RunPredictor
+from egopose.evaluation.temporal import temporal_errors, temporal_summary
+from egopose.runs import CheckpointError
+from egopose.runtime.smoothing import SmoothingConfig, smooth_track
+
+TARGETS: dict[str, dict[str, Any]] = {
+    "jitter_ratio": {"op": "<=", "value": 1.5, "label": "jitter <= 1.5x truth"},
+    "accel_change_percent": {"op": "<=", "value": -30.0, "label": "accel error -30 %"},
+    "keypoint_cost_cm": {"op": "<=", "value": 0.2, "label": "keypoint cost <= 0.2 cm"},
+}
+"""Issue #14's targets for a smoothed setting against the raw estimate."""
+
+
+def test_indices(
+    dataset: SyntheticDataset, max_sequences: int | None, max_frames: int | None
+) -> np.ndarray:
+    """Flat indices of the first ``max_frames`` frames of ``max_sequences`` sequences evenly
+    spread over the dataset side (all when ``None``), in sequence order."""
+    n = dataset.num_sequences
+    chosen = np.arange(n)
+    if max_sequences is not None and max_sequences < n:
+        chosen = np.unique(np.linspace(0, n - 1, max_sequences).round().astype(np.int64))
+    starts = np.asarray(dataset._starts)
+    parts = []
+    for s in chosen:
+        frames = int(dataset.records[s]["frames"])
+        parts.append(starts[s] + np.arange(min(frames, max_frames or frames)))
+    return np.concatenate(parts)
+
+
+def smooth(
+    pred: Prediction, runs: Sequence[np.ndarray], fps: float, config: SmoothingConfig
+) -> Prediction:
+    """``pred`` smoothed along each run of consecutive frames (a fresh filter per run)."""
+    kp, f, u = pred.keypoints.copy(), pred.f.copy(), pred.u.copy()
+    for r in runs:
+        kp[r], f[r], u[r] = smooth_track(pred.keypoints[r], pred.f[r], pred.u[r], fps, config)
+    return Prediction(kp, f, u)
+
+
+def score(pred: Prediction, gt: Any, runs: Sequence[np.ndarray]) -> dict[str, Any]:
+    """The keypoint and head errors (means) and the temporal metrics of one estimate."""
+    t = temporal_summary(temporal_errors(pred.keypoints, gt.keypoints, runs))
+    return {
+        "keypoints_cm": float(mpjpe_cm(pred.keypoints, gt.keypoints).mean()),
+        "head_f_deg": float(angle_deg(pred.f, gt.f).mean()),
+        "head_u_deg": float(angle_deg(pred.u, gt.u).mean()),
+        "accel_error_cm": t["accel_error_cm"]["mean"],
+        "jitter_cm": t["jitter_cm"]["mean"],
+        "jitter_ratio": t["jitter_ratio"],
+    }
+
+
+def mark(row: dict[str, Any], raw: dict[str, Any]) -> dict[str, Any]:
+    """``row`` with its change against ``raw`` and which targets it meets."""
+    out = dict(row)
+    out["keypoint_cost_cm"] = row["keypoints_cm"] - raw["keypoints_cm"]
+    base = raw["accel_error_cm"]
+    out["accel_change_percent"] = (
+        None if not base or row["accel_error_cm"] is None
+        else 100.0 * (row["accel_error_cm"] - base) / base
+    )  # fmt: skip
+    out["targets"] = {
+        k: out[k] is not None and out[k] <= t["value"] for k, t in TARGETS.items()
+    }
+    return out
+
+
+def suggest(settings: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The setting meeting all targets with the lowest keypoint error, else the one meeting
+    most targets, then with the lowest acceleration error."""
+    if not settings:
+        return None
+    full = [s for s in settings if all(s["targets"].values())]
+    if full:
+        return min(full, key=lambda s: s["keypoints_cm"])
+    return min(
+        settings,
+        key=lambda s: (-sum(s["targets"].values()), s["accel_error_cm"] or np.inf),
+    )
+
+
+def _num(v: float | None, fmt: str) -> str:
+    return "–" if v is None else format(v, fmt)
+
+
+def format_table(name: str, result: dict[str, Any]) -> str:
+    head = (
+        f"{'setting':<22}{'kp cm':>8}{'cost':>7}{'V1 deg':>8}{'accel':>8}{'Δacc %':>8}"
+        f"{'jitter':>8}{'×truth':>8}  targets"
+    )
+    lines = [
+        f"{name}: {result['frames']} frames in {result['sequences']} sequences; truth jitter "
+        f"{_num(result['truth_jitter_cm'], '.4f')} cm/frame³ (accel cm/frame², jitter "
+        "cm/frame³)",
+        head,
+    ]
+    for s in [result["raw"], *result["settings"]]:
+        label = (
+            "raw"
+            if "min_cutoff_hz" not in s
+            else f"mc={s['min_cutoff_hz']:g} beta={s['beta']:g}"
+        )
+        marks = "" if "targets" not in s else " ".join(
+            ("+" if ok else "-") + k.split("_")[0] for k, ok in s["targets"].items()
+        )  # fmt: skip
+        lines.append(
+            f"{label:<22}{s['keypoints_cm']:>8.3f}{_num(s.get('keypoint_cost_cm'), '+.3f'):>7}"
+            f"{s['head_f_deg']:>8.2f}{_num(s['accel_error_cm'], '.4f'):>8}"
+            f"{_num(s.get('accel_change_percent'), '+.1f'):>8}{_num(s['jitter_cm'], '.4f'):>8}"
+            f"{_num(s['jitter_ratio'], '.2f'):>8}  {marks}"
+        )
+    best = result["suggested"]
+    if best is not None:
+        met = "meets all targets" if all(best["targets"].values()) else "meets NOT all targets"
+        lines.append(
+            f"suggested: min_cutoff_hz={best['min_cutoff_hz']:g} beta={best['beta']:g} "
+            f"d_cutoff_hz={best['d_cutoff_hz']:g} ({met})"
+        )
+    return "\n".join(lines)
+
+
+def _floats(text: str) -> list[float]:
+    return [float(v) for v in text.split(",") if v.strip()]
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, nargs="+", action="extend", required=True,
+                    help="dataset folder(s): shards of one build")  # fmt: skip
+    ap.add_argument("--runs", nargs="+", action="extend", required=True,
+                    help="stage1/stage2 run folders, RUN or NAME=RUN")  # fmt: skip
+    ap.add_argument("--max-sequences", type=int, default=None,
+                    help="score N test sequences, evenly spread (default all)")  # fmt: skip
+    ap.add_argument("--max-frames-per-sequence", type=int, default=None,
+                    help="score the first N frames of each sequence (default all)")  # fmt: skip
+    ap.add_argument("--min-cutoff-hz", type=_floats, default=[0.3, 1.0, 3.0],
+                    help="grid of min_cutoff_hz (comma list)")  # fmt: skip
+    ap.add_argument("--beta", type=_floats, default=[0.0, 0.3, 1.0, 3.0],
+                    help="grid of beta (comma list)")  # fmt: skip
+    ap.add_argument("--d-cutoff-hz", type=float, default=SmoothingConfig().d_cutoff_hz)
+    ap.add_argument("--batch-size", type=int, default=32)
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=False)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/smoothing.json"))
+    args = ap.parse_args(argv)
+    for d in args.data:
+        if not d.is_dir():
+            sys.exit(f"error: --data {d}: not a folder")
+    for name, v in (("--max-sequences", args.max_sequences),
+                    ("--max-frames-per-sequence", args.max_frames_per_sequence)):  # fmt: skip
+        if v is not None and v < 1:
+            sys.exit(f"error: {name} must be >= 1, got {v}")
+    dataset = SyntheticDataset([str(d) for d in args.data], "test", fields=())
+    if len(dataset) == 0:
+        sys.exit(f"error: the test side of {', '.join(map(str, args.data))} has no frames")
+    idx = test_indices(dataset, args.max_sequences, args.max_frames_per_sequence)
+    runs = frame_runs(dataset, idx)
+    gt = ground_truth(dataset, idx)
+    grid = [
+        SmoothingConfig(min_cutoff_hz=mc, beta=b, d_cutoff_hz=args.d_cutoff_hz)
+        for mc in args.min_cutoff_hz
+        for b in args.beta
+    ]
+    results: dict[str, Any] = {}
+    for text in args.runs:
+        name, _, path = text.rpartition("=") if "=" in text else ("", "", text)
+        try:
+            predictor = RunPredictor(
+                Path(path), name=name or None, batch_size=args.batch_size, progress=args.progress
+            )
+            t0 = time.perf_counter()
+            pred = predictor.predict(dataset, idx)
+        except (CheckpointError, ValueError) as exc:
+            sys.exit(f"error: --runs {text}: {exc}")
+        predict_s = time.perf_counter() - t0
+        raw = score(pred, gt, runs)
+        settings = []
+        smooth_s = 0.0
+        for cfg in grid:
+            t0 = time.perf_counter()
+            smoothed = smooth(pred, runs, dataset.fps, cfg)
+            smooth_s += time.perf_counter() - t0
+            row = {
+                "min_cutoff_hz": cfg.min_cutoff_hz,
+                "beta": cfg.beta,
+                "d_cutoff_hz": cfg.d_cutoff_hz,
+            } | score(smoothed, gt, runs)
+            settings.append(mark(row, raw))
+        truth = temporal_summary(temporal_errors(gt.keypoints, gt.keypoints, runs))
+        results[predictor.name] = {
+            "run": str(Path(path).resolve()),
+            "frames": int(len(idx)),
+            "sequences": len(runs),
+            "truth_jitter_cm": truth["jitter_cm"]["mean"],
+            "predict_s": predict_s,
+            "smoother_us_per_frame": 1e6 * smooth_s / max(1, len(grid) * len(idx)),
+            "raw": raw,
+            "settings": settings,
+            "suggested": suggest(settings),
+        }
+        print(format_table(predictor.name, results[predictor.name]), flush=True)
+    payload = {
+        "command": " ".join(["python", "benchmarks/smoothing.py", *(argv or sys.argv[1:])]),
+        "data": [str(d) for d in args.data],
+        "split": "test",
+        "fps": dataset.fps,
+        "targets": TARGETS,
+        "runs": results,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(args.out, payload, ndigits=6)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,133 @@
+"""The job lists of benchmarks/pool_ablation.py and benchmarks/paper_protocol.py: cumulative pools
+selected at training time, the held-out actor never on a train side, one shared shape net, the
+extra sources train-only and strided (the subprocess plumbing itself is the smoke run's)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+
+import paper_protocol  # noqa: E402
+import pool_ablation as pa  # noqa: E402
+import protocol_jobs  # noqa: E402
+from egopose.motion import generate_sequence  # noqa: E402
+from egopose.motion.folder import write_motion_folder  # noqa: E402
+
+
+def _args(**kw: object) -> argparse.Namespace:
+    base = {"max_steps": 0, "progress": False, "workers": 2, "procedural": 16, "max_frames": 0,
+            "max_frames_per_sequence": 0, "source_stride": None}  # fmt: skip
+    return argparse.Namespace(**{**base, **kw})
+
+
+def _values(args: list[str], flag: str) -> list[str]:
+    return [args[k + 1] for k, a in enumerate(args) if a == flag]
+
+
+def test_pools_are_cumulative_and_selected_at_training_time(tmp_path: Path) -> None:
+    assert pa.pool_sources("cmu") == ["cmu_mocap"]
+    assert pa.pool_sources("hdm05") == ["cmu_mocap", "bandai_namco_1", "bandai_namco_2", "hdm05"]
+    assert len(pa.pool_sources("procedural")) == 5
+    with pytest.raises(ValueError, match="unknown pool 'x'"):
+        pa.pool_sources("x")
+    jobs = pa.train_jobs(tmp_path / "ds", tmp_path / "runs", ["cmu:05"], _args())
+    assert len(jobs) == 1 + 3 * len(pa.POOLS)
+    shape = str(tmp_path / "runs" / "shape")
+    for job in jobs:
+        args = job["args"]
+        pool = job["name"].split("_")[0]
+        want = pa.pool_sources("procedural" if pool == "shape" else pool)
+        assert _values(args, "--sources") == want, job["name"]
+        assert _values(args, "--val-subjects") == ["cmu:05"]
+        assert _values(args, "--data") == [str(tmp_path / "ds")]
+        if job["name"].endswith("_stage1"):
+            assert _values(args, "--shape-run") == [shape]  # one shape net for every pool
+        if job["name"].endswith("_motion_only"):
+            assert "--shape-run" not in args and _values(args, "--variant") == ["motion_only"]
+    evals = pa.eval_jobs(tmp_path / "ds", tmp_path / "runs", tmp_path / "eval", _args())
+    assert [_values(j["args"], "--sources") for j in evals] == [["cmu_mocap"], ["hdm05"]]
+    runs = evals[0]["args"][evals[0]["args"].index("--runs") + 1 :]
+    assert (
+        len(runs) == 10
+        and runs[0].startswith("MotionOnly-cmu=")
+        and runs[-1].endswith(str(Path("procedural") / "stage2"))
+    )
+
+
+def test_one_synth_with_named_test_subjects(tmp_path: Path) -> None:
+    job = pa.synth_job(tmp_path, tmp_path / "ds", ["cmu:06", "acclaim:dg"], _args())
+    args = job["args"]
+    assert _values(args, "--test-subjects") == ["cmu:06", "acclaim:dg"]
+    assert _values(args, "--split-method") == ["by-subject"]
+    assert _values(args, "--train-only") == ["bandai_namco_1", "bandai_namco_2", "procedural"]
+    strided = [v.split("=")[0] for v in _values(args, "--source-stride")]
+    assert set(strided) <= set(_values(args, "--train-only")) and "hdm05" not in strided
+    assert _values(args, "--source")[-1] == "procedural:16"
+
+
+def test_the_held_out_actor_is_checked_and_the_table_reads_the_results() -> None:
+    seqs = [{"id": "a", "subject": "acclaim:dg", "frames": 7},
+            {"id": "b", "subject": "acclaim:bd", "frames": 5}]  # fmt: skip
+    good = {"split": {"train": ["b"], "test": ["a"]}, "sequences": seqs}
+    assert pa.check_held_out(good, "acclaim:dg") == 7
+    for split in ({"train": ["a", "b"], "test": []}, {"train": ["b"], "test": []}):
+        with pytest.raises(SystemExit, match="held-out acclaim:dg"):
+            pa.check_held_out({"split": split, "sequences": seqs}, "acclaim:dg")
+    results = {"by_subject": {"methods": {"FullModel-cmu": {"keypoints_cm": {"mean": 12.345}}}}}
+    rows, text = pa.table(results, {"cmu": 1000})
+    assert rows["cmu"]["FullModel/by_subject"] == 12.35 and rows["cmu"]["train_frames"] == 1000
+    assert rows["cmu"]["MotionOnly/by_subject"] is None and rows["bandai1"]["train_frames"] is None
+    assert "12.35" in text and "+procedural" in text
+
+
+def test_cmu_split_subjects(tmp_path: Path) -> None:
+    folder = tmp_path / "cmu"
+    seeds = [10, 11, 12, 13, 14]
+    subjects = ["01", "01", "05", "06", "07"]
+    write_motion_folder([generate_sequence(s, 1.0, 30.0) for s in seeds], folder,
+                        [f"t{s}.bvh" for s in seeds], subjects)  # fmt: skip
+    test, val = pa.cmu_split_subjects(folder, None)
+    names = {s.split(":")[1] for s in [*test, *val]}
+    assert test and val and not set(test) & set(val) and names <= set(subjects)
+    assert "01" not in {s.split(":")[1] for s in test}  # 40 % of the frames: not a quarter
+
+
+def test_paper_protocol_extra_sources_are_train_only_and_strided(tmp_path: Path) -> None:
+    args = paper_protocol.synth_job(tmp_path, tmp_path / "ds", _args())["args"]
+    extra = [name for name, _ in paper_protocol.EXTRA_SOURCES]
+    assert _values(args, "--train-only") == extra == ["bandai_namco_1", "bandai_namco_2", "hdm05"]
+    sources = _values(args, "--source")
+    assert len(sources) == 4 and sources[0] == f"bvh:{(tmp_path / 'cmu_mocap').resolve()}"
+    assert sources[3] == f"amc:{(tmp_path / 'hdm05').resolve()}"
+    assert _values(args, "--source-stride") == ["bandai_namco_2=12", "hdm05=3"]
+    over = paper_protocol.synth_job(tmp_path, tmp_path / "ds", _args(source_stride=["hdm05=1"]))
+    assert _values(over["args"], "--source-stride") == ["bandai_namco_2=12"]
+    with pytest.raises(SystemExit, match="strides are for the extra sources"):
+        paper_protocol.synth_job(tmp_path, tmp_path / "ds", _args(source_stride=["cmu_mocap=2"]))
+
+
+def test_jobs_resume_and_a_new_dataset_reruns_the_rest(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ran: list[str] = []
+    monkeypatch.setattr(protocol_jobs, "run_job", lambda job, log: ran.append(job["name"]) or 1.0)
+    state = tmp_path / "state.json"
+    jobs = [{"name": "synth", "args": ["synth", "a"]}, {"name": "train", "args": ["train"]}]
+    protocol_jobs.run_jobs(jobs, state, lambda _: None)
+    protocol_jobs.run_jobs(jobs, state, lambda _: None)  # all done: nothing runs
+    assert ran == ["synth", "train"]
+    jobs[1]["args"] = ["train", "--lr", "1"]  # one job changed: only it reruns
+    protocol_jobs.run_jobs(jobs, state, lambda _: None)
+    assert ran == ["synth", "train", "train"]
+    jobs[0]["args"] = ["synth", "b"]  # another dataset: everything after it reruns
+    protocol_jobs.run_jobs(jobs, state, lambda _: None)
+    assert ran[3:] == ["synth", "train"]
+    assert set(protocol_jobs.read_state(state)) == {"synth", "train"}
+    assert protocol_jobs.select_jobs(jobs, ["train"]) == [jobs[1]]
+    with pytest.raises(SystemExit, match="unknown jobs"):
+        protocol_jobs.select_jobs(jobs, ["nope"])
