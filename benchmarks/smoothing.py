@@ -7,15 +7,25 @@ sequences in order, as ``egopose eval`` does (:class:`egopose.evaluation.run_pre
 RunPredictor`: a frame's estimate does not depend on the batch). The raw estimates are then
 passed through the causal One-Euro smoother (:func:`egopose.runtime.smoothing.smooth_track`,
 what ``StreamingEstimator`` applies frame by frame) for every ``(min_cutoff_hz, beta)`` of the
-grid, from a fresh filter at each sequence's first frame, at the dataset's frame rate. Every
+grid (:class:`~egopose.runtime.smoothed_predictor.SmoothedPredictor`, as ``egopose eval
+--smooth``), from a fresh filter at each sequence's first frame, at the dataset's frame rate. Every
 setting is scored by the evaluation's code: keypoint error (cm) and Head V1/V2 (degrees)
 (:mod:`egopose.evaluation.metrics`), acceleration error (cm/frame²) and jitter (cm/frame³) with
 its ratio to the truth's own jitter (:mod:`egopose.evaluation.temporal`).
 
+``--noisy-truth SIGMA_CM`` (repeatable) adds a surrogate method, ``Truth+noise(σ)``: the true
+keypoints plus independent Gaussian noise of ``σ`` cm per coordinate and frame, the true head
+vectors plus ``--noisy-truth-head-deg`` (in radians per component) of the same kind (seeded). It
+has the truth's motion and a known frame-to-frame noise: the case the smoother is for, which a
+barely trained run does not show (a run trained for a few steps predicts a nearly constant pose,
+whose jitter is far below the truth's).
+
 Issue #14's targets, marked per setting (:data:`TARGETS`): jitter ≤ 1.5 × the truth's, the
 acceleration error at least 30 % below the raw estimate's, and at most 0.2 cm of keypoint error
 added. The suggested setting is the one meeting all three with the lowest keypoint error (or,
-when none does, the one meeting most, then with the lowest acceleration error).
+when none does, the one meeting most, then with the lowest acceleration error); across all
+methods, the setting meeting all targets for the most methods, then with the lowest mean
+keypoint cost.
 
 Run (prints the table, writes ``benchmarks/results/smoothing.json``)::
 
@@ -37,11 +47,12 @@ from egopose.atomic import write_json_atomic
 from egopose.data import SyntheticDataset
 from egopose.evaluation.ground_truth import ground_truth
 from egopose.evaluation.metrics import angle_deg, mpjpe_cm
-from egopose.evaluation.prediction import Prediction, frame_runs
+from egopose.evaluation.prediction import Prediction, Predictor, frame_runs
 from egopose.evaluation.run_predictor import RunPredictor
 from egopose.evaluation.temporal import temporal_errors, temporal_summary
 from egopose.runs import CheckpointError
-from egopose.runtime.smoothing import SmoothingConfig, smooth_track
+from egopose.runtime.smoothed_predictor import MemoPredictor, SmoothedPredictor
+from egopose.runtime.smoothing import SmoothingConfig
 
 TARGETS: dict[str, dict[str, Any]] = {
     "jitter_ratio": {"op": "<=", "value": 1.5, "label": "jitter <= 1.5x truth"},
@@ -51,7 +62,19 @@ TARGETS: dict[str, dict[str, Any]] = {
 """Issue #14's targets for a smoothed setting against the raw estimate."""
 
 
-def test_indices(
+class Fixed:
+    """A :class:`Predictor` answering stored estimates for the frames ``indices``."""
+
+    def __init__(self, name: str, pred: Prediction, indices: np.ndarray) -> None:
+        self.name, self._pred, self._idx = name, pred, indices
+
+    def predict(self, dataset: SyntheticDataset, indices: np.ndarray) -> Prediction:
+        if not np.array_equal(indices, self._idx):
+            raise ValueError(f"{self.name}: estimates stored for other frames")
+        return self._pred
+
+
+def sequence_indices(
     dataset: SyntheticDataset, max_sequences: int | None, max_frames: int | None
 ) -> np.ndarray:
     """Flat indices of the first ``max_frames`` frames of ``max_sequences`` sequences evenly
@@ -66,16 +89,6 @@ def test_indices(
         frames = int(dataset.records[s]["frames"])
         parts.append(starts[s] + np.arange(min(frames, max_frames or frames)))
     return np.concatenate(parts)
-
-
-def smooth(
-    pred: Prediction, runs: Sequence[np.ndarray], fps: float, config: SmoothingConfig
-) -> Prediction:
-    """``pred`` smoothed along each run of consecutive frames (a fresh filter per run)."""
-    kp, f, u = pred.keypoints.copy(), pred.f.copy(), pred.u.copy()
-    for r in runs:
-        kp[r], f[r], u[r] = smooth_track(pred.keypoints[r], pred.f[r], pred.u[r], fps, config)
-    return Prediction(kp, f, u)
 
 
 def score(pred: Prediction, gt: Any, runs: Sequence[np.ndarray]) -> dict[str, Any]:
@@ -100,24 +113,50 @@ def mark(row: dict[str, Any], raw: dict[str, Any]) -> dict[str, Any]:
         None if not base or row["accel_error_cm"] is None
         else 100.0 * (row["accel_error_cm"] - base) / base
     )  # fmt: skip
-    out["targets"] = {
-        k: out[k] is not None and out[k] <= t["value"] for k, t in TARGETS.items()
-    }
+    out["targets"] = {k: out[k] is not None and out[k] <= t["value"] for k, t in TARGETS.items()}
     return out
 
 
 def suggest(settings: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """The setting meeting all targets with the lowest keypoint error, else the one meeting
-    most targets, then with the lowest acceleration error."""
+    """The setting meeting all targets with the lowest keypoint error; else, among those within
+    the keypoint cost, the one with the lowest jitter; else the one with the lowest cost."""
     if not settings:
         return None
     full = [s for s in settings if all(s["targets"].values())]
     if full:
         return min(full, key=lambda s: s["keypoints_cm"])
-    return min(
-        settings,
-        key=lambda s: (-sum(s["targets"].values()), s["accel_error_cm"] or np.inf),
-    )
+    cheap = [s for s in settings if s["targets"]["keypoint_cost_cm"]]
+    if cheap:
+        return min(
+            cheap, key=lambda s: s["jitter_ratio"] if s["jitter_ratio"] is not None else np.inf
+        )
+    return min(settings, key=lambda s: s["keypoint_cost_cm"])
+
+
+def suggest_overall(results: dict[str, Any]) -> dict[str, Any] | None:
+    """The grid setting meeting all targets for the most methods, then with the lowest mean
+    keypoint cost (``{"min_cutoff_hz", "beta", "d_cutoff_hz", "methods_meeting_all"}``)."""
+    entries = list(results.values())
+    if not entries or not entries[0]["settings"]:
+        return None
+    keys = ("min_cutoff_hz", "beta", "d_cutoff_hz")
+
+    def rank(k: int) -> tuple[int, float]:
+        rows = [e["settings"][k] for e in entries]
+        met = sum(all(r["targets"].values()) for r in rows)
+        return -met, float(np.mean([r["keypoint_cost_cm"] for r in rows]))
+
+    best = min(range(len(entries[0]["settings"])), key=rank)
+    row = entries[0]["settings"][best]
+    return {k: row[k] for k in keys} | {"methods_meeting_all": -rank(best)[0]}
+
+
+def noisy_truth(gt: Any, sigma_cm: float, head_deg: float, seed: int) -> Prediction:
+    """The truth plus independent Gaussian noise per coordinate and frame (module docstring)."""
+    rng = np.random.default_rng(seed)
+    kp = gt.keypoints + rng.normal(0.0, sigma_cm / 100.0, gt.keypoints.shape)
+    h = np.radians(head_deg)
+    return Prediction(kp, gt.f + rng.normal(0, h, gt.f.shape), gt.u + rng.normal(0, h, gt.u.shape))
 
 
 def _num(v: float | None, fmt: str) -> str:
@@ -139,7 +178,7 @@ def format_table(name: str, result: dict[str, Any]) -> str:
         label = (
             "raw"
             if "min_cutoff_hz" not in s
-            else f"mc={s['min_cutoff_hz']:g} beta={s['beta']:g}"
+            else f"mc={s['min_cutoff_hz']:g} b={s['beta']:g} dc={s['d_cutoff_hz']:g}"
         )
         marks = "" if "targets" not in s else " ".join(
             ("+" if ok else "-") + k.split("_")[0] for k, ok in s["targets"].items()
@@ -168,21 +207,28 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, nargs="+", action="extend", required=True,
                     help="dataset folder(s): shards of one build")  # fmt: skip
-    ap.add_argument("--runs", nargs="+", action="extend", required=True,
+    ap.add_argument("--runs", nargs="+", action="extend", default=[],
                     help="stage1/stage2 run folders, RUN or NAME=RUN")  # fmt: skip
+    ap.add_argument("--noisy-truth", type=float, action="append", default=[], metavar="SIGMA_CM",
+                    help="add the surrogate Truth+noise(SIGMA_CM) (repeatable)")  # fmt: skip
+    ap.add_argument("--noisy-truth-head-deg", type=float, default=2.0)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the surrogate's noise")
     ap.add_argument("--max-sequences", type=int, default=None,
                     help="score N test sequences, evenly spread (default all)")  # fmt: skip
     ap.add_argument("--max-frames-per-sequence", type=int, default=None,
                     help="score the first N frames of each sequence (default all)")  # fmt: skip
     ap.add_argument("--min-cutoff-hz", type=_floats, default=[0.3, 1.0, 3.0],
                     help="grid of min_cutoff_hz (comma list)")  # fmt: skip
-    ap.add_argument("--beta", type=_floats, default=[0.0, 0.3, 1.0, 3.0],
+    ap.add_argument("--beta", type=_floats, default=[0.0, 3.0, 10.0, 20.0, 30.0],
                     help="grid of beta (comma list)")  # fmt: skip
-    ap.add_argument("--d-cutoff-hz", type=float, default=SmoothingConfig().d_cutoff_hz)
+    ap.add_argument("--d-cutoff-hz", type=_floats, default=[1.0, 3.0],
+                    help="grid of d_cutoff_hz (comma list)")  # fmt: skip
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=False)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/smoothing.json"))
     args = ap.parse_args(argv)
+    if not args.runs and not args.noisy_truth:
+        sys.exit("error: give --runs and/or --noisy-truth")
     for d in args.data:
         if not d.is_dir():
             sys.exit(f"error: --data {d}: not a folder")
@@ -193,32 +239,44 @@ def main(argv: Sequence[str] | None = None) -> None:
     dataset = SyntheticDataset([str(d) for d in args.data], "test", fields=())
     if len(dataset) == 0:
         sys.exit(f"error: the test side of {', '.join(map(str, args.data))} has no frames")
-    idx = test_indices(dataset, args.max_sequences, args.max_frames_per_sequence)
+    idx = sequence_indices(dataset, args.max_sequences, args.max_frames_per_sequence)
     runs = frame_runs(dataset, idx)
     gt = ground_truth(dataset, idx)
     grid = [
-        SmoothingConfig(min_cutoff_hz=mc, beta=b, d_cutoff_hz=args.d_cutoff_hz)
+        SmoothingConfig(min_cutoff_hz=mc, beta=b, d_cutoff_hz=dc)
+        for dc in args.d_cutoff_hz
         for mc in args.min_cutoff_hz
         for b in args.beta
     ]
-    results: dict[str, Any] = {}
+    methods: list[tuple[Predictor, str]] = []
     for text in args.runs:
         name, _, path = text.rpartition("=") if "=" in text else ("", "", text)
         try:
             predictor = RunPredictor(
                 Path(path), name=name or None, batch_size=args.batch_size, progress=args.progress
             )
-            t0 = time.perf_counter()
-            pred = predictor.predict(dataset, idx)
         except (CheckpointError, ValueError) as exc:
             sys.exit(f"error: --runs {text}: {exc}")
+        methods.append((predictor, str(Path(path).resolve())))
+    for k, sigma in enumerate(args.noisy_truth):
+        pred = noisy_truth(gt, sigma, args.noisy_truth_head_deg, args.seed + k)
+        fixed = Fixed(f"Truth+noise({sigma:g}cm)", pred, idx)
+        methods.append((fixed, f"surrogate: truth + N(0, {sigma:g} cm)"))
+    results: dict[str, Any] = {}
+    for predictor, source in methods:
+        memo = MemoPredictor(predictor)
+        t0 = time.perf_counter()
+        try:
+            pred = memo.predict(dataset, idx)
+        except (CheckpointError, ValueError) as exc:
+            sys.exit(f"error: {predictor.name}: {exc}")
         predict_s = time.perf_counter() - t0
         raw = score(pred, gt, runs)
         settings = []
         smooth_s = 0.0
         for cfg in grid:
             t0 = time.perf_counter()
-            smoothed = smooth(pred, runs, dataset.fps, cfg)
+            smoothed = SmoothedPredictor(memo, cfg).predict(dataset, idx)
             smooth_s += time.perf_counter() - t0
             row = {
                 "min_cutoff_hz": cfg.min_cutoff_hz,
@@ -228,7 +286,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             settings.append(mark(row, raw))
         truth = temporal_summary(temporal_errors(gt.keypoints, gt.keypoints, runs))
         results[predictor.name] = {
-            "run": str(Path(path).resolve()),
+            "source": source,
             "frames": int(len(idx)),
             "sequences": len(runs),
             "truth_jitter_cm": truth["jitter_cm"]["mean"],
@@ -239,6 +297,13 @@ def main(argv: Sequence[str] | None = None) -> None:
             "suggested": suggest(settings),
         }
         print(format_table(predictor.name, results[predictor.name]), flush=True)
+    overall = suggest_overall(results)
+    if overall is not None:
+        print(
+            f"overall: min_cutoff_hz={overall['min_cutoff_hz']:g} beta={overall['beta']:g} "
+            f"d_cutoff_hz={overall['d_cutoff_hz']:g} meets all targets for "
+            f"{overall['methods_meeting_all']} of {len(results)} methods"
+        )
     payload = {
         "command": " ".join(["python", "benchmarks/smoothing.py", *(argv or sys.argv[1:])]),
         "data": [str(d) for d in args.data],
@@ -246,6 +311,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         "fps": dataset.fps,
         "targets": TARGETS,
         "runs": results,
+        "suggested": overall,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic(args.out, payload, ndigits=6)

@@ -108,6 +108,31 @@ def test_eval_routes_baseline_runs_to_their_predictor(
     assert np.isfinite(methods["HeadOnly"]["keypoints_cm"]["mean"])
 
 
+def test_eval_smooth_adds_smoothed_columns_and_the_temporal_table(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "smooth"
+    args = ["eval", "--data", str(runs["ds"]), "--runs", str(runs["motion"]), "--smooth"]
+    args += ["--baselines", "AllStand", "--out", str(out), "--no-progress", "--figure-frames", "0"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    results = json.loads((out / "results.json").read_text())
+    methods = results["methods"]
+    assert list(methods) == ["MotionOnly", "MotionOnly+smooth", "AllStand"]
+    assert methods["MotionOnly+smooth"]["source"]["smoothing"]["filter"] == "one_euro"
+    terms = results["dataset"]["temporal"]["accel_terms"]
+    ds = SyntheticDataset(str(runs["ds"]), "test", fields=())
+    assert terms == sum(int(rec["frames"]) - 2 for rec in ds.records)
+    for entry in methods.values():
+        assert entry["accel_error_cm"]["mean"] >= 0 and entry["jitter_ratio"] >= 0
+    assert methods["AllStand"]["jitter_cm"]["mean"] == pytest.approx(0.0, abs=1e-9)  # constant
+    lines = r.output.splitlines()
+    assert sum(line.startswith("Keypoints") for line in lines) == 1
+    for row in ("Accel error", "Jitter", "Jitter / truth"):
+        (line,) = [x for x in lines if x.split("  ")[0] == row]
+        assert len(line[len(row) :].split()) in (3, 6)  # 3 ratios, or 3 "mean (std)" cells
+
+
 def test_run_predictor_is_invariant_to_batching_and_causal(runs: dict[str, Path]) -> None:
     ds = SyntheticDataset(str(runs["ds"]), "test", fields=())
     idx = np.arange(len(ds))

@@ -173,7 +173,7 @@ def test_unet_decoder_shapes_and_the_paper_decoder_stays_selectable() -> None:
     assert logits.shape == (2, 1, 128, 128) and torch.isfinite(logits).all()
     # Logits are made at 1/2 and upsampled bilinearly: a 2x2 block's mean equals the 64-px value
     # only approximately, but the map is smooth: neighbouring pixels differ far less than the range.
-    step = (logits[..., 1:] - logits[..., :-1]).abs().max()
+    step = (logits[..., 1:] - logits[..., :-1]).abs().max().detach()
     assert float(step) < 0.5 * float(logits.max() - logits.min())
     paper = ShapeNet(ModelConfig.preset("cpu", shape_net_decoder="paper"))
     assert hasattr(paper, "skips") and not hasattr(paper, "ups")

@@ -169,17 +169,19 @@ def evaluate(
     return results, gt, predictions
 
 
-def _cell(stat: Any) -> str:
+def _cell(stat: Any, digits: int = 2) -> str:
     if stat is None or isinstance(stat, int | float):  # a ratio (None: no terms)
         return "–" if stat is None else f"{stat:.2f}"
     if stat.get("mean") is None:
         return "–"
-    return f"{stat['mean']:.2f} ({stat['std']:.2f})"
+    return f"{stat['mean']:.{digits}f} ({stat['std']:.{digits}f})"
 
 
-def _rows(results: Mapping[str, Any], rows: Sequence[tuple[str, str]]) -> list[list[str]]:
+def _rows(
+    results: Mapping[str, Any], rows: Sequence[tuple[str, str]], digits: int = 2
+) -> list[list[str]]:
     methods = results["methods"]
-    return [[label] + [_cell(methods[m].get(key)) for m in methods] for label, key in rows]
+    return [[label] + [_cell(methods[m].get(key), digits) for m in methods] for label, key in rows]
 
 
 def format_table(results: Mapping[str, Any], *, extra_rows: bool = False) -> str:
@@ -210,7 +212,7 @@ def format_temporal_table(results: Mapping[str, Any]) -> str:
     methods = results["methods"]
     if not methods or any("accel_error_cm" not in e for e in methods.values()):
         return ""
-    return _plain(["", *methods], _rows(results, TEMPORAL_ROWS))
+    return _plain(["", *methods], _rows(results, TEMPORAL_ROWS, 3))
 
 
 def _plain(header: list[str], body: list[list[str]]) -> str:
@@ -270,7 +272,7 @@ def results_markdown(results: Mapping[str, Any], figures: Sequence[str] = ()) ->
             "",
             temporal_note(results) + " Jitter / truth: the prediction's jitter over the truth's.",
             "",
-            *_md(["", *methods], _rows(results, TEMPORAL_ROWS)),
+            *_md(["", *methods], _rows(results, TEMPORAL_ROWS, 3)),
             "",
         ]
     out += [

@@ -39,7 +39,9 @@ __all__ = ["OneEuroFilter", "PoseSmoother", "SmoothingConfig", "smooth_track", "
 
 @dataclass(frozen=True)
 class SmoothingConfig:
-    """One-Euro settings (module docstring).
+    """One-Euro settings (module docstring). The defaults are those ``benchmarks/smoothing.py``
+    suggested (docs/runtime.md, "Smoothing": measured on the truth plus frame-to-frame noise, as
+    the runs at hand were too weakly trained to show a network's jitter).
 
     Attributes:
         min_cutoff_hz: the cutoff at rest (Hz); lower: less jitter, more lag.
@@ -49,8 +51,8 @@ class SmoothingConfig:
     """
 
     min_cutoff_hz: float = 1.0
-    beta: float = 0.5
-    d_cutoff_hz: float = 1.0
+    beta: float = 20.0
+    d_cutoff_hz: float = 3.0
 
     def __post_init__(self) -> None:
         for name in ("min_cutoff_hz", "d_cutoff_hz"):
@@ -64,7 +66,7 @@ class SmoothingConfig:
 def smoothing_factor(dt_s: float, cutoff_hz: np.ndarray | float) -> np.ndarray:
     """``α = r / (r + 1)`` with ``r = 2π · cutoff · Δt``: the weight of the new sample."""
     r = 2.0 * math.pi * np.asarray(cutoff_hz, dtype=np.float64) * dt_s
-    return r / (r + 1.0)
+    return np.asarray(r / (r + 1.0))
 
 
 class OneEuroFilter:
@@ -103,9 +105,9 @@ class OneEuroFilter:
             raise ValueError(f"time {t} is not after the previous sample's {self._t}")
         c = self.config
         a_d = smoothing_factor(dt, c.d_cutoff_hz)
-        dx = a_d * (a - self._x) / dt + (1.0 - a_d) * self._dx
+        dx = np.asarray(a_d * (a - self._x) / dt + (1.0 - a_d) * self._dx)
         alpha = smoothing_factor(dt, c.min_cutoff_hz + c.beta * np.abs(dx))
-        self._x = alpha * a + (1.0 - alpha) * self._x
+        self._x = np.asarray(alpha * a + (1.0 - alpha) * self._x)
         self._dx, self._t = dx, t
         return self._x.copy()
 

@@ -1,0 +1,199 @@
+"""The One-Euro smoother: hand-computed steps, causality, reset, jitter on a noisy sine; the
+streaming estimator applies it to its raw estimates and restarts it with the window; the
+smoothed benchmark method (``egopose eval --smooth``) predicts once and smooths per run."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from egopose.camera import FisheyeCamera
+from egopose.data import SyntheticDataset
+from egopose.evaluation.prediction import Prediction
+from egopose.evaluation.temporal import jitter_cm
+from egopose.models import ModelConfig, ShapeNet, Stage1, Stage2
+from egopose.runs.networks import RunNetworks
+from egopose.runtime.backends import TorchNetworks
+from egopose.runtime.latency import synthetic_stream
+from egopose.runtime.smoothed_predictor import MemoPredictor, SmoothedPredictor
+from egopose.runtime.smoothing import OneEuroFilter, PoseSmoother, SmoothingConfig, smooth_track
+from egopose.runtime.stream_config import StreamConfig
+from egopose.runtime.streaming import StreamingEstimator
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+TWO_PI = 2.0 * math.pi
+
+
+def test_one_euro_matches_hand_computed_steps() -> None:
+    # Cutoffs of 1/(2π) Hz at Δt = 1 s give α = r/(r+1) with r = 2π·fc·Δt = 1: α = 1/2.
+    flat = OneEuroFilter(
+        SmoothingConfig(min_cutoff_hz=1 / TWO_PI, beta=0.0, d_cutoff_hz=1 / TWO_PI)
+    )
+    assert [float(flat.filter(np.array(x), float(t))) for t, x in enumerate([0.0, 2.0, 2.0])] == [
+        0.0, 1.0, 1.5,
+    ]  # fmt: skip
+    # With beta = 2/(2π): t=1: ẋ = 2, ẋ̂ = 1, fc = 3/(2π), α = 3/4 → 1.5;
+    # t=2: ẋ = (2 - 1.5) = 0.5, ẋ̂ = 0.75, fc = 2.5/(2π), α = 5/7 → 10/7 + 3/7 = 13/7.
+    f = OneEuroFilter(SmoothingConfig(min_cutoff_hz=1 / TWO_PI, beta=2 / TWO_PI,
+                                      d_cutoff_hz=1 / TWO_PI))  # fmt: skip
+    out = [float(f.filter(np.array(x), float(t))) for t, x in enumerate([0.0, 2.0, 2.0])]
+    assert out == pytest.approx([0.0, 1.5, 13 / 7])
+    # Time steps of another length: α follows Δt (a 2 s step at fc = 1/(2π): r = 2, α = 2/3).
+    g = OneEuroFilter(SmoothingConfig(min_cutoff_hz=1 / TWO_PI, beta=0.0))
+    g.filter(np.array([0.0]), 0.0)
+    assert g.filter(np.array([3.0]), 2.0) == pytest.approx([2.0])
+    with pytest.raises(ValueError, match="not after"):
+        g.filter(np.array([1.0]), 2.0)
+    with pytest.raises(ValueError, match="shape"):
+        g.filter(np.zeros(2), 3.0)
+    with pytest.raises(ValueError, match="min_cutoff_hz must be positive"):
+        SmoothingConfig(min_cutoff_hz=0.0)
+    with pytest.raises(ValueError, match="beta must be >= 0"):
+        SmoothingConfig(beta=-1.0)
+
+
+def test_one_euro_is_causal_and_resets() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(30, 4))
+    y = x.copy()
+    y[15:] += 10.0 * rng.normal(size=(15, 4))  # other future inputs
+    cfg = SmoothingConfig()
+    fx, fy = OneEuroFilter(cfg), OneEuroFilter(cfg)
+    ox = np.stack([fx.filter(v, k / 30) for k, v in enumerate(x)])
+    oy = np.stack([fy.filter(v, k / 30) for k, v in enumerate(y)])
+    np.testing.assert_array_equal(ox[:15], oy[:15])  # the output up to t never sees t + 1
+    assert np.abs(ox[15:] - oy[15:]).max() > 1.0
+    # After reset() the filter is a fresh one (times may start over): the first sample
+    # passes, the next ones match.
+    fx.reset()
+    fresh = OneEuroFilter(cfg)
+    for k in range(5):
+        np.testing.assert_array_equal(fx.filter(y[k], k / 30), fresh.filter(y[k], k / 30))
+    np.testing.assert_array_equal(OneEuroFilter(cfg).filter(y[3], 0.0), y[3])
+
+
+def test_smoothing_a_noisy_sine_cuts_jitter_and_keeps_it_close() -> None:
+    fps, n = 30.0, 240
+    t = np.arange(n) / fps
+    truth = np.zeros((n, 17, 3))
+    truth[:, :, 0] = 0.2 * np.sin(TWO_PI * 0.5 * t)[:, None]  # a slow 0.5 Hz, 20 cm swing
+    rng = np.random.default_rng(1)
+    noisy = truth + rng.normal(0, 0.005, truth.shape)
+    f = np.tile([0.0, 0.0, 2.0], (n, 1)) + rng.normal(0, 0.02, (n, 3))
+    u = np.tile([0.0, 1.0, 0.0], (n, 1))
+    kp, fs, us = smooth_track(noisy, f, u, fps, SmoothingConfig())
+    run = [np.arange(n)]
+    assert jitter_cm(kp, run).mean() < 0.5 * jitter_cm(noisy, run).mean()
+    err = lambda a: np.linalg.norm(a - truth, axis=-1).mean()  # noqa: E731
+    assert err(kp) < err(noisy)  # the noise removed outweighs the lag at this speed
+    np.testing.assert_allclose(np.linalg.norm(fs, axis=1), 1.0)  # re-normalised
+    np.testing.assert_allclose(us, u)  # a constant unit vector passes unchanged
+    np.testing.assert_array_equal(kp[0], noisy[0])
+
+
+def make_nets() -> RunNetworks:
+    torch.manual_seed(0)
+    cfg = ModelConfig.preset("cpu", image_size=32, mask_size=16, mhi_window=4, volume_size=9)
+    s2 = Stage2(cfg)
+    torch.nn.init.normal_(s2.regressor[-1].weight, std=0.05)
+    mods = (ShapeNet(cfg), Stage1(cfg), s2)
+    for m in mods:
+        m.eval().requires_grad_(False)
+    return RunNetworks(
+        run_dir=Path("."), stage="stage2", cfg1=cfg, shape_net=mods[0], stage1=mods[1],
+        stage2=mods[2], camera=FisheyeCamera.from_fov(64, 64, 180.0),
+        head_to_camera_m=(0.0, 0.04, 0.085),
+    )  # fmt: skip
+
+
+def test_streaming_estimator_smooths_its_raw_estimates() -> None:
+    nets = make_nets()
+    images, Ts, ts = synthetic_stream(nets.camera, 10, seed=0)
+    cfg = SmoothingConfig()
+    raw = StreamingEstimator(nets, TorchNetworks(nets), StreamConfig(warmup_frames=2))
+    smooth = StreamingEstimator(
+        nets, TorchNetworks(nets), StreamConfig(warmup_frames=2, smoothing=cfg)
+    )
+    raw_poses = raw.run(images, Ts, ts)
+    poses = smooth.run(images, Ts, ts)
+    ref = PoseSmoother(cfg)
+    for r, p, t in zip(raw_poses, poses, ts, strict=True):
+        kp, f, u, _ = ref(float(t), r.keypoints_body_m, r.f_body, r.u_body)
+        np.testing.assert_allclose(p.keypoints_body_m, kp, atol=1e-9)
+        np.testing.assert_allclose(p.f_body, f, atol=1e-9)
+        u_perp = u - (u @ f) * f  # the estimator keeps u orthogonal to f
+        np.testing.assert_allclose(p.u_body, u_perp / np.linalg.norm(u_perp), atol=1e-9)
+        assert abs(p.u_body @ p.f_body) < 1e-9
+    np.testing.assert_array_equal(poses[0].keypoints_body_m, raw_poses[0].keypoints_body_m)
+    assert np.abs(poses[-1].keypoints_body_m - raw_poses[-1].keypoints_body_m).max() > 1e-6
+    assert "smooth" in smooth.last_timings_s and "smooth" not in raw.last_timings_s
+    # reset() and a tracking loss restart the smoother: the next estimate is the raw one.
+    smooth.reset()
+    again = smooth.step(images[5], Ts[5], 0.0)
+    raw.reset()
+    np.testing.assert_allclose(
+        again.keypoints_body_m, raw.step(images[5], Ts[5], 0.0).keypoints_body_m, atol=1e-12
+    )
+    smooth.step(images[6], None, 0.1)
+    after = smooth.step(images[7], Ts[7], 0.2)
+    raw.step(images[6], None, 0.1)
+    np.testing.assert_allclose(
+        after.keypoints_body_m, raw.step(images[7], Ts[7], 0.2).keypoints_body_m, atol=1e-12
+    )
+
+
+class Counting:
+    """A predictor of a fixed track that counts its calls."""
+
+    name = "Fixed"
+
+    def __init__(self, pred: Prediction) -> None:
+        self.pred, self.calls = pred, 0
+
+    def predict(self, dataset: SyntheticDataset, indices: np.ndarray) -> Prediction:
+        self.calls += 1
+        return Prediction(*(a[indices] for a in (self.pred.keypoints, self.pred.f, self.pred.u)))
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from egopose.synthesis.config import SynthConfig
+    from egopose.synthesis.dataset import build_dataset
+
+    root = tmp_path_factory.mktemp("smoothing") / "ds"
+    cfg = SynthConfig(image_size=32, max_frames_per_sequence=12, seed=1)
+    build_dataset(["procedural:2"], root, cfg, progress=False)
+    return root
+
+
+def test_smoothed_predictor_smooths_each_run_and_shares_one_pass(small_dataset: Path) -> None:
+    ds = SyntheticDataset(str(small_dataset), "all", fields=())
+    n = len(ds)
+    rng = np.random.default_rng(2)
+    track = Prediction(
+        rng.normal(size=(n, 17, 3)), rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    )
+    inner = Counting(track)
+    memo = MemoPredictor(inner)
+    cfg = SmoothingConfig()
+    smoothed = SmoothedPredictor(memo, cfg)
+    assert smoothed.name == "Fixed+smooth"
+    assert smoothed.source()["smoothing"] == {"filter": "one_euro", "min_cutoff_hz": 1.0,
+                                              "beta": 20.0, "d_cutoff_hz": 3.0}  # fmt: skip
+    idx = np.arange(n)
+    raw = memo.predict(ds, idx)
+    out = smoothed.predict(ds, idx)
+    assert inner.calls == 1  # the raw column and the smoothed one: one pass
+    starts = list(ds._starts)
+    for a, b in zip(starts[:-1], starts[1:], strict=True):  # each sequence from a fresh filter
+        kp, f, u = smooth_track(raw.keypoints[a:b], raw.f[a:b], raw.u[a:b], ds.fps, cfg)
+        np.testing.assert_allclose(out.keypoints[a:b], kp)
+        np.testing.assert_allclose(out.f[a:b], f)
+        np.testing.assert_array_equal(out.keypoints[a], raw.keypoints[a])
+    # Frames with no scored neighbour pass unchanged (a run of one).
+    sparse = smoothed.predict(ds, idx[::2])
+    np.testing.assert_array_equal(sparse.keypoints, raw.keypoints[::2])
