@@ -169,11 +169,12 @@ def test_unet_decoder_shapes_and_the_paper_decoder_stays_selectable() -> None:
     net = ShapeNet(unet).eval()
     assert not hasattr(net, "skips") and len(net.ups) == 3
     assert [m[0].out_channels for m in net.ups] == list(unet.shape_net_decoder_widths)
-    logits = net(torch.rand(2, 3, 128, 128))
+    with torch.no_grad():
+        logits = net(torch.rand(2, 3, 128, 128))
     assert logits.shape == (2, 1, 128, 128) and torch.isfinite(logits).all()
-    # Logits are made at 1/2 and upsampled bilinearly: a 2x2 block's mean equals the 64-px value
-    # only approximately, but the map is smooth: neighbouring pixels differ far less than the range.
-    step = (logits[..., 1:] - logits[..., :-1]).abs().max().detach()
+    # Logits are made at 1/2 and upsampled bilinearly, so the map is smooth: neighbouring pixels
+    # differ far less than the range.
+    step = (logits[..., 1:] - logits[..., :-1]).abs().max()
     assert float(step) < 0.5 * float(logits.max() - logits.min())
     paper = ShapeNet(ModelConfig.preset("cpu", shape_net_decoder="paper"))
     assert hasattr(paper, "skips") and not hasattr(paper, "ups")

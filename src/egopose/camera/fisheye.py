@@ -58,6 +58,7 @@ from torch import Tensor
 
 from egopose.camera.arrays import ArrayLike, Coeffs, as_tensor, check_last_dim, to_numpy
 from egopose.camera.distortion import kb_distort, kb_distort_theta, kb_undistort, kb_undistort_theta
+from egopose.camera.fields import finite_float, positive_int
 from egopose.camera.intrinsics import normalized_to_pixels, pixels_to_normalized
 from egopose.camera.projection import equidistant_project, equidistant_unproject, ray_theta
 
@@ -72,28 +73,12 @@ _MONOTONIC_GRID = 4097
 _FIELDS = ("width", "height", "fx", "fy", "cx", "cy", "k", "fov_deg")
 
 
-def _finite_float(name: str, value: Any) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return out
-
-
-def _positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def _coefficients(value: Any) -> tuple[float, float, float, float]:
     """Kannala–Brandt ``k`` as 4 finite floats; any sequence or array with 4 elements."""
     k = np.asarray(value, dtype=object).reshape(-1)
     if k.shape != (4,):
         raise ValueError(f"k must hold 4 coefficients (k1..k4), got {value!r}")
-    k1, k2, k3, k4 = (_finite_float(f"k[{i}]", v) for i, v in enumerate(k))
+    k1, k2, k3, k4 = (finite_float(f"k[{i}]", v) for i, v in enumerate(k))
     return (k1, k2, k3, k4)
 
 
@@ -108,11 +93,11 @@ def _normalized_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
     for name in (n for n in _FIELDS if n in fields):
         value = fields[name]
         if name in ("width", "height"):
-            out[name] = _positive_int(name, value)
+            out[name] = positive_int(name, value)
         elif name == "k":
             out[name] = _coefficients(value)
         else:
-            x = _finite_float(name, value)
+            x = finite_float(name, value)
             if name in ("fx", "fy") and x <= 0:
                 raise ValueError(f"{name} must be > 0 (pixels), got {x!r}")
             if name == "fov_deg" and not 0.0 < x < 360.0:
@@ -191,14 +176,14 @@ class FisheyeCamera:
         k_t = tuple(float(v) for v in np.asarray(k, dtype=np.float64).reshape(-1))
         if len(k_t) != 4:
             raise ValueError(f"k must hold 4 coefficients (k1..k4), got {k!r}")
-        fov = _finite_float("fov_deg", fov_deg)
+        fov = finite_float("fov_deg", fov_deg)
         half_rad = math.radians(fov) / 2.0
         k1, k2, k3, k4 = k_t
         w = half_rad * half_rad
         theta_d = half_rad * (1.0 + w * (k1 + w * (k2 + w * (k3 + w * k4))))
         if not theta_d > 0:
             raise ValueError(f"k={k_t} maps θ = fov_deg/2 to θ_d = {theta_d!r} ≤ 0")
-        f = (_positive_int("width", width) / 2.0) / theta_d
+        f = (positive_int("width", width) / 2.0) / theta_d
         return cls(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0, k_t, fov)
 
     @classmethod
@@ -277,8 +262,8 @@ class FisheyeCamera:
 
     def scaled(self, new_width: int, new_height: int) -> FisheyeCamera:
         """The same lens on a resampled image (pixel-centre rule: ``u' = (u + 0.5) s − 0.5``)."""
-        sx = _positive_int("new_width", new_width) / self.width
-        sy = _positive_int("new_height", new_height) / self.height
+        sx = positive_int("new_width", new_width) / self.width
+        sy = positive_int("new_height", new_height) / self.height
         return FisheyeCamera(
             width=new_width,
             height=new_height,

@@ -40,6 +40,8 @@ import numpy as np
 from jaxtyping import Bool, Float, Real
 from numpy.polynomial import polynomial as P
 
+from egopose.camera.fields import finite_float, positive_int
+
 __all__ = ["INVPOL_TOLERANCE_PX", "OCamCamera"]
 
 INVPOL_TOLERANCE_PX = 1.0
@@ -56,29 +58,11 @@ _FIELDS = ("width", "height", "cx", "cy", "poly", "invpol", "c", "d", "e", "fov_
 _REQUIRED = ("width", "height", "cx", "cy", "poly")
 
 
-def _finite_float(name: str, value: Any) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return out
-
-
-def _positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def _coefficients(name: str, value: Any, *, min_len: int) -> tuple[float, ...]:
     if isinstance(value, str | bytes | Mapping) or not isinstance(value, Sequence | np.ndarray):
         raise ValueError(f"{name} must be a list of numbers, got {value!r}")
     items = value.tolist() if isinstance(value, np.ndarray) else list(value)
-    out = tuple(_finite_float(f"{name}[{i}]", v) for i, v in enumerate(items))
+    out = tuple(finite_float(f"{name}[{i}]", v) for i, v in enumerate(items))
     if len(out) < min_len:
         raise ValueError(f"{name} must hold at least {min_len} coefficient(s), got {len(out)}")
     return out
@@ -91,11 +75,11 @@ def _normalized_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
     for name in (n for n in _FIELDS if n in fields):
         value = fields[name]
         if name in ("width", "height"):
-            out[name] = _positive_int(name, value)
+            out[name] = positive_int(name, value)
         elif name in ("poly", "invpol"):
             out[name] = _coefficients(name, value, min_len=1 if name == "poly" else 0)
         else:
-            out[name] = _finite_float(name, value)
+            out[name] = finite_float(name, value)
     return out
 
 
@@ -186,8 +170,8 @@ class OCamCamera:
         ``m`` scales by ``sx`` (``a_i → a_i sx^(1−i)``, ``invpol → sx · invpol``); a different
         vertical factor goes into the stretch (``c, d → c, d · sy/sx``).
         """
-        sx = _positive_int("new_width", new_width) / self.width
-        sy = _positive_int("new_height", new_height) / self.height
+        sx = positive_int("new_width", new_width) / self.width
+        sy = positive_int("new_height", new_height) / self.height
         return OCamCamera(
             width=new_width,
             height=new_height,

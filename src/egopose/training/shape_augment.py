@@ -47,6 +47,7 @@ import numpy as np
 from egopose.camera import FisheyeCamera
 from egopose.runs.train_config import SHAPE_AUGMENTS
 from egopose.synthesis.augment import AugmentConfig, photometric_augment
+from egopose.synthesis.primitives import PART_NAMES
 from egopose.synthesis.procedural_backgrounds import procedural_background
 
 __all__ = [
@@ -72,19 +73,8 @@ SENSOR_AUGMENT = AugmentConfig(
 """The ``sensor`` step's photometric ranges (wider than the renderer's own, ``AugmentConfig()``)."""
 
 # Parts that wear clothes (``prints``): everything but the head, neck and hands.
-_GARMENT_PARTS = (
-    "torso",
-    "pelvis",
-    "left_upper_arm",
-    "left_forearm",
-    "right_upper_arm",
-    "right_forearm",
-    "left_thigh",
-    "left_shin",
-    "left_foot",
-    "right_thigh",
-    "right_shin",
-    "right_foot",
+_GARMENT_PARTS = tuple(
+    p for p in PART_NAMES if p not in {"background", "head", "neck", "left_hand", "right_hand"}
 )
 
 
