@@ -1,4 +1,5 @@
-# Quick start: `make demo` (set up + run the end-to-end demo), `make test` (set up + run the tests).
+# Quick start: `make demo` (set up + the shipped model on a fisheye video it has not seen, about a
+# minute), `make test` (set up + run the tests); `make demo-train` trains every model first (~13 min).
 # Both create .venv when it is absent and install egopose with its dev extras; `make test` runs
 # `make lint` first (ruff check, ruff format --check, mypy on src/). A CPU torch is
 # installed first when the venv has none, so `torch>=2.4` never pulls a CUDA build (on the project
@@ -11,8 +12,9 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.egopose-installed
 DEMO_OUT ?= out/demo
+DEMO_TRAIN_OUT ?= out/demo-train
 
-.PHONY: demo test lint format bench clean setup
+.PHONY: demo demo-train test lint format bench clean setup
 
 setup: $(STAMP)
 
@@ -26,6 +28,9 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/egopose demo --out $(DEMO_OUT)
+
+demo-train: $(STAMP)
+	$(BIN)/egopose demo --train --out $(DEMO_TRAIN_OUT)
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import egopose.demo
+import egopose.demo.pretrained
+import egopose.demo.training
 from egopose.cli import app
-from egopose.demo import DemoConfig, run_demo
+from egopose.demo import DemoConfig, PretrainedDemoConfig, run_demo, run_pretrained_demo
 
 
 def test_demo_end_to_end_with_tiny_training(
@@ -24,7 +25,7 @@ def test_demo_end_to_end_with_tiny_training(
         commands.append(args)
         app(args, standalone_mode=False)
 
-    monkeypatch.setattr(egopose.demo, "_egopose", in_process)
+    monkeypatch.setattr(egopose.demo.training, "_egopose", in_process)
     config = DemoConfig(
         sequences=4,
         duration_s=4.0,
@@ -86,3 +87,40 @@ def test_demo_config_refuses_too_few_sequences_to_train() -> None:
         DemoConfig(sequences=2)
     with pytest.raises(ValueError, match="workers must be >= 1"):
         DemoConfig(workers=0)
+
+
+def test_quick_demo_scores_the_shipped_model_on_an_unseen_video(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``egopose demo``: render-video through a 200-degree lens, infer with the shipped model
+    (no --run: the default), and a results.json where it beats standing and sitting still."""
+    commands: list[list[str]] = []
+
+    def in_process(args: list[str], log) -> None:
+        commands.append(args)
+        app(args, standalone_mode=False)
+
+    monkeypatch.setattr(egopose.demo.pretrained, "_egopose", in_process)
+    summary = run_pretrained_demo(tmp_path, PretrainedDemoConfig(frames=150), log=lambda _: None)
+    assert [c[0] for c in commands] == ["render-video", "infer"]
+    assert "--run" not in commands[1]  # the shipped model is infer's default
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results) == {"dataset", "split", "n_frames", "methods"}
+    assert list(results["methods"]) == ["FullModel", "AllStand", "AllSit"]
+    # 150 ticks, the first 29 warming up the 30-frame motion window.
+    assert results["n_frames"] == 121 and results["dataset"]["ticks"] == 150
+    kp = {m: e["keypoints_cm"]["mean"] for m, e in results["methods"].items()}
+    assert kp["FullModel"] <= 0.6 * kp["AllStand"], kp
+    assert kp["FullModel"] < kp["AllSit"], kp
+    assert summary["fullmodel_over_allstand"] == pytest.approx(
+        kp["FullModel"] / kp["AllStand"], abs=1e-3
+    )
+    for name in ("infer/overlay.mp4", "infer/trajectory.png", "infer/poses.npz", "results.md"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+
+
+def test_quick_demo_config_refuses_bad_values() -> None:
+    with pytest.raises(ValueError, match="frames must be >= 60"):
+        PretrainedDemoConfig(frames=10)
+    with pytest.raises(ValueError, match="backend must be torch or onnx"):
+        PretrainedDemoConfig(backend="tpu")

@@ -16,6 +16,7 @@ from egopose.atomic import write_json_atomic
 from egopose.commands.errors import BadData
 from egopose.commands.options import Device
 from egopose.commands.outputs import check_output_file
+from egopose.commands.run_arg import RUN_HELP, run_folder
 
 __all__ = ["bench_app", "latency", "register"]
 
@@ -42,7 +43,7 @@ class BackendName(StrEnum):
 
 @bench_app.command("latency")
 def latency(
-    run: Path = typer.Option(..., "--run", help="A stage2 or stage1 run folder."),
+    run: str = typer.Option("pretrained", "--run", help="The model: " + RUN_HELP + "."),
     backend: list[BackendName] = typer.Option(
         [BackendName.torch], "--backend", help="Where the networks run (repeat for both)."
     ),
@@ -66,11 +67,12 @@ def latency(
 
     if threads is not None:
         torch.set_num_threads(threads)
+    run_dir = run_folder(run)
     reports = []
     try:
         for name in (b.value for b in backend):
             est = StreamingEstimator.from_run(
-                run, name, device=device, onnx_dir=onnx_dir if name == "onnx" else None
+                run_dir, name, device=device, onnx_dir=onnx_dir if name == "onnx" else None
             )
             reports.append(measure_latency(est, backend=name, frames=frames, warmup=warmup))
     except (CheckpointError, ValueError) as exc:

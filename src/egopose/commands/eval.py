@@ -20,6 +20,7 @@ from typer import _click as click
 from egopose.commands.errors import BadArgument, BadData
 from egopose.commands.options import Data, Sources, SplitMethod, TrainOnly, dataset_view
 from egopose.commands.outputs import check_output_dir, write_failures
+from egopose.commands.run_arg import run_folder
 
 if TYPE_CHECKING:
     from egopose.evaluation.prediction import Predictor
@@ -54,8 +55,8 @@ def eval_command(
     runs: list[str] = typer.Option(
         [],
         "--runs",
-        help="Trained stage1/stage2 or baseline (xr_egopose, pd_egopose, head_only) run folders, "
-        "as RUN_DIR or NAME=RUN_DIR (several may follow one --runs).",
+        help="Trained stage1/stage2 or baseline (xr_egopose, pd_egopose, head_only) run folders "
+        "or shipped models (pretrained), as RUN or NAME=RUN (several may follow one --runs).",
     ),
     out: Path = typer.Option(..., "--out", help="Output folder (results.json, results.md, PNGs)."),
     subset: Literal["test", "all"] = typer.Option(
@@ -116,10 +117,7 @@ def eval_command(
     for root in data:
         if not root.is_dir():
             raise BadArgument(f"--data {root}: not a folder")
-    parsed = [_parse_run(r) for r in run_args]
-    for _, path in parsed:
-        if not path.is_dir():
-            raise BadArgument(f"--runs {path}: not a run folder")
+    parsed = [(name, run_folder(path, option="--runs")) for name, path in map(_parse_run, run_args)]
     if not parsed and not wanted:
         raise BadArgument("nothing to score: give --runs and/or --baselines")
     try:

@@ -13,6 +13,7 @@ import typer
 
 from egopose.commands.errors import BadData
 from egopose.commands.outputs import check_output_dir
+from egopose.commands.run_arg import RUN_HELP, run_folder
 
 __all__ = ["export_onnx_command", "register"]
 
@@ -26,7 +27,7 @@ def register(app: typer.Typer) -> None:
 
 
 def export_onnx_command(
-    run: Path = typer.Option(..., "--run", help="A stage2 (full model) or stage1 run folder."),
+    run: str = typer.Option("pretrained", "--run", help="The model: " + RUN_HELP + "."),
     out: Path = typer.Option(..., "--out", help="Output folder (new or empty)."),
     opset: int = typer.Option(18, "--opset", help="ONNX opset."),
 ) -> None:
@@ -41,7 +42,7 @@ def export_onnx_command(
     )
 
     try:
-        nets = load_run_networks(run)
+        nets = load_run_networks(run_folder(run))
         manifest = export_networks(nets, out, opset=opset)
         diffs = compare_with_torch(nets, OnnxNetworks(out, expected_sha256=nets.weights_sha256))
     except (CheckpointError, ValueError, FileExistsError) as exc:

@@ -18,6 +18,7 @@ from egopose.commands.options import (
     UpAxis,
 )
 from egopose.commands.outputs import check_output_dir
+from egopose.commands.run_arg import RUN_HELP, run_folder
 from egopose.device.readers import TrajectoryFormat
 
 __all__ = ["infer", "register", "render_video"]
@@ -35,7 +36,9 @@ def infer(
         ..., "--camera", help="Camera JSON: lens, optional R_train_cam (docs/camera.md)."
     ),
     camera_tilt_deg: CameraTiltDeg = None,
-    run: Path = typer.Option(..., "--run", help="Trained stage-2 (or stage-1) run folder."),
+    run: str = typer.Option(
+        "pretrained", "--run", help="The model: " + RUN_HELP + " (stage 2 or stage 1)."
+    ),
     out: Path = typer.Option(..., "--out", help="Output folder."),
     format: TrajectoryFormat = typer.Option("tum", "--format", help="The trajectory's format."),
     calibration: Path | None = typer.Option(
@@ -105,8 +108,7 @@ def infer(
     for path, opt in ((video, "--video"), (trajectory, "--trajectory")):
         if not path.is_file():
             raise BadArgument(f"{opt} {path}: no such file")
-    if not run.is_dir():
-        raise BadArgument(f"--run {run}: not a run folder")
+    run_dir = run_folder(run)
     kwargs = reader_kwargs(format, up_axis, timestamp_unit, timestamp_regex, trajectory_fps)
     if metric:
         if format != "tum":
@@ -135,7 +137,7 @@ def infer(
             video,
             traj,
             cam.lens,
-            run,
+            run_dir,
             out,
             calibration=cal,
             R_train_cam=cam.R_train_cam,
@@ -210,5 +212,5 @@ def render_video(
     typer.echo(
         f"wrote {v.frames} frames: {v.video}, {v.camera}, {v.trajectory}, {v.ground_truth}\n"
         f"try: egopose infer --video {v.video} --trajectory {v.trajectory} --metric --up-axis y "
-        f"--camera {v.camera} --time-offset-s {v.time_offset_s:g} --run RUN --out OUT"
+        f"--camera {v.camera} --time-offset-s {v.time_offset_s:g} --out OUT"
     )

@@ -24,6 +24,7 @@ import typer
 from egopose.commands.errors import BadArgument, BadData
 from egopose.commands.options import CameraTiltDeg, Data
 from egopose.commands.outputs import check_output_dir, check_output_file
+from egopose.commands.run_arg import RUN_HELP, run_folder
 from egopose.skeleton.types import BodyPoses
 
 if TYPE_CHECKING:
@@ -196,8 +197,10 @@ def show_mask(
     camera: Path = typer.Option(
         ..., "--camera", help="Camera JSON: lens, optional R_train_cam (docs/camera.md)."
     ),
-    run: Path = typer.Option(
-        ..., "--run", help="A shape run, or a stage-1/stage-2 run that records its shape run."
+    run: str = typer.Option(
+        "pretrained",
+        "--run",
+        help="The model: " + RUN_HELP + " (a shape run, or a run that records its shape run).",
     ),
     out: Path = typer.Option(..., "--out", help="PNG to write (atomically)."),
     frame_index: int = typer.Option(
@@ -217,8 +220,7 @@ def show_mask(
         check_output_file(save_mask, option="--save-mask")
     if not source.is_file():
         raise BadArgument(f"IMAGE_OR_VIDEO {source}: no such file")
-    if not run.is_dir():
-        raise BadArgument(f"--run {run}: not a run folder")
+    run_dir = run_folder(run)
     from egopose.commands.user_camera import read_user_camera
     from egopose.device import read_frame
     from egopose.device.mount import tilt_deg
@@ -231,7 +233,7 @@ def show_mask(
 
     cam = read_user_camera(camera, camera_tilt_deg)
     frame = read_frame(source, frame_index)
-    shape = load_run_shape_net(run)  # a run's errors name its files
+    shape = load_run_shape_net(run_dir)  # a run's errors name its files
     try:
         got = frame_mask(frame, cam.lens, shape, R_train_cam=cam.R_train_cam)
     except ValueError as exc:

@@ -362,8 +362,11 @@ class RunConfig:
                 model: Any = ModelConfig.from_dict(dict(data["model"]))
             else:
                 model = dict(data["model"])
+            # A relative upstream path is relative to the folder of the config that records it
+            # (the shipped models, egopose.runs.pretrained, refer to each other that way).
+            here = Path(source).parent
             upstream = [
-                UpstreamRun(stage, Path(ref["path"]), str(ref["weights_sha256"]))  # type: ignore[arg-type]
+                UpstreamRun(stage, here / ref["path"], str(ref["weights_sha256"]))  # type: ignore[arg-type]
                 for stage, key in _UPSTREAM_KEY.items()
                 if (ref := (data.get("upstream") or {}).get(key)) is not None
             ]

@@ -239,6 +239,30 @@ class StreamingEstimator:
             raise ValueError(f"backend must be 'torch' or 'onnx', got {backend!r}")
         return cls(nets, impl, config)
 
+    @classmethod
+    def from_pretrained(
+        cls,
+        name: str = "pretrained",
+        backend: str = "torch",
+        *,
+        device: str = "cpu",
+        config: StreamConfig | None = None,
+    ) -> StreamingEstimator:
+        """The estimator of a model shipped in the package (docs/model_card.md).
+
+        Args:
+            name: ``"pretrained"`` (the default model) or another name of
+                :func:`egopose.runs.pretrained.pretrained_names`.
+            backend, device, config: as :meth:`from_run`.
+
+        Raises:
+            egopose.runs.pretrained.PretrainedError: unknown name, or a shipped file that is
+                missing or whose sha256 is not the registry's.
+        """
+        from egopose.runs.pretrained import pretrained_run
+
+        return cls.from_run(pretrained_run(name), backend, device=device, config=config)
+
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the motion window, the GRU state, the smoother and the timestamps (a new

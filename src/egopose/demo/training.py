@@ -1,4 +1,4 @@
-"""The end-to-end demo on the project's own procedural motion (no data folder needed).
+"""The train-everything demo on the project's own procedural motion (``egopose demo --train``).
 
 End to end: procedural motion → BVH on disk (with a MANIFEST.tsv naming each file's subject) →
 read back through the BVH reader and the rig mapping → height normalisation → the virtual head
@@ -12,10 +12,9 @@ figures and the dataset are made in this process, by the same library calls ``eg
 ``egopose show`` and ``egopose synth`` make; training and evaluation run as the ``egopose train``
 and ``egopose eval`` commands a user would type, in subprocesses, and those commands are printed.
 
-With the defaults it takes about 13 minutes on a 2-core CPU (13:29 measured);
-``--no-train`` stops after the dataset. ``egopose demo``
-is mounted by :mod:`egopose.cli` from :func:`register` here (``commands`` may not import ``demo``:
-docs/architecture.md); :class:`DemoConfig` validates every value once.
+With the defaults it takes about 13 minutes on a 2-core CPU (13:36 measured); ``DemoConfig(train=
+False)`` stops after the dataset. :class:`DemoConfig` validates every value once; the command is
+:mod:`egopose.demo.command`.
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import typer
 
 from egopose import __version__
 from egopose.atomic import write_json_atomic
@@ -41,7 +39,7 @@ from egopose.motion.bvh_loading import load_body_poses
 from egopose.motion.folder import write_motion_folder
 from egopose.skeleton import KEYPOINTS
 
-__all__ = ["DemoConfig", "demo_command", "register", "run_demo"]
+__all__ = ["DemoConfig", "run_demo"]
 
 _LOWERED = ("sit", "squat", "kneel_one", "kneel_both", "pick_up")
 
@@ -299,48 +297,3 @@ def _synthesise(out_dir: Path, config: DemoConfig, log: Callable[[str], Any]) ->
         "any_body_part_visible": stats.get("any_part_visible"),
         "sample_index": index,
     }
-
-
-def register(app: typer.Typer) -> None:
-    """Mount ``egopose demo`` on the root CLI."""
-    app.command("demo")(demo_command)
-
-
-def demo_command(
-    out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder."),
-    sequences: int = typer.Option(8, "--sequences", help="Procedural sequences."),
-    duration_s: float = typer.Option(30.0, "--duration-s", help="Seconds each."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the first sequence."),
-    shape_steps: int = typer.Option(400, "--shape-steps", help="Shape-net steps."),
-    stage1_steps: int = typer.Option(800, "--stage1-steps", help="Stage-1 steps."),
-    stage2_steps: int = typer.Option(300, "--stage2-steps", help="Stage-2 steps."),
-    baseline_steps: int = typer.Option(
-        300, "--baseline-steps", help="Steps of each trained baseline."
-    ),
-    baseline_batch_size: int = typer.Option(
-        32, "--baseline-batch-size", help="Batch size of the trained baselines."
-    ),
-    workers: int = typer.Option(2, "--workers", help="Processes rendering the dataset."),
-    train: bool = typer.Option(True, "--train/--no-train", help="Train and evaluate."),
-) -> None:
-    """Run the whole pipeline on the project's own procedural motion (no data needed): motion,
-    synthetic dataset, training (full model, two ablations, the trained baselines), evaluation, and
-    the paper's table against AllStand / AllSit (about 13 minutes on a 2-core CPU)."""
-    try:
-        config = DemoConfig(
-            sequences=sequences,
-            duration_s=duration_s,
-            seed=seed,
-            shape_steps=shape_steps,
-            stage1_steps=stage1_steps,
-            stage2_steps=stage2_steps,
-            baseline_steps=baseline_steps,
-            baseline_batch_size=baseline_batch_size,
-            workers=workers,
-            train=train,
-        )
-    except ValueError as exc:  # the root command reports it as a bad argument (exit 2)
-        raise typer.BadParameter(str(exc)) from exc
-    if out.exists() and not out.is_dir():  # before any work (commands.outputs, one rank up)
-        raise typer.BadParameter(f"--out {out}: is a file, want a folder")
-    run_demo(out, config, log=typer.echo)

@@ -1,0 +1,256 @@
+"""Train the models the package ships (``egopose infer --run pretrained``; docs/model_card.md).
+
+One resumable command, every step an ``egopose`` command a user could type (printed first):
+
+1. ``egopose synth`` of every source we may train on: all CMU sequences, Bandai Namco 1 and 2,
+   HDM05 and 24 procedural sequences, the ``by-subject`` split with **named test subjects held
+   out of every model**: CMU 07 and 08, the HDM05 actor dg and procedural 0 and 1. Bandai Namco
+   1 and 2 are train-only (their actor is not given per file, so no subject can be held out),
+   Bandai Namco 2 at a frame stride of 12 (its 400 clips are much alike).
+2. ``pretrained`` (the default model): the shape net, stage 1 and stage 2 on the train side,
+   validated on the whole CMU subject 06 (held out of training), longer than the ``cpu``
+   preset: shape 3000 steps × 16 (preset 2000), stage 1 4000 × 64 (2000), stage 2 1000 × 32.
+3. ``pretrained-permissive``: the same on CMU and procedural motion only (``--sources``), for
+   users who may not use weights made from CC BY-NC or CC BY-SA data (docs/model_card.md).
+4. ``egopose eval`` of both on the held-out test side (whole subjects neither model saw), with
+   AllStand / AllSit, per subject.
+5. Package: both models into ``src/egopose/pretrained/`` (:func:`egopose.runs.bundle.write_bundle`:
+   weights, configs with relative upstream paths, the AllStand / AllSit poses of each model's
+   own training side, every file's sha256 in ``models.json``) with their held-out numbers.
+
+The shipped model is the one the model card scores: it never saw the test subjects, so its
+numbers are held-out numbers of the very weights a user runs (no twin needed), at the price of
+those subjects' frames (docs/model_card.md, "Choices").
+
+Run (resumable: finished jobs are recorded in ``WORK/release_state.json``; an interrupted
+``egopose train`` continues from its checkpoint)::
+
+    .venv/bin/python benchmarks/train_release.py --data ../shared/data --work out/release
+
+Then ``--package-only`` rewrites ``src/egopose/pretrained`` from the finished runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from egopose.atomic import write_json_atomic  # noqa: E402
+from protocol_jobs import run_jobs, select_jobs  # noqa: E402
+
+SOURCES = (
+    ("cmu_mocap", "bvh"),
+    ("bandai_namco_1", "bvh"),
+    ("bandai_namco_2", "bvh"),
+    ("hdm05", "amc"),
+)
+PROCEDURAL = 24
+TRAIN_ONLY = ("bandai_namco_1", "bandai_namco_2")
+STRIDES = {"bandai_namco_2": 12}
+TEST_SUBJECTS = ("cmu:07", "cmu:08", "acclaim:dg", "procedural:0", "procedural:1")
+VAL_SUBJECTS = ("cmu:06",)
+STEPS = {"shape": 3000, "stage1": 4000, "stage2": 1000}
+MODELS: dict[str, dict[str, Any]] = {
+    "pretrained": {
+        "sources": None,
+        "description": "The default model: FullModel (shape net, stage 1, stage 2) at the cpu "
+        "preset's architecture, trained on CMU, Bandai Namco 1 and 2, HDM05 and procedural "
+        "motion.",
+        "licences": {
+            "cmu_mocap": "CMU Graphics Lab Motion Capture Database: free for research and "
+            "commercial use",
+            "bandai_namco_1": "CC BY-NC 4.0 (non-commercial)",
+            "bandai_namco_2": "CC BY-NC 4.0 (non-commercial)",
+            "hdm05": "CC BY-SA 3.0 (share-alike)",
+            "procedural": "egopose's own motion (MIT)",
+        },
+        "use": "research and other non-commercial use (trained on CC BY-NC 4.0 data)",
+    },
+    "pretrained-permissive": {
+        "sources": ("cmu_mocap", "procedural"),
+        "description": "FullModel at the cpu preset's architecture trained on CMU and "
+        "procedural motion only.",
+        "licences": {
+            "cmu_mocap": "CMU Graphics Lab Motion Capture Database: free for research and "
+            "commercial use",
+            "procedural": "egopose's own motion (MIT)",
+        },
+        "use": "any use, commercial included (no CC BY-NC or CC BY-SA data)",
+    },
+}
+
+
+def synth_args(data: Path, ds: Path, progress: bool, procedural: int = PROCEDURAL) -> list[str]:
+    args = ["synth"]
+    for name, kind in SOURCES:
+        args += ["--source", f"{kind}:{data / name}"]
+    args += ["--source", f"procedural:{procedural}"]
+    for name in TRAIN_ONLY:
+        args += ["--train-only", name]
+    for name, k in STRIDES.items():
+        args += ["--source-stride", f"{name}={k}"]
+    args += ["--split-method", "by-subject"]
+    for subject in TEST_SUBJECTS:
+        args += ["--test-subjects", subject]
+    args += ["--workers", "2", "--out", str(ds)]
+    return args if progress else [*args, "--no-progress"]
+
+
+def jobs(data: Path, work: Path, args: argparse.Namespace) -> list[dict]:
+    ds = work / "dataset"
+    out = [{"name": "synth", "args": synth_args(data, ds, args.progress, args.procedural)}]
+    for name, model in MODELS.items():
+        runs = work / "runs" / name
+        common = ["--data", str(ds), "--preset", "cpu"]
+        for s in VAL_SUBJECTS:
+            common += ["--val-subjects", s]
+        for src in model["sources"] or ():
+            common += ["--sources", src]
+        if not args.progress:
+            common.append("--no-progress")
+
+        def train(
+            stage: str, *extra: str, name: str = name, runs: Path = runs, common: list = common
+        ) -> dict:
+            steps = str(args.max_steps or STEPS[stage])
+            cmd = ["train", stage, *common, "--max-steps", steps, "--out", str(runs / stage)]
+            if args.max_steps:
+                cmd += ["--val-every", steps, "--val-max-frames", "16"]
+            return {"name": f"{name}:{stage}", "args": [*cmd, *extra]}
+
+        out += [
+            train("shape"),
+            train("stage1", "--shape-run", str(runs / "shape")),
+            train("stage2", "--stage1-run", str(runs / "stage1")),
+        ]
+    for name in MODELS:
+        cmd = ["eval", "--data", str(ds), "--runs", f"FullModel={work / 'runs' / name / 'stage2'}",
+               "--out", str(work / "eval" / name)]  # fmt: skip
+        if args.max_frames:
+            cmd += ["--max-frames", str(args.max_frames)]
+        if not args.progress:
+            cmd.append("--no-progress")
+        out.append({"name": f"{name}:eval", "args": cmd})
+    return out
+
+
+def _pooled(by_subject: dict[str, Any], prefix: str, metric: str) -> dict[str, float] | None:
+    """Mean and std of ``metric`` over the frames of the subjects named ``prefix:*``."""
+    parts = [(v["n_frames"], v[metric]) for k, v in by_subject.items() if k.startswith(prefix)]
+    parts = [(n, m) for n, m in parts if n and m["mean"] is not None]
+    if not parts:
+        return None
+    n = np.array([p[0] for p in parts], float)
+    mu = np.array([p[1]["mean"] for p in parts])
+    sd = np.array([p[1]["std"] for p in parts])
+    mean = float((n * mu).sum() / n.sum())
+    var = float((n * (sd**2 + (mu - mean) ** 2)).sum() / n.sum())
+    return {"mean": round(mean, 3), "std": round(var**0.5, 3), "n_frames": int(n.sum())}
+
+
+SOURCE_PREFIXES = {"cmu_mocap": "cmu:", "hdm05": "acclaim:", "procedural": "procedural:"}
+METRICS = ("keypoints_cm", "head_f_deg", "head_u_deg", "pa_mpjpe_cm")
+
+
+def measured(results: dict[str, Any]) -> dict[str, Any]:
+    """What the model card quotes from an eval's ``results.json``: per method overall and per
+    held-out source."""
+    out: dict[str, Any] = {"frames": results["n_frames"], "methods": {}}
+    for method, entry in results["methods"].items():
+        row: dict[str, Any] = {m: entry[m] for m in METRICS}
+        row["accel_error_cm"] = entry.get("accel_error_cm")
+        row["jitter_cm"] = entry.get("jitter_cm")
+        row["by_source"] = {
+            src: {m: _pooled(entry["by_subject"], pre, m) for m in METRICS}
+            for src, pre in SOURCE_PREFIXES.items()
+        }
+        out["methods"][method] = row
+    return out
+
+
+def package(work: Path, root: Path, log: Any) -> dict[str, Any]:
+    """Write both models into ``root`` with their constants and held-out numbers."""
+    from egopose.data import SyntheticDataset
+    from egopose.evaluation.constant import all_sit, all_stand
+    from egopose.runs.bundle import write_bundle
+
+    ds = work / "dataset"
+    entries = {}
+    for name, model in MODELS.items():
+        runs = {s: work / "runs" / name / s for s in ("shape", "stage1", "stage2")}
+        # As egopose eval makes them: from the train side of the model's view.
+        train = SyntheticDataset(str(ds), "train", fields=(), sources=model["sources"])
+        consts = {}
+        for pred in (all_stand(train), all_sit(train)):
+            consts[pred.name] = {
+                "keypoints_m": np.round(pred.keypoints, 6).tolist(),
+                "f": np.round(pred.f, 6).tolist(),
+                "u": np.round(pred.u, 6).tolist(),
+                "info": pred.info,
+            }
+        results = json.loads((work / "eval" / name / "results.json").read_text())
+        info = {k: model[k] for k in ("description", "licences", "use")}
+        info["held_out_subjects"] = list(TEST_SUBJECTS)
+        info["validation_subjects"] = list(VAL_SUBJECTS)
+        info["steps"] = dict(STEPS)
+        info["measured"] = measured(results)
+        entries[name] = write_bundle(
+            root, name, runs, constants=consts, info=info,
+            dataset_names={str(ds.resolve()): "out/release/dataset"},
+        )  # fmt: skip
+        log(f"packaged {name}: {sum(1 for _ in entries[name]['files'])} files")
+    return entries
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=Path("../shared/data"))
+    ap.add_argument("--work", type=Path, default=Path("out/release"))
+    ap.add_argument("--package-to", type=Path, default=Path("src/egopose/pretrained"))
+    ap.add_argument("--only", nargs="*", help="Run only these jobs (names as printed).")
+    ap.add_argument("--package-only", action="store_true", help="Only write the package files.")
+    ap.add_argument("--no-package", action="store_true", help="Train and score, do not package.")
+    ap.add_argument("--max-steps", type=int, help="Smoke run: this many steps per stage.")
+    ap.add_argument("--max-frames", type=int, help="Score at most N test frames.")
+    ap.add_argument("--procedural", type=int, default=PROCEDURAL, help="Procedural sequences.")
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    args = ap.parse_args()
+
+    def log(msg: str) -> None:
+        print(msg, flush=True)
+
+    t0 = time.perf_counter()
+    if not args.package_only:
+        todo = select_jobs(jobs(args.data, args.work, args), args.only)
+        state = run_jobs(todo, args.work / "release_state.json", log)
+        write_json_atomic(args.work / "release_times.json", state)
+    if not args.no_package and not args.only:
+        entries = package(args.work, args.package_to, log)
+        report = {n: e["measured"] for n, e in entries.items()}
+        write_json_atomic(Path("benchmarks/results/train_release.json"), report)
+        for name, m in report.items():
+            log(f"\n{name}: held-out test side, {m['frames']} frames")
+            log(f"{'method':12s} {'kp cm':>7s} {'f deg':>7s} {'u deg':>7s}  per source (kp cm)")
+            for method, row in m["methods"].items():
+                per = ", ".join(
+                    f"{s} {v['keypoints_cm']['mean']:.2f}"
+                    for s, v in row["by_source"].items()
+                    if v["keypoints_cm"]
+                )
+                log(
+                    f"{method:12s} {row['keypoints_cm']['mean']:7.2f} "
+                    f"{row['head_f_deg']['mean']:7.2f} {row['head_u_deg']['mean']:7.2f}  {per}"
+                )
+    log(f"done in {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

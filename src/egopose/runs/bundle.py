@@ -1,0 +1,121 @@
+"""Writing a shipped model: trained run folders copied into ``egopose/pretrained/``.
+
+Design. :func:`write_bundle` is how a release run (benchmarks/train_release.py) becomes a model
+the package ships and :mod:`egopose.runs.pretrained` reads. Per stage it copies only the run's
+``config.json`` and ``model.safetensors`` (no checkpoints, optimiser state or mask caches), with
+the upstream runs rewritten to relative paths (``../shape``) and the dataset roots to the names
+they were given, so the folder loads wherever the package is installed; the weights and their
+recorded sha256 are untouched, so every upstream check still holds. The model's folder is built
+beside its final place and renamed into it, then the registry entry (every file's sha256) is
+written atomically; the new folder is loaded once before the registry names it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from egopose.atomic import write_json_atomic
+from egopose.runs.config import CONFIG_NAME, MODEL_NAME
+from egopose.runs.folder import read_run_config
+from egopose.runs.pretrained import REGISTRY_FORMAT, REGISTRY_NAME
+from egopose.runs.tensors import CheckpointError, sha256_file
+
+__all__ = ["BUNDLE_STAGES", "write_bundle"]
+
+BUNDLE_STAGES = ("shape", "stage1", "stage2")
+"""The run folders of a shipped model, upstream first."""
+_UPSTREAM_FOLDER = {"shape_run": "shape", "stage1_run": "stage1"}
+
+
+def _portable_config(config: dict[str, Any], dataset_names: Mapping[str, str]) -> dict[str, Any]:
+    out = json.loads(json.dumps(config))
+    for key, ref in (out.get("upstream") or {}).items():
+        if ref is not None:
+            ref["path"] = f"../{_UPSTREAM_FOLDER[key]}"
+    data = out.get("dataset")
+    if isinstance(data, dict) and isinstance(data.get("roots"), list):
+        data["roots"] = [dataset_names.get(r, Path(r).name) for r in data["roots"]]
+    return out
+
+
+def write_bundle(
+    root: Path,
+    name: str,
+    runs: Mapping[str, Path],
+    *,
+    constants: Mapping[str, Any],
+    info: Mapping[str, Any],
+    dataset_names: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
+    """Copy the trained ``runs`` (``{"shape", "stage1", "stage2": folder}``) into
+    ``root/<name>/`` and register them as the shipped model ``name``.
+
+    Args:
+        root: the models' folder (``src/egopose/pretrained``).
+        name: the model's name (``pretrained``, ``pretrained-permissive``).
+        runs: the run folders; each must load (weights against config) and the stage-1 and
+            stage-2 runs must record these very upstream runs.
+        constants: ``constants.json``'s ``methods`` (AllStand / AllSit poses).
+        info: registry fields: ``description``, ``licences``, ``measured`` ...
+        dataset_names: resolved dataset root → the name to record (default: its folder name).
+
+    Returns:
+        The registry entry written.
+
+    Raises:
+        CheckpointError: a run that does not load or whose upstream run is not the one given.
+    """
+    missing = [s for s in BUNDLE_STAGES if s not in runs]
+    if missing:
+        raise ValueError(f"write_bundle: no run for {missing}")
+    configs = {s: read_run_config(runs[s], stage=s) for s in BUNDLE_STAGES}
+    for stage, up in (("stage1", "shape"), ("stage2", "stage1"), ("stage2", "shape")):
+        ref = configs[stage].upstream_run(up)  # type: ignore[arg-type]
+        if ref is None or Path(ref.path).resolve() != Path(runs[up]).resolve():
+            raise CheckpointError(
+                f"{runs[stage]}: its {up} run is {None if ref is None else ref.path}, "
+                f"not {runs[up]}"
+            )
+        if ref.sha256 != configs[up].weights_sha256:
+            raise CheckpointError(f"{runs[stage]}: trained on other {up} weights (sha256)")
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    folder = name.replace("/", "_")
+    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{folder}-", dir=root))
+    try:
+        for stage in BUNDLE_STAGES:
+            src, dst = Path(runs[stage]), tmp / stage
+            dst.mkdir()
+            raw = json.loads((src / CONFIG_NAME).read_text(encoding="utf-8"))
+            write_json_atomic(dst / CONFIG_NAME, _portable_config(raw, dataset_names or {}))
+            shutil.copyfile(src / MODEL_NAME, dst / MODEL_NAME)
+        write_json_atomic(tmp / "constants.json", {"methods": dict(constants)})
+        from egopose.runs.networks import load_networks
+
+        load_networks(tmp / "stage2")  # the copy loads, upstream hashes included
+        final = root / folder
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    files = {
+        p.relative_to(root).as_posix(): sha256_file(p)
+        for p in sorted(final.rglob("*"))
+        if p.is_file()
+    }
+    registry_path = root / REGISTRY_NAME
+    registry: dict[str, Any] = {"format": REGISTRY_FORMAT, "format_version": 1, "models": {}}
+    if registry_path.is_file():
+        registry = json.loads(registry_path.read_text(encoding="utf-8"))
+    entry = {"folder": folder, "run": "stage2", **dict(info), "files": files}
+    registry["models"][name] = entry
+    write_json_atomic(registry_path, registry)
+    return entry

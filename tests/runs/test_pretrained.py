@@ -1,0 +1,114 @@
+"""The models shipped in the package: registry, hashes, loading by name, refusing damage."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from egopose.cli import app
+from egopose.runs import load_networks
+from egopose.runs.pretrained import (
+    PRETRAINED,
+    PretrainedError,
+    pretrained_constants,
+    pretrained_info,
+    pretrained_names,
+    pretrained_root,
+    pretrained_run,
+    resolve_run,
+)
+from egopose.runtime.streaming import StreamingEstimator
+
+
+def test_the_package_ships_both_models_within_30_mb() -> None:
+    assert pretrained_names() == ("pretrained", "pretrained-permissive")
+    total = sum(p.stat().st_size for p in pretrained_root().rglob("*") if p.is_file())
+    assert 1e6 < total <= 30e6
+    for name in pretrained_names():
+        info = pretrained_info(name)
+        assert set(info["files"]) == {
+            p.relative_to(pretrained_root()).as_posix()
+            for p in (pretrained_root() / info["folder"]).rglob("*")
+            if p.is_file()
+        }
+        nets = load_networks(pretrained_run(name))
+        assert nets.stage == "stage2" and nets.shape_net is not None
+        # Upstream runs are recorded relative to the config, so the copy loads anywhere.
+        assert nets.stage1_dir.resolve() == (pretrained_root() / info["folder"] / "stage1")
+        consts = pretrained_constants(name)
+        assert set(consts) == {"AllStand", "AllSit"}
+        assert len(consts["AllStand"]["keypoints_m"]) == 17
+        # The registry carries the held-out numbers the model card quotes.
+        kp = info["measured"]["methods"]
+        assert kp["FullModel"]["keypoints_cm"]["mean"] < kp["AllStand"]["keypoints_cm"]["mean"]
+    assert "CC BY-NC" in json.dumps(pretrained_info()["licences"])
+    assert "CC BY" not in json.dumps(pretrained_info("pretrained-permissive")["licences"])
+
+
+def _copy(tmp_path: Path) -> Path:
+    root = tmp_path / "pretrained"
+    shutil.copytree(pretrained_root(), root)
+    return root
+
+
+def test_a_damaged_weights_file_is_refused_naming_it(tmp_path: Path) -> None:
+    root = _copy(tmp_path)
+    assert pretrained_run(root=root) == root / "pretrained" / "stage2"
+    weights = root / "pretrained" / "stage1" / "model.safetensors"
+    data = bytearray(weights.read_bytes())
+    data[-7] ^= 0xFF  # one flipped byte inside a tensor
+    weights.write_bytes(bytes(data))
+    with pytest.raises(PretrainedError, match=r"stage1/model\.safetensors: sha256 .* reinstall"):
+        pretrained_run(root=root)
+    (root / "pretrained-permissive" / "stage2" / "config.json").unlink()
+    with pytest.raises(PretrainedError, match=r"stage2/config\.json: a file .* is missing"):
+        pretrained_run("pretrained-permissive", root=root)
+    with pytest.raises(PretrainedError, match="no shipped model 'nope'; the package ships"):
+        pretrained_run("nope", root=root)
+    (root / "models.json").write_text("{")
+    with pytest.raises(PretrainedError, match=r"models\.json: not valid JSON"):
+        pretrained_run(root=root)
+
+
+def test_run_values_resolve_to_shipped_models_or_folders(tmp_path: Path, monkeypatch) -> None:
+    assert resolve_run(PRETRAINED) == pretrained_run()
+    assert resolve_run("pretrained-permissive") == pretrained_run("pretrained-permissive")
+    assert resolve_run(tmp_path / "my_run") == tmp_path / "my_run"
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "pretrained").mkdir()
+    assert resolve_run("./pretrained") == Path("./pretrained")
+    est = StreamingEstimator.from_pretrained()
+    assert est.camera.width == 256 and est.window == 30
+
+
+def test_a_damaged_shipped_model_is_one_error_line_in_the_cli(tmp_path: Path, monkeypatch) -> None:
+    root = _copy(tmp_path)
+    (root / "pretrained" / "shape" / "model.safetensors").write_bytes(b"not weights")
+    monkeypatch.setattr("egopose.runs.pretrained.pretrained_root", lambda: root)
+    r = CliRunner().invoke(app, ["export-onnx", "--out", str(tmp_path / "onnx")])
+    lines = [line for line in r.output.splitlines() if line.strip()]
+    assert r.exit_code == 1 and len(lines) == 1, r.output
+    assert lines[0].startswith("error: ") and "shape/model.safetensors: sha256" in lines[0]
+    r = CliRunner().invoke(app, ["bench", "latency", "--run", str(tmp_path / "none")])
+    assert r.exit_code == 2 and "not a run folder nor a shipped model" in r.output
+
+
+def test_eval_scores_the_shipped_model_by_name(tmp_path: Path) -> None:
+    from egopose.synthesis.config import SynthConfig
+    from egopose.synthesis.dataset import build_dataset
+
+    ds = tmp_path / "ds"  # the training camera: 256 px, 180 degrees
+    build_dataset(["procedural:2"], ds, SynthConfig(max_frames_per_sequence=40, seed=7),
+                  progress=False)  # fmt: skip
+    out = tmp_path / "eval"
+    args = ["eval", "--data", str(ds), "--subset", "all", "--runs", "pretrained"]
+    args += ["--baselines", "AllStand", "--out", str(out), "--no-progress", "--figure-frames", "0"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    results = json.loads((out / "results.json").read_text())
+    assert list(results["methods"]) == ["FullModel", "AllStand"] and results["n_frames"] == 80
+    assert results["methods"]["FullModel"]["keypoints_cm"]["mean"] > 0
