@@ -112,3 +112,25 @@ def test_eval_scores_the_shipped_model_by_name(tmp_path: Path) -> None:
     results = json.loads((out / "results.json").read_text())
     assert list(results["methods"]) == ["FullModel", "AllStand"] and results["n_frames"] == 80
     assert results["methods"]["FullModel"]["keypoints_cm"]["mean"] > 0
+
+
+def test_every_shipped_file_is_package_data() -> None:
+    """pyproject.toml's package-data globs take every file of the registry into the wheel."""
+    import fnmatch
+    import tomllib
+
+    pyproject = Path(__file__).resolve().parents[2] / "pyproject.toml"
+    globs = tomllib.loads(pyproject.read_text())["tool"]["setuptools"]["package-data"]["egopose"]
+    files = ["pretrained/models.json"] + [
+        f"pretrained/{rel}" for name in pretrained_names() for rel in pretrained_info(name)["files"]
+    ]
+    for rel in files:
+        # setuptools globs match one path segment per '*', as fnmatch does segment by segment
+        assert any(
+            len(g.split("/")) == len(rel.split("/"))
+            and all(
+                fnmatch.fnmatchcase(a, b)
+                for a, b in zip(rel.split("/"), g.split("/"), strict=False)
+            )
+            for g in globs
+        ), rel

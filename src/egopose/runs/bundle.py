@@ -88,10 +88,11 @@ def write_bundle(
     root.mkdir(parents=True, exist_ok=True)
     folder = name.replace("/", "_")
     tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{folder}-", dir=root))
+    tmp.chmod(0o755)  # mkdtemp's 0700 would follow the folder into the package
     try:
         for stage in BUNDLE_STAGES:
             src, dst = Path(runs[stage]), tmp / stage
-            dst.mkdir()
+            dst.mkdir(mode=0o755)
             raw = json.loads((src / CONFIG_NAME).read_text(encoding="utf-8"))
             write_json_atomic(dst / CONFIG_NAME, _portable_config(raw, dataset_names or {}))
             shutil.copyfile(src / MODEL_NAME, dst / MODEL_NAME)
