@@ -454,3 +454,33 @@ def test_scaled_follows_pixel_centre_rule():
     uv_small, _ = small.project(rays)
     np.testing.assert_allclose(uv_small, (uv + 0.5) * [96 / 256, 80 / 256] - 0.5, atol=1e-9)
     assert small.k == cam.k and small.fov_deg == cam.fov_deg
+
+
+@pytest.mark.parametrize(
+    "cam",
+    [
+        FisheyeCamera.from_fov(128, 128, 180.0),
+        FisheyeCamera.from_fov(384, 384, 200.0),
+        FisheyeCamera(
+            fx=100.0,
+            fy=101.0,
+            cx=63.2,
+            cy=64.1,
+            width=128,
+            height=128,
+            fov_deg=190.0,
+            k=(0.02, -0.01, 0.001, 0.0),
+        ),  # fmt: skip
+    ],
+)
+def test_project_no_grad_equals_project(cam: FisheyeCamera) -> None:
+    """The pose volume's fast path: the same pixels (float32 round-off) and the same validity,
+    on the axis, at the origin, behind the camera and past 90 degrees off-axis."""
+    p = torch.randn(100_000, 3, generator=torch.Generator().manual_seed(0))
+    p[:10] = 0.0  # the origin
+    p[10:20, :2] = 0.0  # on the axis, both directions
+    p[20:30, :2] = 1e-5  # next to it
+    uv, valid = cam.project(p)
+    uv2, valid2 = cam.project_no_grad(p)
+    assert torch.equal(valid, valid2) and 0.1 < float(valid.float().mean()) < 0.9
+    assert float((uv - uv2)[valid].abs().max()) <= 1e-3

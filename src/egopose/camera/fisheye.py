@@ -341,6 +341,27 @@ class FisheyeCamera:
         out = (uv, valid)
         return to_numpy(out) if from_numpy else out
 
+    def project_no_grad(self, p_cam: Float[Tensor, "*b 3"]) -> tuple[Tensor, Tensor]:
+        """:meth:`project` for torch tensors without autograd, in about half the time: one
+        ``atan2`` per point (``project`` takes two and a series near the axis, to keep its
+        gradients finite). The same ``uv`` to float round-off (a test holds ≤ 1e-3 px at 128 px
+        in float32) and the same ``valid``. For per-frame hot paths that need no gradient (the
+        pose volume, :func:`egopose.features.pose_volume.pose_volume`).
+        """
+        with torch.no_grad():
+            x, y, z = p_cam.unbind(-1)
+            rho2 = x * x + y * y
+            rho = torch.sqrt(rho2)
+            theta = torch.atan2(rho, z)
+            w = theta * theta
+            k1, k2, k3, k4 = self.k
+            theta_d = theta * (1.0 + w * (k1 + w * (k2 + w * (k3 + w * k4))))
+            # m_d = θ_d · (x, y)/ρ; on the axis (ρ = 0) both are 0 (θ = 0 or π).
+            scale = torch.where(rho2 > 0, theta_d / torch.where(rho2 > 0, rho, 1.0), 0.0)
+            uv = torch.stack([self.fx * x * scale + self.cx, self.fy * y * scale + self.cy], -1)
+            valid = ((rho2 + z * z) > 0) & (theta <= self._valid_theta_rad) & self._in_image(uv)
+        return uv, valid
+
     @overload
     def unproject(self, uv: Real[Tensor, "*b 2"]) -> Float[Tensor, "*b 3"]: ...
     @overload

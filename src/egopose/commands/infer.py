@@ -164,7 +164,9 @@ def infer(
     )
     typer.echo(
         f"{summary['ticks']} frames at {summary['fps']:g} fps ({counts}); "
-        f"median {lat['median']:.1f} ms/frame ({backend}, {device}); remap coverage "
+        f"median {lat['median']:.1f} ms/frame ({backend}, {device}); "
+        f"{summary['frames_per_s']:g} frames/s of wall time (decode to overlay; set-up "
+        f"{summary['wall_s']['setup']:.1f} s); remap coverage "
         f"{summary['remap']['coverage']:.3f}; smoothing {smoothing}"
     )
     for line in summary["warnings"]:

@@ -30,7 +30,8 @@ pixel (inside the field of view and the image) whose nearest pixel is foreground
 the volume is the silhouette's visual cone cut by the cube, and everything outside the field of
 view (behind a 180° lens) is 0. The camera moves every frame, so there is no voxel-to-pixel table
 to cache: each call projects ``B * size**3`` points (68,921 per frame at 41³) in one batched
-torch expression.
+torch expression (the voxel centres are made once per grid; the projection is
+``FisheyeCamera.project_no_grad``, one ``atan2`` per voxel).
 
 Voxel grid: ``size`` centres per axis at ``centre + (i - (size - 1)/2) * extent_m/(size - 1)``,
 ``i = 0..size-1``, i.e. evenly from ``centre - extent_m/2`` to ``centre + extent_m/2`` inclusive
@@ -41,6 +42,7 @@ are ``(B, x, y, z)`` in body axes: ``volume[b, i, j, k]`` is the voxel at
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import torch
@@ -207,6 +209,17 @@ def voxel_centres_body_m(
     return grid + centre
 
 
+@functools.lru_cache(maxsize=8)
+def _voxels(
+    size: int, extent_m: float, centre: tuple[float, ...], dtype: torch.dtype, device: torch.device
+) -> Tensor:
+    """:func:`voxel_centres_body_m` flattened to ``(1, size³, 3)``, made once per grid (read
+    only: every caller only reads it)."""
+    return voxel_centres_body_m(size, extent_m, centre, dtype=dtype, device=device).reshape(
+        1, -1, 3
+    )
+
+
 def pose_volume(
     mask: Bool[Tensor, "b h w"] | Float[Tensor, "b h w"],
     R_body_cam: Float[Tensor, "b 3 3"],
@@ -261,13 +274,10 @@ def pose_volume(
     with torch.no_grad():
         R = R_body_cam.detach()
         p = p_body_cam.detach().to(R.dtype)
-        voxels = voxel_centres_body_m(
-            size, extent_m, centre_body_m, dtype=R.dtype, device=R.device
-        ).reshape(1, -1, 3)
+        voxels = _voxels(size, float(extent_m), tuple(map(float, centre_body_m)), R.dtype, R.device)
         # p_cam = Rᵀ (p_body - p), as row vectors: (p_body - p) @ R.
         p_cam = (voxels - p[:, None, :]) @ R
-        uv, valid = camera.project(p_cam)
-        assert isinstance(uv, Tensor) and isinstance(valid, Tensor)  # tensor in, tensor out
+        uv, valid = camera.project_no_grad(p_cam)
         # Nearest pixel centre (integers); valid pixels lie in [-0.5, W - 0.5], so clamp the edge.
         col = torch.floor(uv[..., 0] + 0.5).clamp_(0, width - 1).long()
         row = torch.floor(uv[..., 1] + 0.5).clamp_(0, height - 1).long()

@@ -35,7 +35,8 @@ Geometry conventions: docs/conventions.md; the behaviour of each step: docs/runt
    predicted mask and the projected skeleton, and a panel with the body-local skeleton),
    ``trajectory.png`` (the camera path with the world skeletons, the paper's Fig. 11),
    ``preview/`` (a few overlay frames as PNG) and ``summary.json`` (spans, counts per status,
-   warnings, per-frame latency).
+   warnings, per-frame latency, the wall time of the set-up and of the frame loop and its frames
+   per second).
 """
 
 from __future__ import annotations
@@ -209,11 +210,14 @@ def infer_video(
         InferError: the video does not match ``camera``, the trajectory is not usable as a
             world, or video and trajectory do not overlap in time.
     """
+    import time
+
     from tqdm import tqdm
 
     from egopose.viz.infer import overlay_frame, skeleton_uv, trajectory_figure
     from egopose.viz.io import save_figure
 
+    t_setup = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     info = video_info(video)
@@ -270,6 +274,8 @@ def infer_video(
         from egopose.viz.rerun_log import RerunRecording
 
         recording = RerunRecording(config.rerun_path)
+    setup_s = time.perf_counter() - t_setup
+    t_loop = time.perf_counter()
     try:
         with tqdm(total=total, unit="frame", desc="infer", disable=not progress) as bar:
             schedule = schedule_ticks(counted(), fps=fps, start_s=start_v, end_s=end_v)
@@ -342,6 +348,7 @@ def infer_video(
     finally:
         if writer is not None:
             writer.abort()
+    loop_s = time.perf_counter() - t_loop
 
     arrays = _arrays(poses, ticks, Ts_used)
     arrays["latency_ms"] = np.array([r["latency_ms"] for r in rows], np.float64)
@@ -401,6 +408,10 @@ def infer_video(
             "median": float(np.median(latency)) if latency.size else None,
             "p99": float(np.percentile(latency, 99)) if latency.size else None,
         },
+        # Wall time of the frame loop (decode, remap, estimator, overlay writing) and of the
+        # set-up before it (loading the run; for onnx, its export when no folder is given).
+        "wall_s": {"setup": round(setup_s, 3), "frames": round(loop_s, 3)},
+        "frames_per_s": round(len(ticks) / loop_s, 2) if loop_s > 0 else None,
         "outputs": sorted({*outputs, "summary.json"}),
     }
     write_json_atomic(out / "summary.json", to_jsonable(summary, ndigits=6))
