@@ -88,7 +88,9 @@ def test_bench_latency_table_and_json(runs: Path) -> None:
     args += ["--backend", "onnx", "--onnx-dir", str(runs / "onnx")]
     r = runner.invoke(app, [*args, "--frames", "6", "--warmup", "2", "--out", str(js)])
     assert r.exit_code == 0, r.output
-    for stage in ("shape_net", "mhi", "stage1", "pose_volume", "stage2", "total"):
+    # The whole per-frame path of infer by default: the lens remap and the smoother included.
+    stages = ("remap", "shape_net", "mhi", "stage1", "pose_volume", "stage2", "smooth", "total")
+    for stage in stages:
         assert any(line.startswith(stage) for line in r.output.splitlines()), stage
     reports = json.loads(js.read_text())
     assert [x["backend"] for x in reports] == ["torch", "onnx"]
@@ -98,5 +100,10 @@ def test_bench_latency_table_and_json(runs: Path) -> None:
         assert all(0 < s["median_ms"] <= s["p99_ms"] for s in st.values())
         parts = sum(s["mean_ms"] for k, s in st.items() if k != "total")
         assert parts <= st["total"]["mean_ms"] * 1.01
+    raw = ["bench", "latency", "--run", str(runs / "s2"), "--frames", "2", "--warmup", "0"]
+    r = runner.invoke(app, [*raw, "--no-remap", "--no-smooth"])
+    assert r.exit_code == 0, r.output
+    heads = {line.split()[0] for line in r.output.splitlines()[2:] if line.strip()}
+    assert "remap" not in heads and "smooth" not in heads and "pose_volume" in heads
     r = runner.invoke(app, ["bench", "latency", "--run", str(runs / "s2"), "--backend", "tf"])
     assert r.exit_code == 2 and "'torch', 'onnx'" in r.output

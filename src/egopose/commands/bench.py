@@ -55,14 +55,26 @@ def latency(
         None, "--onnx-dir", help="Folder from export-onnx (default: export to a temp folder)."
     ),
     out: Path | None = typer.Option(None, "--out", help="Write the reports here (JSON)."),
+    remap: bool = typer.Option(
+        True,
+        "--remap/--no-remap",
+        help="Time the lens remap from a 384-px 200-degree lens into the training camera too.",
+    ),
+    smooth: bool = typer.Option(
+        True, "--smooth/--no-smooth", help="Time infer's causal smoother too (on by default)."
+    ),
 ) -> None:
     """Time every stage of the per-frame path and print a median / p99 table."""
     if out is not None:
         check_output_file(out)
     import torch
 
+    from egopose.camera import FisheyeCamera
+    from egopose.device import LensRemap
     from egopose.runs import CheckpointError
     from egopose.runtime.latency import format_table, measure_latency
+    from egopose.runtime.smoothing import SmoothingConfig
+    from egopose.runtime.stream_config import StreamConfig
     from egopose.runtime.streaming import StreamingEstimator
 
     if threads is not None:
@@ -71,10 +83,20 @@ def latency(
     reports = []
     try:
         for name in (b.value for b in backend):
+            config = StreamConfig(smoothing=SmoothingConfig() if smooth else None)
             est = StreamingEstimator.from_run(
-                run_dir, name, device=device, onnx_dir=onnx_dir if name == "onnx" else None
+                run_dir,
+                name,
+                device=device,
+                config=config,
+                onnx_dir=onnx_dir if name == "onnx" else None,
             )
-            reports.append(measure_latency(est, backend=name, frames=frames, warmup=warmup))
+            lens = LensRemap.between(FisheyeCamera.from_fov(384, 384, 200.0), est.camera)
+            reports.append(
+                measure_latency(
+                    est, backend=name, frames=frames, warmup=warmup, remap=lens if remap else None
+                )
+            )
     except (CheckpointError, ValueError) as exc:
         raise BadData(str(exc)) from exc
     typer.echo(format_table(reports))

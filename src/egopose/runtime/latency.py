@@ -4,9 +4,12 @@ Design. The bench drives :meth:`egopose.runtime.streaming.StreamingEstimator.ste
 per-frame path, not the networks alone — over a synthetic stream at the run camera's size:
 noise RGB inside the image circle and a walking, slowly turning camera at 30 fps
 (:func:`synthetic_stream`). Every step records its stages in ``last_timings_s`` (image
-conversion, shape net, motion history image, stage 1, pose volume, stage 2, repositioning, and
-the total); after ``warmup`` frames the bench takes the median, p99 and mean of each over
-``frames`` frames. Timings on CUDA synchronise the device around each stage.
+conversion, shape net, motion history image, stage 1, pose volume, stage 2, repositioning, the
+smoother when the stream config has one, and the total); ``egopose bench latency`` adds, by
+default, the lens remap from a 384-px 200° lens (``egopose render-video``'s) into the training
+camera and the smoother ``egopose infer`` runs, so its total is the whole per-frame path.
+After ``warmup`` frames the bench takes the median, p99 and mean of each over ``frames`` frames.
+Timings on CUDA synchronise the device around each stage.
 
 Memory: ``peak_rss_mb`` is the process's peak resident set (``resource.getrusage``; it includes
 the interpreter, torch, onnxruntime and the weights); ``step_python_peak_mb`` is the peak of
@@ -30,6 +33,7 @@ import numpy as np
 import torch
 
 from egopose.camera import FisheyeCamera
+from egopose.device import LensRemap
 from egopose.geometry import make_transform, rot_x, yaw_matrix
 from egopose.runtime.streaming import STAGES, StreamingEstimator
 
@@ -115,10 +119,13 @@ def measure_latency(
     warmup: int = 20,
     memory_frames: int | None = None,
     seed: int = 0,
+    remap: LensRemap | None = None,
 ) -> LatencyReport:
     """Time ``frames`` steps of ``estimator`` after ``warmup`` steps (module docstring).
 
-    ``memory_frames`` more steps (default ``min(20, frames)``) run under ``tracemalloc``.
+    ``memory_frames`` more steps (default ``min(20, frames)``) run under ``tracemalloc``. With
+    ``remap`` the frames come in its source lens and each is remapped into the training camera
+    before its step, as ``egopose infer`` does: a ``remap`` stage, counted in ``total``.
 
     Raises:
         ValueError: ``frames`` < 1 or ``warmup`` < 0.
@@ -127,23 +134,36 @@ def measure_latency(
         raise ValueError(f"frames must be >= 1 and warmup >= 0, got {frames} and {warmup}")
     memory_frames = min(20, frames) if memory_frames is None else memory_frames
     total = warmup + frames + memory_frames
-    images, Ts, ts = synthetic_stream(estimator.camera, total, fps=estimator.config.fps, seed=seed)
+    lens = estimator.camera if remap is None else remap.source
+    images, Ts, ts = synthetic_stream(lens, total, fps=estimator.config.fps, seed=seed)  # type: ignore[arg-type]
     device = estimator.device
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
     estimator.reset()
     per_stage: dict[str, list[float]] = {}
+
+    def step(i: int) -> dict[str, float]:
+        t0 = time.perf_counter()
+        image = images[i] if remap is None else remap(images[i])
+        t_remap = time.perf_counter() - t0
+        estimator.step(image, Ts[i], float(ts[i]))
+        timings = dict(estimator.last_timings_s)
+        if remap is not None:
+            timings["remap"] = t_remap
+            timings["total"] = timings.get("total", 0.0) + t_remap
+        return timings
+
     for i in range(warmup + frames):
-        estimator.step(images[i], Ts[i], float(ts[i]))
+        timings = step(i)
         if i >= warmup:
-            for name, value in estimator.last_timings_s.items():
+            for name, value in timings.items():
                 per_stage.setdefault(name, []).append(value)
     tracemalloc.start()
     for i in range(warmup + frames, total):
-        estimator.step(images[i], Ts[i], float(ts[i]))
+        step(i)
     _, py_peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    order = [s for s in (*STAGES, "total") if s in per_stage]
+    order = [s for s in ("remap", *STAGES, "total") if s in per_stage]
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     return LatencyReport(
         backend=backend,
@@ -173,7 +193,7 @@ def measure_latency(
 
 def format_table(reports: list[LatencyReport]) -> str:
     """A text table: one row per stage, median / p99 per report (column), then memory."""
-    names = [s for s in (*STAGES, "total") if any(s in r.stages for r in reports)]
+    names = [s for s in ("remap", *STAGES, "total") if any(s in r.stages for r in reports)]
     heads = [f"{r.backend}/{r.device}" for r in reports]
     width = max(14, *(len(h) + 2 for h in heads))
     lines = [
