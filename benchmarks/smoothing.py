@@ -51,6 +51,7 @@ from egopose.evaluation.prediction import Prediction, Predictor, frame_runs
 from egopose.evaluation.run_predictor import RunPredictor
 from egopose.evaluation.temporal import temporal_errors, temporal_summary
 from egopose.runs import CheckpointError
+from egopose.runs.pretrained import resolve_run
 from egopose.runtime.smoothed_predictor import MemoPredictor, SmoothedPredictor
 from egopose.runtime.smoothing import SmoothingConfig
 
@@ -250,14 +251,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     ]
     methods: list[tuple[Predictor, str]] = []
     for text in args.runs:
-        name, _, path = text.rpartition("=") if "=" in text else ("", "", text)
+        name, _, value = text.rpartition("=") if "=" in text else ("", "", text)
         try:
+            path = resolve_run(value)  # a shipped model's name (pretrained) or a run folder
             predictor = RunPredictor(
-                Path(path), name=name or None, batch_size=args.batch_size, progress=args.progress
+                path, name=name or None, batch_size=args.batch_size, progress=args.progress
             )
         except (CheckpointError, ValueError) as exc:
             sys.exit(f"error: --runs {text}: {exc}")
-        methods.append((predictor, str(Path(path).resolve())))
+        methods.append((predictor, str(path.resolve())))
     for k, sigma in enumerate(args.noisy_truth):
         pred = noisy_truth(gt, sigma, args.noisy_truth_head_deg, args.seed + k)
         fixed = Fixed(f"Truth+noise({sigma:g}cm)", pred, idx)

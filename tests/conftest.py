@@ -29,6 +29,19 @@ _TYPE_CHECK_HOOK = install_import_hook("egopose", "beartype.beartype")
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _onnx_cache_per_session(tmp_path_factory: pytest.TempPathFactory):
+    """The onnx backend caches its exports (egopose.runtime.onnx_export.onnx_cache_dir): in a
+    folder of this test session, never the user's home."""
+    old = os.environ.get("EGOPOSE_CACHE_DIR")
+    os.environ["EGOPOSE_CACHE_DIR"] = str(tmp_path_factory.mktemp("egopose_cache"))
+    yield
+    if old is None:
+        os.environ.pop("EGOPOSE_CACHE_DIR", None)
+    else:
+        os.environ["EGOPOSE_CACHE_DIR"] = old
+
+
 def shared_data_root() -> Path:
     return Path(os.environ.get("EGOPOSE_DATA", REPO_ROOT.parent / "shared" / "data"))
 

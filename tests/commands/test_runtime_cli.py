@@ -64,7 +64,7 @@ def test_export_onnx_writes_and_verifies(runs: Path) -> None:
 def test_from_run_torch_and_onnx_agree(runs: Path) -> None:
     torch_est = StreamingEstimator.from_run(runs / "s2", "torch")
     assert torch_est.nets.stage == "stage2" and torch_est.camera.width == 64
-    onnx_est = StreamingEstimator.from_run(runs / "s2", "onnx", onnx_dir=runs / "onnx")
+    onnx_est = StreamingEstimator.from_run(runs / "s2", "onnx")  # exported into the cache
     images, Ts, ts = synthetic_stream(torch_est.camera, 8)
     a = torch_est.run(images, Ts, ts)
     b = onnx_est.run(images, Ts, ts)
@@ -85,7 +85,7 @@ def test_from_run_torch_and_onnx_agree(runs: Path) -> None:
 def test_bench_latency_table_and_json(runs: Path) -> None:
     js = runs / "bench.json"
     args = ["bench", "latency", "--run", str(runs / "s2"), "--backend", "torch"]
-    args += ["--backend", "onnx", "--onnx-dir", str(runs / "onnx")]
+    args += ["--backend", "onnx"]  # exported into the session's cache (tests/conftest.py)
     r = runner.invoke(app, [*args, "--frames", "6", "--warmup", "2", "--out", str(js)])
     assert r.exit_code == 0, r.output
     # The whole per-frame path of infer by default: the lens remap and the smoother included.

@@ -83,3 +83,29 @@ def test_folder_from_other_weights_is_refused(exported: tuple) -> None:
         OnnxNetworks(out, expected_sha256={"stage1": "d" * 64})
     with pytest.raises(ValueError, match="no export manifest"):
         OnnxNetworks(Path(out).parent / "missing")
+
+
+def test_the_onnx_backend_caches_its_export(tmp_path: Path, monkeypatch) -> None:
+    """The first onnx estimator of a run exports into the cache; the next one loads it (the
+    manifest's weight hashes checked); EGOPOSE_CACHE_DIR=off exports to a temporary folder."""
+    import time
+
+    from egopose.runs.pretrained import pretrained_run
+    from egopose.runtime.backends import load_run_networks
+    from egopose.runtime.onnx_export import onnx_cache_dir
+    from egopose.runtime.streaming import StreamingEstimator
+
+    monkeypatch.setenv("EGOPOSE_CACHE_DIR", str(tmp_path / "cache"))
+    run = pretrained_run()
+    cached = onnx_cache_dir(load_run_networks(run))
+    assert cached is not None and cached.parent == tmp_path / "cache" / "onnx"
+    t0 = time.perf_counter()
+    StreamingEstimator.from_run(run, "onnx")
+    first = time.perf_counter() - t0
+    assert (cached / "export.json").is_file()
+    t0 = time.perf_counter()
+    est = StreamingEstimator.from_run(run, "onnx")
+    assert time.perf_counter() - t0 < first / 2
+    assert est.camera.width == 256
+    monkeypatch.setenv("EGOPOSE_CACHE_DIR", "off")
+    assert onnx_cache_dir(load_run_networks(run)) is None

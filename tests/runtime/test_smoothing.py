@@ -85,7 +85,10 @@ def test_smoothing_a_noisy_sine_cuts_jitter_and_keeps_it_close() -> None:
     noisy = truth + rng.normal(0, 0.005, truth.shape)
     f = np.tile([0.0, 0.0, 2.0], (n, 1)) + rng.normal(0, 0.02, (n, 3))
     u = np.tile([0.0, 1.0, 0.0], (n, 1))
-    kp, fs, us = smooth_track(noisy, f, u, fps, SmoothingConfig())
+    # A fast-adapting setting (the default, 0.3 / 3 / 1, is tuned on the shipped model, whose
+    # noise is far larger than this sine's 5 mm; here it would lag more than it removes).
+    config = SmoothingConfig(min_cutoff_hz=1.0, beta=20.0, d_cutoff_hz=3.0)
+    kp, fs, us = smooth_track(noisy, f, u, fps, config)
     run = [np.arange(n)]
     assert jitter_cm(kp, run).mean() < 0.5 * jitter_cm(noisy, run).mean()
     err = lambda a: np.linalg.norm(a - truth, axis=-1).mean()  # noqa: E731
@@ -182,8 +185,8 @@ def test_smoothed_predictor_smooths_each_run_and_shares_one_pass(small_dataset: 
     cfg = SmoothingConfig()
     smoothed = SmoothedPredictor(memo, cfg)
     assert smoothed.name == "Fixed+smooth"
-    assert smoothed.source()["smoothing"] == {"filter": "one_euro", "min_cutoff_hz": 1.0,
-                                              "beta": 20.0, "d_cutoff_hz": 3.0}  # fmt: skip
+    assert smoothed.source()["smoothing"] == {"filter": "one_euro", "min_cutoff_hz": 0.3,
+                                              "beta": 3.0, "d_cutoff_hz": 1.0}  # fmt: skip
     idx = np.arange(n)
     raw = memo.predict(ds, idx)
     out = smoothed.predict(ds, idx)

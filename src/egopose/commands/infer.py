@@ -57,7 +57,9 @@ def infer(
     device_cam: Path | None = typer.Option(
         None, "--device-cam", help="JSON 4x4 T_device_cam: the camera in the trajectory's frame."
     ),
-    backend: Backend = typer.Option("torch", "--backend", help="Where the networks run."),
+    backend: Backend = typer.Option(
+        "onnx", "--backend", help="Where the networks run (onnx: exported once, then cached)."
+    ),
     device: Device = typer.Option("cpu", "--device", help="Torch device."),
     max_frames: int | None = typer.Option(None, "--max-frames", help="Stop after N frames."),
     max_trajectory_gap_s: float | None = typer.Option(

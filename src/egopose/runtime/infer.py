@@ -89,7 +89,7 @@ class InferConfig:
 
     time_offset_s: float = 0.0
     fps: float | None = None
-    backend: Literal["torch", "onnx"] = "torch"
+    backend: Literal["torch", "onnx"] = "onnx"
     device: Literal["cpu", "cuda"] = "cpu"
     max_frames: int | None = None
     overlay: bool = True

@@ -28,6 +28,8 @@ import contextlib
 import io
 import json
 import logging
+import os
+import shutil
 import tempfile
 import warnings
 from collections.abc import Mapping
@@ -299,6 +301,31 @@ def read_manifest(onnx_dir: Path) -> dict[str, Any]:
     return manifest
 
 
+def onnx_cache_dir(nets: RunNetworks) -> Path | None:
+    """Where the ONNX export of ``nets`` is cached: ``$EGOPOSE_CACHE_DIR`` (or
+    ``$XDG_CACHE_HOME/egopose``, or ``~/.cache/egopose``) ``/onnx/<key>``, the key a hash of the
+    weights' sha256, egopose's, torch's and onnxruntime's versions (a new release exports again);
+    ``None`` when ``EGOPOSE_CACHE_DIR`` is ``off``. The export manifest records the weights'
+    sha256 and :class:`OnnxNetworks` checks it on load, so an entry is never used for other
+    weights."""
+    import hashlib
+
+    import onnxruntime as ort
+
+    from egopose import __version__
+
+    root = os.environ.get("EGOPOSE_CACHE_DIR")
+    if root == "off":
+        return None
+    if not root:
+        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        root = str(Path(xdg) / "egopose")
+    text = json.dumps(
+        [sorted(nets.weights_sha256.items()), __version__, torch.__version__, ort.__version__]
+    )
+    return Path(root) / "onnx" / hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
 class OnnxNetworks:
     """The exported graphs in onnxruntime as the estimator's ``Networks`` (tensors in and out,
     on the CPU).
@@ -341,11 +368,28 @@ class OnnxNetworks:
     def for_run(
         cls, nets: RunNetworks, onnx_dir: Path | str | None, *, device: str = "cpu"
     ) -> OnnxNetworks:
-        """The graphs of ``nets``: from ``onnx_dir``, or exported to a temporary folder."""
+        """The graphs of ``nets``: from ``onnx_dir``, else from the export cache
+        (:func:`onnx_cache_dir`), exporting them into it the first time (about 10 s on 2 cores);
+        a cache that cannot be written falls back to a temporary folder."""
         if onnx_dir is not None:
             return cls(Path(onnx_dir), device=device, expected_sha256=nets.weights_sha256)
+        cached = onnx_cache_dir(nets)
+        if cached is not None and (cached / EXPORT_MANIFEST).is_file():
+            try:
+                return cls(cached, device=device, expected_sha256=nets.weights_sha256)
+            except (OSError, ValueError):
+                pass  # a damaged entry: export again below
         with tempfile.TemporaryDirectory(prefix="egopose-onnx-") as tmp:
             export_networks(nets, Path(tmp) / "onnx")
+            if cached is not None:
+                with contextlib.suppress(OSError):  # read-only home, or another process won
+                    cached.parent.mkdir(parents=True, exist_ok=True)
+                    staged = Path(tempfile.mkdtemp(prefix=".tmp-", dir=cached.parent))
+                    shutil.rmtree(staged)
+                    shutil.copytree(Path(tmp) / "onnx", staged)
+                    if cached.exists():
+                        shutil.rmtree(cached)
+                    os.replace(staged, cached)
             # Sessions hold the graphs in memory, so the folder can go.
             return cls(Path(tmp) / "onnx", device=device, expected_sha256=nets.weights_sha256)
 

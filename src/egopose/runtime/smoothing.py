@@ -50,9 +50,9 @@ class SmoothingConfig:
         d_cutoff_hz: the cutoff of the speed estimate's own low-pass (Hz).
     """
 
-    min_cutoff_hz: float = 1.0
-    beta: float = 20.0
-    d_cutoff_hz: float = 3.0
+    min_cutoff_hz: float = 0.3
+    beta: float = 3.0
+    d_cutoff_hz: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("min_cutoff_hz", "d_cutoff_hz"):
