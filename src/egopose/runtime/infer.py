@@ -53,6 +53,7 @@ from egopose.atomic import atomic_open, json_dumps, to_jsonable, write_json_atom
 from egopose.camera import CameraModel
 from egopose.device import Calibration, LensRemap, Trajectory, VideoWriter, iter_video, video_info
 from egopose.device.mount import training_camera_trajectory
+from egopose.runtime.infer_outputs import keep_preview, pose_arrays, pose_row
 from egopose.runtime.smoothing import SmoothingConfig
 from egopose.runtime.stream_config import STATUSES, EgoPose, StreamConfig
 from egopose.runtime.streaming import StreamingEstimator
@@ -294,7 +295,7 @@ def infer_video(
                 ticks.append((t, index, t_frame))
                 Ts_used.append(T)
                 latency_ms = 1000.0 * est.last_timings_s.get("total", math.nan)
-                rows.append(_row(len(rows), t, index, t_frame, pose, T, latency_ms))
+                rows.append(pose_row(len(rows), t, index, t_frame, pose, T, latency_ms))
                 if config.overlay:
                     uv, ok = skeleton_uv(pose.keypoints_world_m, T, est.camera)
                     frame = overlay_frame(
@@ -312,7 +313,10 @@ def infer_video(
                         h, w = frame.shape[:2]
                         writer = VideoWriter(out / "overlay.mp4", fps, (w, h))
                     writer.write(frame)
-                    _keep_preview(rows, frame, preview_dir, config, total, fps, info)
+                    keep_preview(
+                        rows, frame, preview_dir, config.preview_frames, config.max_frames,
+                        total, fps, info,
+                    )  # fmt: skip
                 if recording is not None and pose.status != "trajectory_gap":
                     recording.log_frame(
                         len(rows) - 1,
@@ -331,7 +335,7 @@ def infer_video(
                 poses.append(pose)
                 ticks.append((t, -1, math.nan))
                 Ts_used.append(T)
-                rows.append(_row(len(rows), t, -1, math.nan, pose, T, math.nan))
+                rows.append(pose_row(len(rows), t, -1, math.nan, pose, T, math.nan))
         if not ticks:
             raise InferError(
                 f"{video} (frames at [{_fmt(decoded[1])}, {_fmt(decoded[2])}] s video time, "
@@ -350,7 +354,7 @@ def infer_video(
             writer.abort()
     loop_s = time.perf_counter() - t_loop
 
-    arrays = _arrays(poses, ticks, Ts_used)
+    arrays = pose_arrays(poses, ticks, Ts_used)
     arrays["latency_ms"] = np.array([r["latency_ms"] for r in rows], np.float64)
     with atomic_open(out / "poses.jsonl") as fh:
         for row in rows:
@@ -418,86 +422,5 @@ def infer_video(
     return summary
 
 
-def _row(
-    tick: int,
-    t: float,
-    index: int,
-    t_frame: float,
-    pose: EgoPose,
-    T: np.ndarray,
-    latency_ms: float,
-) -> dict[str, Any]:
-    """One line of ``poses.jsonl``."""
-    return {
-        "tick": tick,
-        "timestamp_s": t,
-        "video_frame": index,
-        "video_time_s": t_frame,
-        "status": pose.status,
-        "valid": pose.valid,
-        "keypoints_body_m": pose.keypoints_body_m,
-        "f_body": pose.f_body,
-        "u_body": pose.u_body,
-        "keypoints_world_m": pose.keypoints_world_m,
-        "T_world_body": pose.T_world_body,
-        "T_world_cam": T,
-        "in_view": pose.in_view,
-        "latency_ms": latency_ms,
-    }
-
-
 def _fmt(x: float) -> str:
     return f"{x:.3f}" if math.isfinite(x) else "none"
-
-
-def _keep_preview(
-    rows: list[dict[str, Any]],
-    frame: np.ndarray,
-    folder: Path,
-    config: InferConfig,
-    total: int | None,
-    fps: float,
-    info: dict[str, Any],
-) -> None:
-    """Save the overlay of evenly spaced ticks (spacing from the expected tick count)."""
-    import cv2
-
-    if config.preview_frames <= 0:
-        return
-    expected = config.max_frames or (
-        int(total * fps / info["fps"]) if total and info["fps"] > 0 else 300
-    )
-    step = max(1, expected // config.preview_frames)
-    k = len(rows) - 1
-    if k % step == step // 2 and k // step < config.preview_frames:
-        folder.mkdir(parents=True, exist_ok=True)
-        ok, png = cv2.imencode(".png", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
-        if ok:
-            with atomic_open(folder / f"overlay_{k:05d}.png", "wb") as fh:
-                fh.write(png.tobytes())
-
-
-def _arrays(
-    poses: list[EgoPose], ticks: list[tuple[float, int, float]], Ts: list[np.ndarray]
-) -> dict[str, np.ndarray]:
-    n = len(poses)
-
-    def stack(name: str, shape: tuple[int, ...]) -> np.ndarray:
-        if n == 0:
-            return np.zeros((0, *shape))
-        return np.stack([np.asarray(getattr(p, name), np.float64) for p in poses])
-
-    return {
-        "timestamps_s": np.array([t[0] for t in ticks], np.float64),
-        "video_frame": np.array([t[1] for t in ticks], np.int64),
-        "video_time_s": np.array([t[2] for t in ticks], np.float64),
-        "status": np.array([p.status for p in poses], dtype="<U16"),
-        "valid": np.array([p.valid for p in poses], bool),
-        "keypoints_body_m": stack("keypoints_body_m", (17, 3)),
-        "f_body": stack("f_body", (3,)),
-        "u_body": stack("u_body", (3,)),
-        "keypoints_world_m": stack("keypoints_world_m", (17, 3)),
-        "T_world_body": stack("T_world_body", (4, 4)),
-        "in_view": np.array([p.in_view for p in poses], bool).reshape(n, -1),
-        "T_world_cam": np.stack(Ts) if Ts else np.zeros((0, 4, 4)),
-    }
