@@ -14,6 +14,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -21,7 +22,14 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["atomic_open", "json_dumps", "sha256_file", "to_jsonable", "write_json_atomic"]
+__all__ = [
+    "atomic_open",
+    "json_dumps",
+    "sha256_file",
+    "staged_dir",
+    "to_jsonable",
+    "write_json_atomic",
+]
 
 
 def _file_mode() -> int:
@@ -108,3 +116,22 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
         while chunk := fh.read(1 << 20):
             h.update(chunk)
     return h.hexdigest()
+
+
+@contextlib.contextmanager
+def staged_dir(final: str | os.PathLike[str], *, prefix: str = ".tmp-") -> Iterator[Path]:
+    """A new folder beside ``final`` to fill; renamed onto ``final`` (replacing it) when the
+    block ends without an error, removed when it raises. Readers see the old folder or the
+    complete new one, never a half-written one (``os.replace`` of a folder name is atomic)."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f"{prefix}{final.name}-", dir=final.parent))
+    tmp.chmod(0o755)  # mkdtemp's 0700 would stay on the published folder
+    try:
+        yield tmp
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

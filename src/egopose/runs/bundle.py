@@ -13,16 +13,15 @@ written atomically; the new folder is loaded once before the registry names it.
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from egopose.atomic import write_json_atomic
+from egopose.atomic import staged_dir, write_json_atomic
 from egopose.runs.config import CONFIG_NAME, MODEL_NAME
 from egopose.runs.folder import read_run_config
+from egopose.runs.networks import load_networks
 from egopose.runs.pretrained import REGISTRY_FORMAT, REGISTRY_NAME
 from egopose.runs.tensors import CheckpointError, sha256_file
 
@@ -87,9 +86,8 @@ def write_bundle(
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     folder = name.replace("/", "_")
-    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{folder}-", dir=root))
-    tmp.chmod(0o755)  # mkdtemp's 0700 would follow the folder into the package
-    try:
+    final = root / folder
+    with staged_dir(final) as tmp:
         for stage in BUNDLE_STAGES:
             src, dst = Path(runs[stage]), tmp / stage
             dst.mkdir(mode=0o755)
@@ -97,16 +95,7 @@ def write_bundle(
             write_json_atomic(dst / CONFIG_NAME, _portable_config(raw, dataset_names or {}))
             shutil.copyfile(src / MODEL_NAME, dst / MODEL_NAME)
         write_json_atomic(tmp / "constants.json", {"methods": dict(constants)})
-        from egopose.runs.networks import load_networks
-
         load_networks(tmp / "stage2")  # the copy loads, upstream hashes included
-        final = root / folder
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     files = {
         p.relative_to(root).as_posix(): sha256_file(p)
         for p in sorted(final.rglob("*"))

@@ -25,14 +25,13 @@ import json
 import os
 import re
 import shutil
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from egopose.atomic import write_json_atomic
+from egopose.atomic import staged_dir, write_json_atomic
 from egopose.runs.config import CONFIG_NAME, FORMAT_VERSION, MODEL_NAME, RunConfig
 from egopose.runs.tensors import (
     FORMAT,
@@ -146,8 +145,7 @@ def save_checkpoint(
     for leftover in root.glob(".tmp-step-*"):
         shutil.rmtree(leftover, ignore_errors=True)
     final = root / f"step-{step:08d}"
-    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-step-{step:08d}-", dir=root))
-    try:
+    with staged_dir(final) as tmp:  # named .tmp-step-…: a leftover is removed above
         save_tensors_atomic(tmp / MODEL_NAME, model.state_dict(), step)
         opt_tensors, opt_meta = _optimizer_tensors(optimizer)
         save_tensors_atomic(tmp / OPTIMIZER_NAME, opt_tensors, step)
@@ -163,12 +161,6 @@ def save_checkpoint(
             "sha256": sha256,
         }
         write_json_atomic(tmp / STATE_NAME, state)
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     shutil.copyfile(final / MODEL_NAME, run_dir / f".{MODEL_NAME}.tmp")
     os.replace(run_dir / f".{MODEL_NAME}.tmp", run_dir / MODEL_NAME)
     config = dataclasses.replace(run_config, step=step, weights_sha256=sha256[MODEL_NAME])

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from egopose.atomic import write_json_atomic
+from egopose.atomic import staged_dir, write_json_atomic
 from egopose.models import Stage1, Stage1RNN
 from egopose.runs.networks import RunNetworks
 from egopose.runtime.backends import load_run_networks
@@ -382,14 +382,9 @@ class OnnxNetworks:
         with tempfile.TemporaryDirectory(prefix="egopose-onnx-") as tmp:
             export_networks(nets, Path(tmp) / "onnx")
             if cached is not None:
-                with contextlib.suppress(OSError):  # read-only home, or another process won
-                    cached.parent.mkdir(parents=True, exist_ok=True)
-                    staged = Path(tempfile.mkdtemp(prefix=".tmp-", dir=cached.parent))
-                    shutil.rmtree(staged)
-                    shutil.copytree(Path(tmp) / "onnx", staged)
-                    if cached.exists():
-                        shutil.rmtree(cached)
-                    os.replace(staged, cached)
+                with contextlib.suppress(OSError), staged_dir(cached) as staged:
+                    # OSError: a read-only home, or another process published it first.
+                    shutil.copytree(Path(tmp) / "onnx", staged, dirs_exist_ok=True)
             # Sessions hold the graphs in memory, so the folder can go.
             return cls(Path(tmp) / "onnx", device=device, expected_sha256=nets.weights_sha256)
 
