@@ -5,12 +5,13 @@ under a seed no training set uses, a 384-px 200° equidistant lens, i.e. not the
 camera, a 90 Hz TUM trajectory on a device clock starting at 1000 s), runs ``egopose infer`` on
 it with a trained run, and compares the poses of the ``ok`` frames with the truth: keypoint
 error in the body-local frame (cm, as the paper's table), in the world after global
-repositioning (cm), head angles (deg), and the per-frame latency of the whole path (decode +
-remap + estimator + overlay) and of the estimator alone.
+repositioning (cm), head angles (deg) (:func:`egopose.evaluation.video_score.score_video`:
+``egopose eval``'s schema, with AllStand / AllSit for a shipped model), and the per-frame
+latency of the whole path (decode + remap + estimator + overlay) and of the estimator alone.
 
 Run::
 
-    .venv/bin/python benchmarks/infer_video.py --run out/paper_protocol/runs/stage2
+    .venv/bin/python benchmarks/infer_video.py [--run pretrained|out/paper_protocol/runs/stage2]
 
 (prints a table, writes ``benchmarks/results/infer_video.json``).
 """
@@ -27,22 +28,20 @@ from pathlib import Path
 import numpy as np
 
 from egopose.atomic import write_json_atomic
-
-
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
-    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
-    return np.degrees(np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0)))
+from egopose.evaluation.table import format_table, format_temporal_table
+from egopose.evaluation.video_score import score_video
+from egopose.runs.pretrained import pretrained_constants, pretrained_names
+from egopose.synthesis.primitives import PART_NAMES
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--run", type=Path, required=True)
+    ap.add_argument("--run", default="pretrained", help="a shipped model's name or a run folder")
     ap.add_argument("--work", type=Path, default=Path("out/infer_video"))
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--sequence-index", type=int, default=0)
     ap.add_argument("--max-frames", type=int, default=300)
-    ap.add_argument("--backend", default="torch")
+    ap.add_argument("--backend", default="onnx")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/infer_video.json"))
     args = ap.parse_args()
 
@@ -66,43 +65,45 @@ def main() -> None:
     )  # fmt: skip
     infer_s = time.perf_counter() - t0
 
-    gt = np.load(bundle / "ground_truth.npz")
-    pr = np.load(out / "poses.npz")
-    k = pr["video_frame"]
-    ok = pr["valid"]
-    kp_err = 100 * np.linalg.norm(pr["keypoints_body_m"] - gt["keypoints_body_m"][k], axis=-1)
+    with np.load(bundle / "ground_truth.npz") as g, np.load(out / "poses.npz") as p:
+        gt, pr = dict(g), dict(p)
+    # The body-local metrics as egopose eval scores them (and egopose demo), with the AllStand /
+    # AllSit poses of a shipped model's training data when --run names one.
+    shipped = str(args.run) in pretrained_names()
+    results = score_video(
+        pr,
+        gt,
+        method="FullModel",
+        part_names=PART_NAMES,
+        constants={k: pretrained_constants(str(args.run))[k] for k in ("AllStand", "AllSit")}
+        if shipped
+        else None,
+        info={"roots": [str(bundle)], "run": str(args.run)},
+    )
+    k, ok = pr["video_frame"], pr["valid"]
     w_err = 100 * np.linalg.norm(pr["keypoints_world_m"] - gt["keypoints_world_m"][k], axis=-1)
-    f_err = _angle_deg(pr["f_body"], gt["f_body"][k])
-    u_err = _angle_deg(pr["u_body"], gt["u_body"][k])
     summary = json.loads((out / "summary.json").read_text())
-    rows = {
-        "keypoints_cm (body-local)": kp_err[ok].mean(1),
-        "keypoints_cm (world)": w_err[ok].mean(1),
-        "head_f_deg": f_err[ok],
-        "head_u_deg": u_err[ok],
-    }
     report = {
-        "run": str(args.run.resolve()),
+        "run": str(args.run),
         "bundle": str(bundle.resolve()),
         "frames": int(len(k)),
         "ok_frames": int(ok.sum()),
         "status_counts": summary["status_counts"],
-        "metrics": {
-            name: {"mean": float(v.mean()), "std": float(v.std())} for name, v in rows.items()
-        },
+        "results": results,
+        "keypoints_world_cm": {"mean": float(w_err[ok].mean(1).mean())},
         "render_s": round(render_s, 1),
         "infer_wall_s": round(infer_s, 1),
-        "infer_ms_per_frame_wall": round(1000 * infer_s / max(len(k), 1), 1),
+        "infer_frames_per_s": summary.get("frames_per_s"),
         "estimator_latency_ms": summary["latency_ms"],
         "remap": summary["remap"],
         "backend": args.backend,
     }
-    print(f"{'metric':28s} {'mean':>8s} {'std':>8s}   ({report['ok_frames']} ok frames)")
-    for name, m in report["metrics"].items():
-        print(f"{name:28s} {m['mean']:8.2f} {m['std']:8.2f}")
+    print(format_table(results))
+    print(format_temporal_table(results))
     print(
-        f"wall {infer_s:.1f} s for {len(k)} frames ({report['infer_ms_per_frame_wall']} ms/frame "
-        f"incl. decode, remap, overlay); estimator median "
+        f"keypoints in the world after global repositioning: "
+        f"{report['keypoints_world_cm']['mean']:.2f} cm; wall {infer_s:.1f} s for {len(k)} "
+        f"frames ({summary.get('frames_per_s')} frames/s in infer's loop); estimator median "
         f"{summary['latency_ms']['median']:.1f} ms"
     )
     write_json_atomic(args.out, report)
