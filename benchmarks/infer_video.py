@@ -75,9 +75,7 @@ def main() -> None:
         gt,
         method="FullModel",
         part_names=PART_NAMES,
-        constants={k: pretrained_constants(str(args.run))[k] for k in ("AllStand", "AllSit")}
-        if shipped
-        else None,
+        constants=pretrained_constants(str(args.run)) if shipped else None,
         info={"roots": [str(bundle)], "run": str(args.run)},
     )
     k, ok = pr["video_frame"], pr["valid"]

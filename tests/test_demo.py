@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import egopose.demo.pretrained
-import egopose.demo.training
+import egopose.demo.cli_runner
 from egopose.cli import app
 from egopose.demo import DemoConfig, PretrainedDemoConfig, run_demo, run_pretrained_demo
 
@@ -25,7 +24,7 @@ def test_demo_end_to_end_with_tiny_training(
         commands.append(args)
         app(args, standalone_mode=False)
 
-    monkeypatch.setattr(egopose.demo.training, "_egopose", in_process)
+    monkeypatch.setattr(egopose.demo.cli_runner, "run_egopose", in_process)
     config = DemoConfig(
         sequences=4,
         duration_s=4.0,
@@ -100,7 +99,7 @@ def test_quick_demo_scores_the_shipped_model_on_an_unseen_video(
         commands.append(args)
         app(args, standalone_mode=False)
 
-    monkeypatch.setattr(egopose.demo.pretrained, "_egopose", in_process)
+    monkeypatch.setattr(egopose.demo.cli_runner, "run_egopose", in_process)
     summary = run_pretrained_demo(tmp_path, PretrainedDemoConfig(frames=150), log=lambda _: None)
     assert [c[0] for c in commands] == ["render-video", "infer"]
     assert "--run" not in commands[1]  # the shipped model is infer's default

@@ -17,8 +17,6 @@ Written to ``out_dir``: ``video/`` (the bundle), ``infer/`` (``overlay.mp4``,
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -27,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+import egopose.demo.cli_runner as cli_runner
 from egopose import __version__
 from egopose.atomic import write_json_atomic
 
@@ -66,12 +65,6 @@ class PretrainedDemoConfig:
             raise ValueError(f"backend must be torch or onnx, got {self.backend!r}")
 
 
-def _egopose(args: list[str], log: Callable[[str], Any]) -> None:
-    """Run an ``egopose`` command as a user would (a subprocess of this interpreter)."""
-    log("$ egopose " + " ".join(args))
-    subprocess.run([sys.executable, "-m", "egopose.cli", *args], check=True)
-
-
 def run_pretrained_demo(
     out_dir: Path,
     config: PretrainedDemoConfig = PretrainedDemoConfig(),
@@ -91,7 +84,7 @@ def run_pretrained_demo(
     log(f"  {info.get('description', '')}")
     t0 = time.perf_counter()
     bundle = out_dir / "video"
-    _egopose(
+    cli_runner.run_egopose(
         ["render-video", "--out", str(bundle), "--seed", str(config.seed),
          "--sequence-index", str(config.sequence_index), "--max-frames", str(config.frames),
          "--image-size", str(config.image_size), "--fov-deg", f"{config.fov_deg:g}",
@@ -101,7 +94,7 @@ def run_pretrained_demo(
     render_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     infer_dir = out_dir / "infer"
-    _egopose(
+    cli_runner.run_egopose(
         ["infer", "--video", str(bundle / "video.mkv"), "--trajectory",
          str(bundle / "trajectory.txt"), "--metric", "--up-axis", "y",
          "--camera", str(bundle / "camera.json"), "--time-offset-s", "1000",
@@ -117,7 +110,7 @@ def run_pretrained_demo(
         truth,
         method="FullModel",
         part_names=PART_NAMES,
-        constants={k: pretrained_constants(config.model)[k] for k in ("AllStand", "AllSit")},
+        constants=pretrained_constants(config.model),  # AllStand, AllSit
         info={
             "roots": [str(bundle)],
             "video": str(bundle / "video.mkv"),

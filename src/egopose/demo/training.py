@@ -20,8 +20,6 @@ False)`` stops after the dataset. :class:`DemoConfig` validates every value once
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+import egopose.demo.cli_runner as cli_runner
 from egopose import __version__
 from egopose.atomic import write_json_atomic
 from egopose.camera import FisheyeCamera, head_camera
@@ -198,12 +197,6 @@ def run_demo(
     return summary
 
 
-def _egopose(args: list[str], log: Callable[[str], Any]) -> None:
-    """Run an ``egopose`` command as a user would (a subprocess of this interpreter)."""
-    log("$ egopose " + " ".join(args))
-    subprocess.run([sys.executable, "-m", "egopose.cli", *args], check=True)
-
-
 def _train_and_evaluate(
     out_dir: Path, config: DemoConfig, log: Callable[[str], Any]
 ) -> dict[str, Any]:
@@ -214,30 +207,30 @@ def _train_and_evaluate(
     """
     data, runs = str(out_dir / "dataset"), out_dir / "runs"
     common = ["--data", data, "--preset", "cpu"]
-    _egopose(
+    cli_runner.run_egopose(
         ["train", "shape", *common, "--out", str(runs / "shape"),
          "--max-steps", str(config.shape_steps)],
         log,
     )  # fmt: skip
-    _egopose(
+    cli_runner.run_egopose(
         ["train", "stage1", *common, "--out", str(runs / "stage1"),
          "--shape-run", str(runs / "shape"), "--max-steps", str(config.stage1_steps)],
         log,
     )  # fmt: skip
-    _egopose(
+    cli_runner.run_egopose(
         ["train", "stage2", *common, "--out", str(runs / "stage2"),
          "--stage1-run", str(runs / "stage1"), "--max-steps", str(config.stage2_steps)],
         log,
     )  # fmt: skip
     # Two ablations (what each input alone does) and the baselines that need training.
     for variant in ("motion_only", "shape_only"):
-        _egopose(
+        cli_runner.run_egopose(
             ["train", "stage1", *common, "--out", str(runs / variant), "--variant", variant,
              "--shape-run", str(runs / "shape"), "--max-steps", str(config.stage1_steps)],
             log,
         )  # fmt: skip
     for baseline in ("xr_egopose", "pd_egopose", "head_only"):
-        _egopose(
+        cli_runner.run_egopose(
             ["train", baseline, *common, "--out", str(runs / baseline),
              "--max-steps", str(config.baseline_steps),
              "--batch-size", str(config.baseline_batch_size)],
@@ -248,7 +241,7 @@ def _train_and_evaluate(
         "ShapeOnly": "shape_only", "xr-egopose": "xr_egopose", "pd-egopose": "pd_egopose",
         "HeadOnly": "head_only",
     }  # fmt: skip
-    _egopose(
+    cli_runner.run_egopose(
         ["eval", "--data", data, "--out", str(out_dir / "eval"), "--runs",
          *[f"{name}={runs / folder}" for name, folder in named.items()]],
         log,

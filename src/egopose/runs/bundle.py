@@ -84,7 +84,6 @@ def write_bundle(
         if ref.sha256 != configs[up].weights_sha256:
             raise CheckpointError(f"{runs[stage]}: trained on other {up} weights (sha256)")
     root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
     folder = name.replace("/", "_")
     final = root / folder
     with staged_dir(final) as tmp:

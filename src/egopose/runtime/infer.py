@@ -42,6 +42,7 @@ Geometry conventions: docs/conventions.md; the behaviour of each step: docs/runt
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -211,8 +212,6 @@ def infer_video(
         InferError: the video does not match ``camera``, the trajectory is not usable as a
             world, or video and trajectory do not overlap in time.
     """
-    import time
-
     from tqdm import tqdm
 
     from egopose.viz.infer import overlay_frame, skeleton_uv, trajectory_figure
