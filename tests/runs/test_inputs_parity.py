@@ -13,6 +13,7 @@ import torch
 
 from egopose.data import SyntheticDataset
 from egopose.evaluation.run_predictor import RunPredictor
+from egopose.features import gravity_in_camera
 from egopose.runs.inputs import stage1_camera
 from egopose.runtime.stream_config import StreamConfig
 from egopose.runtime.streaming import StreamingEstimator
@@ -38,7 +39,7 @@ def _stream(dataset: SyntheticDataset, s: int) -> tuple[np.ndarray, np.ndarray, 
     return images, Ts, config
 
 
-@pytest.mark.parametrize("stage", ["stage1", "stage2"])
+@pytest.mark.parametrize("stage", ["stage1", "stage2", "stage1_attitude", "stage2_attitude"])
 def test_predictor_and_streaming_agree_frame_by_frame(
     tiny_dataset: Path, runs: dict, stage: str
 ) -> None:
@@ -68,8 +69,9 @@ def test_predictor_and_streaming_agree_frame_by_frame(
     assert max(worst.values()) <= TOL, worst
 
 
+@pytest.mark.parametrize("run", ["stage1", "stage1_attitude"])
 def test_stream_start_gets_the_datasets_padded_motion_windows(
-    tiny_dataset: Path, runs: dict
+    tiny_dataset: Path, runs: dict, run: str
 ) -> None:
     """The tiny dataset's 24-frame sequences are shorter than the 30-frame window: every frame's
     window starts before the sequence. The streaming estimator, from the start of a stream and
@@ -77,10 +79,16 @@ def test_stream_start_gets_the_datasets_padded_motion_windows(
     (the standing-still padding of :func:`egopose.features.mhi_windows`)."""
     dataset = SyntheticDataset(str(tiny_dataset), "test", fields=())
     images, Ts, config = _stream(dataset, 0)
-    est = StreamingEstimator.from_run(runs["stage1"], config=config)
-    pool = FramePool(dataset, [dataset.records[0]["id"]], window=est.window, name="parity")
+    est = StreamingEstimator.from_run(runs[run], config=config)
+    attitude = est.cfg1.attitude
+    pool = FramePool(
+        dataset, [dataset.records[0]["id"]], window=est.window, name="parity", attitude=attitude
+    )
     assert pool.motion is not None and len(pool) == len(Ts) < est.window
+    assert pool.motion.shape[1] == (16 if attitude else 13)
     first = np.asarray(dataset.sequence(0)["mhi"], np.float64)[0]  # the first frame's column
+    if attitude:  # the padding repeats the first frame's attitude too
+        first = np.concatenate([first, gravity_in_camera(Ts[0])])
     for restart in range(2):
         est.reset()
         worst = 0.0

@@ -32,11 +32,19 @@ WINDOW = 6
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def make_nets(variant: str = "full", stage2: bool = True, seed: int = 0) -> RunNetworks:
+def make_nets(
+    variant: str = "full", stage2: bool = True, seed: int = 0, *, attitude: bool = False
+) -> RunNetworks:
     """Random-weight networks of a small cpu-preset config, as a run would load them."""
     torch.manual_seed(seed)
     cfg = ModelConfig.preset(
-        "cpu", variant=variant, image_size=32, mask_size=16, mhi_window=WINDOW, volume_size=9
+        "cpu",
+        variant=variant,
+        image_size=32,
+        mask_size=16,
+        mhi_window=WINDOW,
+        volume_size=9,
+        attitude=attitude,
     )
     s1 = Stage1RNN(cfg) if variant == "stage1_rnn" else Stage1(cfg)
     s2 = Stage2(cfg) if stage2 else None

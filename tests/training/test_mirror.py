@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from egopose.camera import FisheyeCamera
-from egopose.features import motion_history_image
+from egopose.features import mhi_windows, motion_history_image, with_attitude
 from egopose.geometry import axis_angle_matrix, invert_transform, make_transform
 from egopose.skeleton.keypoints import KEYPOINTS
 from egopose.training.augment import (
@@ -39,8 +39,20 @@ def random_trajectory(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def test_sign_pattern_is_the_derived_one() -> None:
-    expected = [1, -1, -1, -1, 1, 1, -1, 1, 1, -1, 1, 1, 1]
+    expected = [1, -1, -1, -1, 1, 1, -1, 1, 1, -1, 1, 1, 1, -1, 1, 1]
     np.testing.assert_array_equal(MHI_MIRROR_SIGNS, expected)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_mirror_of_attitude_windows_equals_windows_of_mirrored_trajectory(seed: int) -> None:
+    Ts = random_trajectory(np.random.default_rng(seed), 40)
+    windows = [
+        with_attitude(mhi_windows(motion_history_image(T, 1.7, 1.585), 30), T)
+        for T in (Ts, mirror_trajectory(Ts))
+    ]
+    assert windows[0].shape == (40, 16, 30)
+    np.testing.assert_allclose(mirror_mhi(windows[0]), windows[1], atol=1e-9)
 
 
 @settings(max_examples=20, deadline=None)

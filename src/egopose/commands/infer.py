@@ -164,12 +164,14 @@ def infer(
         if sm is None
         else "on (One-Euro " + ", ".join(f"{k}={v:g}" for k, v in sm.items()) + ")"
     )
+    att = summary["attitude"]
+    attitude = f"from {att['gravity_from']}" if att["used"] else f"off ({att['why']})"
     typer.echo(
         f"{summary['ticks']} frames at {summary['fps']:g} fps ({counts}); "
         f"median {lat['median']:.1f} ms/frame ({backend}, {device}); "
         f"{summary['frames_per_s']:g} frames/s of wall time (decode to overlay; set-up "
         f"{summary['wall_s']['setup']:.1f} s); remap coverage "
-        f"{summary['remap']['coverage']:.3f}; smoothing {smoothing}"
+        f"{summary['remap']['coverage']:.3f}; smoothing {smoothing}; attitude {attitude}"
     )
     for line in summary["warnings"]:
         typer.echo(f"warning: {line}", err=True)

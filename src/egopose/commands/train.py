@@ -62,6 +62,11 @@ def train_command(
     stage1_run: Path | None = typer.Option(None, "--stage1-run", help="Stage-1 run (stage 2)."),
     gt_mask: bool = typer.Option(False, "--gt-mask", help="Use the rendered mask, not the net's."),
     variant: str = typer.Option("full", "--variant", help="Model variant (stage 1)."),
+    attitude: bool = typer.Option(
+        False,
+        "--attitude/--no-attitude",
+        help="Stage 1: also feed the head's attitude against gravity (beyond the paper).",
+    ),
     coord_maps: bool = typer.Option(
         True, "--coord-maps/--no-coord-maps", help="Shape net with/without coordinate maps."
     ),
@@ -154,7 +159,7 @@ def train_command(
             model_cfg = SPECS[stage].config()
             task = BaselineTask(stage, model_cfg, tdata, val_max_frames=cfg.val_max_frames)
         elif stage == "stage1":
-            model_cfg = ModelConfig.preset(preset, variant=variant)
+            model_cfg = ModelConfig.preset(preset, variant=variant, attitude=attitude)
             fields = ("mask",) if gt_mask else ("rgb",) if shape_run is not None else ()
             tdata = open_training_data(
                 data,
@@ -163,6 +168,7 @@ def train_command(
                 val_subjects=subjects,
                 seed=cfg.seed,
                 full_rate_only=variant == "stage1_rnn",  # clips of consecutive frames
+                attitude=model_cfg.attitude,
                 **view,
             )
             task = Stage1Task(
@@ -180,7 +186,13 @@ def train_command(
             window = s1.model_config.mhi_window
             fields = ("mask",) if gt_mask else ("rgb",)
             tdata = open_training_data(
-                data, fields=fields, window=window, val_subjects=subjects, seed=cfg.seed, **view
+                data,
+                fields=fields,
+                window=window,
+                val_subjects=subjects,
+                seed=cfg.seed,
+                attitude=s1.model_config.attitude,
+                **view,
             )
             task = Stage2Task(
                 tdata,

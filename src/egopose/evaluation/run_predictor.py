@@ -156,7 +156,14 @@ class RunPredictor:
             "|".join([*map(str, dataset.roots), dataset.side, *ids]).encode()
         ).hexdigest()[:16]
         window = self.cfg1.mhi_window if self.cfg1.uses_motion else None
-        return FramePool(dataset, ids, fields=self.fields, window=window, name=f"eval:{key}")
+        return FramePool(
+            dataset,
+            ids,
+            fields=self.fields,
+            window=window,
+            name=f"eval:{key}",
+            attitude=self.cfg1.attitude,
+        )
 
     def _pose_inputs(self, camera: Any) -> PoseInputs:
         if self._inputs is None:

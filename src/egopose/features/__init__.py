@@ -1,6 +1,13 @@
 """Features computed from camera poses and images: the motion history image (paper 3.2.1) and
 the pose volume of stage 2 (paper 3.3)."""
 
+from egopose.features.attitude import (
+    ATTITUDE_ROWS,
+    NUM_ATTITUDE_ROWS,
+    attitude_rows,
+    gravity_in_camera,
+    with_attitude,
+)
 from egopose.features.motion_history import (
     HEIGHT_ROW,
     MHI_ROW_LABELS,
@@ -23,6 +30,11 @@ from egopose.features.pose_volume import (
 )
 
 __all__ = [
+    "ATTITUDE_ROWS",
+    "NUM_ATTITUDE_ROWS",
+    "attitude_rows",
+    "gravity_in_camera",
+    "with_attitude",
     "HEAD_TO_CAMERA_M",
     "HEIGHT_ROW",
     "MHI_ROW_LABELS",

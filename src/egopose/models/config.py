@@ -19,6 +19,10 @@ Variants (paper 4, the ablations): ``full``; ``motion_only`` and ``shape_only`` 
 branch; ``no_height`` zeroes the height row of the motion history image inside the motion feature
 net; ``stage1_rnn`` is stage 1 with a GRU over time (:class:`egopose.models.Stage1RNN`);
 ``hand_map`` feeds a 2-channel hand heat map to the shape feature net instead of the mask.
+
+Beyond the paper: ``attitude`` appends the head's attitude against gravity (three rows, the
+gravity direction in the camera frame: :mod:`egopose.features.attitude`) to the motion history
+window, so ``mhi_rows`` is 16; the paper's Table 1 variants leave it off.
 """
 
 from __future__ import annotations
@@ -28,7 +32,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal, Protocol, get_args, overload
 
-from egopose.features.motion_history import HEIGHT_ROW
+from egopose.features.attitude import ATTITUDE_ROWS
+from egopose.features.motion_history import HEIGHT_ROW, NUM_MHI_ROWS
 
 __all__ = ["PRESETS", "SHAPE_DECODERS", "VARIANTS", "ModelConfig", "ShapeDecoder", "Variant"]
 
@@ -77,7 +82,10 @@ class ModelConfig:
         use_coord_maps: append the normalised x/y coordinate maps to the shape-net input (paper
             3.2.2; 5 input channels instead of 3).
         mhi_window: motion history columns per window (frames).
-        mhi_rows: motion history rows (13: ``vec(R−I)``, ``a·d̂``, ``c(g−m)``).
+        mhi_rows: motion history rows (13: ``vec(R−I)``, ``a·d̂``, ``c(g−m)``; 16 with
+            ``attitude``).
+        attitude: the motion window carries the head's attitude against gravity (rows 13-15,
+            :mod:`egopose.features.attitude`); beyond the paper, off in its variants.
         motion_feature_dim: length of the motion feature (paper: 512).
         shape_feature_dim: length of the balanced shape feature (paper: 16).
         mask_size: side of the shape feature net's input (the mask or hand map, downsampled).
@@ -117,6 +125,7 @@ class ModelConfig:
     use_coord_maps: bool = True
     mhi_window: int = 30
     mhi_rows: int = 13
+    attitude: bool = False
     motion_feature_dim: int = 512
     shape_feature_dim: int = 16
     mask_size: int = 64
@@ -149,10 +158,9 @@ class ModelConfig:
             )
         if self.variant not in VARIANTS:
             raise ValueError(f"ModelConfig.variant must be one of {VARIANTS}, got {self.variant!r}")
-        if not isinstance(self.use_coord_maps, bool):
-            raise ValueError(
-                f"ModelConfig.use_coord_maps must be a bool, got {self.use_coord_maps!r}"
-            )
+        for name in ("use_coord_maps", "attitude"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
         for name in (
             "image_size",
             "mhi_window",
@@ -202,6 +210,11 @@ class ModelConfig:
             raise ValueError(
                 f"ModelConfig.mhi_rows must exceed the height row {HEIGHT_ROW} for the no_height "
                 f"variant, got {self.mhi_rows}"
+            )
+        if self.attitude and self.mhi_rows != ATTITUDE_ROWS.stop:
+            raise ValueError(
+                f"ModelConfig.mhi_rows must be {ATTITUDE_ROWS.stop} with attitude (the motion "
+                f"history's {NUM_MHI_ROWS} rows and 3 attitude rows), got {self.mhi_rows}"
             )
         for name in ("volume_extent_m", "hand_map_sigma_px"):
             value = getattr(self, name)
@@ -280,6 +293,8 @@ def _preset(cls: type[ModelConfig], name: str, **overrides: Any) -> ModelConfig:
     unknown = sorted(set(overrides) - names)
     if unknown:
         raise ValueError(f"ModelConfig.preset: unknown field(s) {unknown}")
+    if overrides.get("attitude") is True:
+        overrides.setdefault("mhi_rows", ATTITUDE_ROWS.stop)
     return cls(**{**_PRESET_VALUES[name], **overrides, "preset": name})
 
 

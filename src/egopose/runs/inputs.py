@@ -15,7 +15,9 @@ Design. Pure functions, shared by training (:mod:`egopose.training.frame_inputs`
    (:func:`egopose.models.mask_to_shape_input`), or the hand heat maps of the ``hand_map``
    variant;
 4. motion window of stage 1: the dataset's stored motion history windows, or, live,
-   :func:`motion_window` over the last camera poses (the same columns);
+   :func:`motion_window` over the last camera poses (the same columns); with
+   ``ModelConfig.attitude`` both append the attitude rows by
+   :func:`egopose.features.with_attitude` from the current camera pose;
 5. pose volume of stage 2 (:func:`volume_input`): the camera placed by stage 1's head pose
    (:func:`stage1_camera`) and :func:`egopose.features.pose_volume.pose_volume` of the mask.
 
@@ -31,7 +33,7 @@ from jaxtyping import Bool, Float, UInt8
 from torch import Tensor
 
 from egopose.camera import FisheyeCamera
-from egopose.features import mhi_windows, motion_history_image
+from egopose.features import mhi_windows, motion_history_image, with_attitude
 from egopose.features.motion_history import MotionHistoryConfig
 from egopose.features.pose_volume import camera_pose_from_head, pose_volume
 from egopose.models import ModelConfig, hand_heatmaps, mask_to_shape_input
@@ -120,20 +122,26 @@ def motion_window(
     height_m: float,
     standing_cam_m: float,
     full: bool,
-) -> Float[np.ndarray, "13 w"]:
+    attitude: bool = False,
+) -> Float[np.ndarray, "r w"]:
     """The motion history window ending at the last of ``Ts_world_cam`` (float64).
 
     ``Ts_world_cam`` are the last ``k <= window + 1`` camera poses; ``full``: there are
     ``window + 1`` of them, and the first column (the motion *into* the oldest pose, unknown
     here) is dropped, so the columns equal those of the whole sequence. Fewer poses are padded
-    as at a sequence's start (:func:`egopose.features.mhi_windows`).
+    as at a sequence's start (:func:`egopose.features.mhi_windows`). ``attitude`` appends the
+    three attitude rows from the last pose (:func:`egopose.features.with_attitude`, the rule
+    the training pool uses): ``(16, window)`` instead of ``(13, window)``.
     """
     cols = motion_history_image(
         Ts_world_cam, height_m, standing_cam_m, a=config.a, m=config.m, c=config.c
     )
     if full:
         cols = cols[:, 1:]
-    return mhi_windows(cols, config.window)[-1]
+    window = mhi_windows(cols, config.window)[-1:]
+    if attitude:
+        window = with_attitude(window, np.asarray(Ts_world_cam, np.float64)[-1:])
+    return window[0]
 
 
 def stage1_camera(

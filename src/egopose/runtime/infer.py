@@ -179,6 +179,21 @@ def _world_of(
     return trajectory, StreamConfig()
 
 
+def attitude_note(
+    used: bool, trajectory: Trajectory, calibration: Calibration | None
+) -> dict[str, Any]:
+    """The summary's ``attitude``: whether the run takes the head's attitude against gravity
+    (:mod:`egopose.features.attitude`) and which gravity-aligned world it comes from."""
+    if not used:
+        return {"used": False, "why": "the run was trained without the attitude input"}
+    world = (
+        "the calibration's world (its up from the stand-then-squat or the floor)"
+        if calibration is not None
+        else f"the trajectory's own gravity-aligned world ({trajectory.source})"
+    )
+    return {"used": True, "gravity_from": world}
+
+
 def infer_video(
     video: str | Path,
     trajectory: Trajectory,
@@ -402,6 +417,7 @@ def infer_video(
         "camera": camera.to_dict(),
         "training_camera": est.camera.to_dict(),
         "R_train_cam": remap.R_train_cam,
+        "attitude": attitude_note(est.cfg1.attitude, trajectory, calibration),
         "remap": {"prescale": remap.prescale, "coverage": round(remap.coverage, 4)},
         "stream_config": asdict(stream_cfg),
         "run": str(Path(run_dir).resolve()),

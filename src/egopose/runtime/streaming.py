@@ -21,6 +21,9 @@ as the offline path (training and :mod:`egopose.evaluation`), those of
 3. :func:`egopose.features.motion_history_image` over the poses in the deque, windowed by
    :func:`egopose.features.mhi_windows` (whose padding is the offline "stood still at the first
    frame's height" rule, so the first frames of a stream match the first frames of a sequence);
+   a run trained with ``ModelConfig.attitude`` also gets the head's attitude against gravity
+   from the current pose (:func:`egopose.features.with_attitude`; the world must be
+   gravity-aligned, +y up, as the height row already needs);
 4. stage 1; 5. :func:`egopose.features.pose_volume.camera_pose_from_head` and
    :func:`~egopose.features.pose_volume.pose_volume` of the mask (the camera scaled to the mask's
    resolution, as in training); 6. stage 2 (stage-2 runs only); 7. with
@@ -32,7 +35,8 @@ as the offline path (training and :mod:`egopose.evaluation`), those of
 
 **Global repositioning** (paper 4.2, :mod:`egopose.runtime.reposition`): the body pose is yawed
 so that the predicted head heading matches the tracked camera's and shifted so that the predicted
-eye point sits at the tracked camera position; pitch and roll of the tracked camera are not used.
+eye point sits at the tracked camera position; pitch and roll of the tracked camera are not used
+here (a run with the attitude input has already seen them in its motion window).
 ``in_view`` flags come from projecting the world keypoints into the tracked camera.
 
 **Tracking loss and gaps** (documented in docs/runtime.md, tested). The motion history image is
@@ -338,8 +342,9 @@ class StreamingEstimator:
             return status
         return "ok" if self._window_frames >= self.warmup_frames else "warming_up"
 
-    def current_mhi(self) -> Float[np.ndarray, "13 w"]:
-        """The motion history window of the poses held now (``(13, mhi_window)`` float64).
+    def current_mhi(self) -> Float[np.ndarray, "r w"]:
+        """The motion history window of the poses held now (``(13, mhi_window)`` float64;
+        ``(16, mhi_window)`` with the attitude rows for a run trained with them).
 
         The deque holds up to ``window + 1`` poses; when full, its first column (the motion
         *into* the oldest pose, unknown here) is dropped, so the columns equal the offline ones.
@@ -350,6 +355,7 @@ class StreamingEstimator:
             height_m=self.config.height_m,
             standing_cam_m=self.config.standing_cam_m,
             full=len(self._poses) == self._poses.maxlen,
+            attitude=self.cfg1.attitude,
         )
 
     def step(self, image: Any, T_world_cam: Any, timestamp_s: float) -> EgoPose:

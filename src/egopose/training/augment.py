@@ -19,7 +19,10 @@ image (docs/conventions.md) changes as follows. The relative motion
 * ``R' - I = S (R - I) S``: entry ``(i, j)`` times ``s_i s_j`` with ``s = (-1, 1, 1)``, i.e. the
   row-major sign pattern ``[+ - -; - + +; - + +]`` on rows 0-8;
 * ``d̂' = S d̂``: rows 9-11 times ``(-1, +1, +1)``;
-* the height row (world ``y``) is unchanged.
+* the height row (world ``y``) is unchanged;
+* the attitude rows (gravity in the camera frame, :mod:`egopose.features.attitude`), when the
+  window has them: ``ĝ' = S R_world_camᵀ M_w g = S ĝ`` (a vertical mirror keeps gravity), rows
+  13-15 times ``(-1, +1, +1)``.
 
 Keypoints swap their ``left_``/``right_`` names and negate ``x`` (both in the body-local frame and
 in the camera frame, since ``S`` and ``M`` both negate the first axis); ``f`` and ``u`` negate
@@ -34,6 +37,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from egopose.features.attitude import ATTITUDE_ROWS
 from egopose.features.motion_history import HEIGHT_ROW, NUM_MHI_ROWS, ROTATION_ROWS
 from egopose.skeleton.keypoints import KEYPOINTS
 
@@ -72,15 +76,17 @@ CAMERA_MIRROR = np.diag([-1.0, 1.0, 1.0])
 
 def _mhi_signs() -> np.ndarray:
     s = np.diag(CAMERA_MIRROR)
-    signs = np.ones(NUM_MHI_ROWS)
+    signs = np.ones(ATTITUDE_ROWS.stop)
     signs[ROTATION_ROWS] = np.outer(s, s).reshape(9)  # S (R - I) S, row-major
     signs[9:12] = s  # S d̂
     signs[HEIGHT_ROW] = 1.0
+    signs[ATTITUDE_ROWS] = s  # S ĝ
     return signs
 
 
 MHI_MIRROR_SIGNS: np.ndarray = _mhi_signs()
-"""Per-row factors of the motion history image under the mirror (see the module docstring)."""
+"""Per-row factors of the motion history image (and its attitude rows) under the mirror (see
+the module docstring); a 13-row window takes the first 13."""
 MHI_MIRROR_SIGNS.setflags(write=False)
 
 
@@ -104,12 +110,13 @@ def mirror_vectors(v: np.ndarray) -> np.ndarray:
 
 
 def mirror_mhi(mhi: np.ndarray) -> np.ndarray:
-    """``(..., 13, T)`` motion history of the mirrored trajectory (row signs
-    :data:`MHI_MIRROR_SIGNS`)."""
+    """``(..., 13, T)`` motion history (or ``(..., 16, T)`` with the attitude rows) of the
+    mirrored trajectory (row signs :data:`MHI_MIRROR_SIGNS`)."""
     m = np.asarray(mhi)
-    if m.ndim < 2 or m.shape[-2] != NUM_MHI_ROWS:
-        raise ValueError(f"motion history has shape {m.shape}, want (..., {NUM_MHI_ROWS}, T)")
-    return m * MHI_MIRROR_SIGNS.astype(m.dtype)[:, None]
+    rows = (NUM_MHI_ROWS, ATTITUDE_ROWS.stop)
+    if m.ndim < 2 or m.shape[-2] not in rows:
+        raise ValueError(f"motion history has shape {m.shape}, want (..., 13 or 16, T)")
+    return m * MHI_MIRROR_SIGNS[: m.shape[-2]].astype(m.dtype)[:, None]
 
 
 def _check_centred(cx: float, width: int) -> None:

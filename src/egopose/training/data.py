@@ -7,8 +7,9 @@ split, 1/4 of the frames, or the subjects the user names), because the pool has 
 network that has seen a subject's motion says little about unseen wearers.
 
 :class:`FramePool` loads the chosen sequences once into flat arrays: pose arrays as float32,
-motion history windows ``(N, 13, T)`` cut per sequence (never across sequences; a window that
-starts before its sequence is padded by the one rule of :mod:`egopose.features.motion_history`,
+motion history windows ``(N, 13, T)`` (16 rows with the attitude) cut per sequence (never across
+sequences; a window that starts before its sequence is padded by the one rule of
+:mod:`egopose.features.motion_history`,
 standing still at the first frame, so every frame of a short clip is a sample), masks as packed
 bits, RGB composites as their JPEG bytes (decoded per batch). Random access is then a numpy
 gather, so the data order can be a pure function of ``(seed, step)`` without thrashing a sequence
@@ -34,7 +35,7 @@ import torch
 
 from egopose.camera import FisheyeCamera
 from egopose.data import SyntheticDataset
-from egopose.features import window_frame_indices
+from egopose.features import window_frame_indices, with_attitude
 from egopose.runs.config import DatasetIdentity, SplitIdentity
 from egopose.runs.inputs import rgb_to_tensor
 from egopose.synthesis import storage
@@ -163,6 +164,8 @@ class FramePool:
         labels_size: side the part labels are kept at (nearest: every ``H/labels_size``-th
             pixel, from the cell's centre; ``None``: full size). Labels take a byte per pixel,
             so a pool keeps them small.
+        attitude: the motion windows carry the three attitude rows (``(N, 16, T)``, from each
+            stored frame's camera pose: :func:`egopose.features.with_attitude`).
     """
 
     def __init__(
@@ -174,6 +177,7 @@ class FramePool:
         window: int | None = None,
         name: str = "",
         labels_size: int | None = None,
+        attitude: bool = False,
     ) -> None:
         self.name = name
         bad = sorted(set(fields) - {"mask", "rgb", "labels"})
@@ -224,7 +228,10 @@ class FramePool:
             for name in cols:
                 cols[name].append(np.asarray(seq[name]))
             if window is not None:
-                motion.append(seq.motion_windows(window))
+                windows = seq.motion_windows(window)
+                if attitude:
+                    windows = with_attitude(windows, np.asarray(seq["Ts_world_cam"]))
+                motion.append(windows)
             if "mask" in self.fields:
                 masks.append(np.asarray(seq["mask_bits"]))
             if "labels" in self.fields:
@@ -388,6 +395,7 @@ def open_training_data(
     sources: list[str] | None = None,
     full_rate_only: bool = False,
     labels_size: int | None = None,
+    attitude: bool = False,
 ) -> TrainingData:
     """Open the train side of ``roots``, hold out validation subjects, load both pools.
 
@@ -398,7 +406,8 @@ def open_training_data(
     :mod:`egopose.synthesis.strides`) out of the training pool: for tasks whose input spans
     several consecutive frames (``stage1_rnn`` clips, pd-egopose, HeadOnly), which a strided
     sequence does not have at the dataset's fps. (Validation never holds strided sequences: only
-    train-only sources may be strided.)
+    train-only sources may be strided.) ``attitude``: the motion windows carry the attitude rows
+    (``ModelConfig.attitude``).
     """
     dataset = SyntheticDataset(
         [str(r) for r in roots],
@@ -413,10 +422,18 @@ def open_training_data(
         strided = {r["id"] for r in dataset.records if int(r.get("stride", 1)) != 1}
         train_ids = [i for i in train_ids if i not in strided]
     train = FramePool(
-        dataset, train_ids, fields=fields, window=window, name="train", labels_size=labels_size
+        dataset,
+        train_ids,
+        fields=fields,
+        window=window,
+        name="train",
+        labels_size=labels_size,
+        attitude=attitude,
     )
     val_fields = tuple(f for f in fields if f != "labels")  # validation never recomposes
-    val = FramePool(dataset, val_ids, fields=val_fields, window=window, name="val")
+    val = FramePool(
+        dataset, val_ids, fields=val_fields, window=window, name="val", attitude=attitude
+    )
     info = DatasetIdentity(
         roots=tuple(str(Path(r).resolve()) for r in roots),
         manifest_hash=manifest_hash(dataset),
