@@ -10,6 +10,10 @@ One resumable command, every step an ``egopose`` command a user could type (prin
 2. ``pretrained`` (the default model): the shape net, stage 1 and stage 2 on the train side,
    validated on the whole CMU subject 06 (held out of training), longer than the ``cpu``
    preset: shape 3000 steps × 16 (preset 2000), stage 1 4000 × 64 (2000), stage 2 1000 × 32.
+   Stage 1 takes the head's attitude against gravity (``--attitude``, beyond the paper;
+   :mod:`egopose.features.attitude`); its run folders are ``stage1-attitude`` and
+   ``stage2-attitude``, so the runs without it (``stage1``, ``stage2``) stay beside them as the
+   comparison (docs/model_card.md).
 3. ``pretrained-permissive``: the same on CMU and procedural motion only (``--sources``), for
    users who may not use weights made from CC BY-NC or CC BY-SA data (docs/model_card.md).
 4. ``egopose eval`` of both on the held-out test side (whole subjects neither model saw), with
@@ -58,6 +62,20 @@ STRIDES = {"bandai_namco_2": 12}
 TEST_SUBJECTS = ("cmu:07", "cmu:08", "acclaim:dg", "procedural:0", "procedural:1")
 VAL_SUBJECTS = ("cmu:06",)
 STEPS = {"shape": 3000, "stage1": 4000, "stage2": 1000}
+ATTITUDE = True
+"""Stage 1 of the shipped models takes the attitude rows (``egopose train stage1 --attitude``)."""
+
+
+def run_folders(runs: Path) -> dict[str, Path]:
+    """The run folder of each stage of a model (the attitude runs have their own)."""
+    suffix = "-attitude" if ATTITUDE else ""
+    return {
+        "shape": runs / "shape",
+        "stage1": runs / f"stage1{suffix}",
+        "stage2": runs / f"stage2{suffix}",
+    }
+
+
 MODELS: dict[str, dict[str, Any]] = {
     "pretrained": {
         "sources": None,
@@ -117,22 +135,30 @@ def jobs(data: Path, work: Path, args: argparse.Namespace) -> list[dict]:
         if not args.progress:
             common.append("--no-progress")
 
+        folders = run_folders(runs)
+
         def train(
-            stage: str, *extra: str, name: str = name, runs: Path = runs, common: list = common
+            stage: str,
+            *extra: str,
+            name: str = name,
+            folders: dict = folders,
+            common: list = common,
         ) -> dict:
             steps = str(args.max_steps or STEPS[stage])
-            cmd = ["train", stage, *common, "--max-steps", steps, "--out", str(runs / stage)]
+            cmd = ["train", stage, *common, "--max-steps", steps, "--out", str(folders[stage])]
             if args.max_steps:
                 cmd += ["--val-every", steps, "--val-max-frames", "16"]
             return {"name": f"{name}:{stage}", "args": [*cmd, *extra]}
 
+        attitude = ["--attitude"] if ATTITUDE else []
         out += [
             train("shape"),
-            train("stage1", "--shape-run", str(runs / "shape")),
-            train("stage2", "--stage1-run", str(runs / "stage1")),
+            train("stage1", "--shape-run", str(folders["shape"]), *attitude),
+            train("stage2", "--stage1-run", str(folders["stage1"])),
         ]
     for name in MODELS:
-        cmd = ["eval", "--data", str(ds), "--runs", f"FullModel={work / 'runs' / name / 'stage2'}",
+        stage2 = run_folders(work / "runs" / name)["stage2"]
+        cmd = ["eval", "--data", str(ds), "--runs", f"FullModel={stage2}",
                "--out", str(work / "eval" / name)]  # fmt: skip
         if args.max_frames:
             cmd += ["--max-frames", str(args.max_frames)]
@@ -185,7 +211,7 @@ def package(work: Path, root: Path, log: Any) -> dict[str, Any]:
     ds = work / "dataset"
     entries = {}
     for name, model in MODELS.items():
-        runs = {s: work / "runs" / name / s for s in ("shape", "stage1", "stage2")}
+        runs = run_folders(work / "runs" / name)
         # As egopose eval makes them: from the train side of the model's view.
         train = SyntheticDataset(str(ds), "train", fields=(), sources=model["sources"])
         consts = {}

@@ -20,8 +20,9 @@ from egopose.device import (
     tilt_rotation,
     training_camera_poses,
 )
+from egopose.device.trajectory import Trajectory
 from egopose.features.pose_volume import camera_pose_from_head
-from egopose.runtime.infer import schedule_ticks
+from egopose.runtime.infer import attitude_note, schedule_ticks
 from egopose.runtime.reposition import head_heading
 from egopose.skeleton.keypoints import keypoint_index
 from egopose.synthesis.video import render_self_video, write_tum
@@ -129,6 +130,11 @@ def test_infer_end_to_end_on_a_self_rendered_video(bundle: dict[str, Path], tmp_
                                         "reset_gap": 0, "tracking_lost": 0, "trajectory_gap": 0,
                                         "video_missing": 0}  # fmt: skip
     assert summary["warnings"] == [] and "warning:" not in r.output
+    assert summary["attitude"] == {
+        "used": False,
+        "why": "the run was trained without the attitude input",
+    }
+    assert "attitude off (the run was trained without the attitude input)" in r.output
     overlay = list(iter_video(out / "overlay.mp4"))
     assert len(overlay) == n and overlay[0][2].shape == (64, 128, 3)
     assert len(list((out / "preview").glob("overlay_*.png"))) == 6
@@ -329,3 +335,16 @@ def test_stream_warnings_name_a_video_shorter_than_its_header() -> None:
                      "(a truncated or damaged file?)"]  # fmt: skip
     np.testing.assert_allclose(missing_ticks(1.0, 1.1, 30.0, None), 1.0 + np.arange(1, 4) / 30)
     assert len(missing_ticks(1.0, 2.0, 30.0, 5)) == 5
+
+
+def test_the_summary_says_where_gravity_comes_from() -> None:
+    traj = Trajectory(
+        np.arange(3.0), np.tile(np.eye(4), (3, 1, 1)), source="aria:x.csv", metric=True,
+        gravity_aligned=True,
+    )  # fmt: skip
+    assert attitude_note(False, traj, None)["used"] is False
+    note = attitude_note(True, traj, None)
+    assert note == {
+        "used": True,
+        "gravity_from": "the trajectory's own gravity-aligned world (aria:x.csv)",
+    }
