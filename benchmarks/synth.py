@@ -71,7 +71,7 @@ def _subset(cmu: Path, per_subject: int, into: Path) -> list[Path]:
         for path in sorted(folder.glob("*.bvh"))[:per_subject]:
             link = into / folder.name / path.name
             link.parent.mkdir(parents=True, exist_ok=True)
-            link.symlink_to(path)
+            link.symlink_to(path.resolve())  # a relative --data would leave it dangling
             chosen.append(path)
     shutil.copy(cmu / "MANIFEST.tsv", into / "MANIFEST.tsv")
     return chosen
