@@ -10,10 +10,11 @@ One resumable command, every step an ``egopose`` command a user could type (prin
 2. ``pretrained`` (the default model): the shape net, stage 1 and stage 2 on the train side,
    validated on the whole CMU subject 06 (held out of training), longer than the ``cpu``
    preset: shape 3000 steps × 16 (preset 2000), stage 1 4000 × 64 (2000), stage 2 1000 × 32.
-   Stage 1 takes the head's attitude against gravity (``--attitude``, beyond the paper;
-   :mod:`egopose.features.attitude`); its run folders are ``stage1-attitude`` and
-   ``stage2-attitude``, so the runs without it (``stage1``, ``stage2``) stay beside them as the
-   comparison (docs/model_card.md).
+   Stage 1 takes the head's attitude against gravity (``--attitude head``, beyond the paper:
+   :mod:`egopose.features.attitude`, the f and u heads only); its run folders are
+   ``stage1-attitude-head`` and ``stage2-attitude-head``, so the runs without it (``stage1``,
+   ``stage2``) and with the ``window`` attitude (``stage1-attitude``, ``stage2-attitude``) stay
+   beside them as the comparison (docs/model_card.md).
 3. ``pretrained-permissive``: the same on CMU and procedural motion only (``--sources``), for
    users who may not use weights made from CC BY-NC or CC BY-SA data (docs/model_card.md).
 4. ``egopose eval`` of both on the held-out test side (whole subjects neither model saw), with
@@ -62,13 +63,14 @@ STRIDES = {"bandai_namco_2": 12}
 TEST_SUBJECTS = ("cmu:07", "cmu:08", "acclaim:dg", "procedural:0", "procedural:1")
 VAL_SUBJECTS = ("cmu:06",)
 STEPS = {"shape": 3000, "stage1": 4000, "stage2": 1000}
-ATTITUDE = True
-"""Stage 1 of the shipped models takes the attitude rows (``egopose train stage1 --attitude``)."""
+ATTITUDE = "head"
+"""Where stage 1 of the shipped models takes the attitude (``egopose train stage1 --attitude``;
+``"off"`` for the paper's input)."""
 
 
 def run_folders(runs: Path) -> dict[str, Path]:
     """The run folder of each stage of a model (the attitude runs have their own)."""
-    suffix = "-attitude" if ATTITUDE else ""
+    suffix = f"-attitude-{ATTITUDE}" if ATTITUDE != "off" else ""
     return {
         "shape": runs / "shape",
         "stage1": runs / f"stage1{suffix}",
@@ -150,7 +152,7 @@ def jobs(data: Path, work: Path, args: argparse.Namespace) -> list[dict]:
                 cmd += ["--val-every", steps, "--val-max-frames", "16"]
             return {"name": f"{name}:{stage}", "args": [*cmd, *extra]}
 
-        attitude = ["--attitude"] if ATTITUDE else []
+        attitude = ["--attitude", ATTITUDE] if ATTITUDE != "off" else []
         out += [
             train("shape"),
             train("stage1", "--shape-run", str(folders["shape"]), *attitude),

@@ -146,3 +146,31 @@ def test_rnn_is_causal_and_streams() -> None:
         torch.cat((first.keypoints, second.keypoints), dim=1), whole.keypoints
     )
     torch.testing.assert_close(torch.cat((first.f, second.f), dim=1), whole.f)
+
+
+def test_where_the_attitude_goes() -> None:
+    """``"head"``: only f and u see the attitude rows (the keypoints do not move when they
+    change); ``"window"``: the motion net sees them, so everything moves; ``"off"``: 13 rows."""
+    assert ModelConfig.preset("cpu").mhi_rows == 13
+    for mode in ("head", "window"):
+        cfg = ModelConfig.preset("cpu", attitude=mode)
+        assert cfg.mhi_rows == 16 and cfg.motion_net_rows == (13 if mode == "head" else 16)
+        torch.manual_seed(0)
+        net = Stage1(cfg).eval()
+        mhi, shape = _inputs(cfg, 4)
+        other = mhi.clone()
+        other[:, 13:16] = torch.nn.functional.normalize(torch.randn(4, 3, 1), dim=1)
+        a, b = net(mhi, shape), net(other, shape)
+        moved_kp = float((a.keypoints - b.keypoints).abs().max())
+        moved_f = float((a.f - b.f).abs().max())
+        assert moved_f > 1e-4, mode
+        assert (moved_kp == 0.0) if mode == "head" else (moved_kp > 1e-5), (mode, moved_kp)
+    # The RNN variant reads the current attitude of every frame of its clips.
+    cfg = ModelConfig.preset("cpu", variant="stage1_rnn", attitude="head")
+    mhi = 0.3 * torch.randn(2, 5, 16, cfg.mhi_window)
+    out = Stage1RNN(cfg).eval()(mhi, torch.rand(2, 5, 1, cfg.mask_size, cfg.mask_size))
+    assert out.f.shape == (2, 5, 3)
+    with pytest.raises(ValueError, match="reads the attitude from the motion window"):
+        ModelConfig.preset("cpu", variant="shape_only", attitude="head")
+    with pytest.raises(REJECTED, match="attitude"):
+        ModelConfig.preset("cpu", attitude="yes")

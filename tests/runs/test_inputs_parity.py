@@ -80,7 +80,7 @@ def test_stream_start_gets_the_datasets_padded_motion_windows(
     dataset = SyntheticDataset(str(tiny_dataset), "test", fields=())
     images, Ts, config = _stream(dataset, 0)
     est = StreamingEstimator.from_run(runs[run], config=config)
-    attitude = est.cfg1.attitude
+    attitude = est.cfg1.has_attitude
     pool = FramePool(
         dataset, [dataset.records[0]["id"]], window=est.window, name="parity", attitude=attitude
     )

@@ -34,7 +34,7 @@ pytestmark = [
 @pytest.fixture(scope="module", params=[("stage1_rnn", False)], ids=str)
 def exported(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple:
     variant, stage2 = request.param
-    nets = make_nets(variant, stage2, seed=3, attitude=True)
+    nets = make_nets(variant, stage2, seed=3, attitude="head")
     assert nets.cfg1.mhi_rows == 16
     nets.weights_sha256 = {"shape_net": "a" * 64, "stage1": "b" * 64}
     if stage2:

@@ -33,7 +33,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def make_nets(
-    variant: str = "full", stage2: bool = True, seed: int = 0, *, attitude: bool = False
+    variant: str = "full", stage2: bool = True, seed: int = 0, *, attitude: str = "off"
 ) -> RunNetworks:
     """Random-weight networks of a small cpu-preset config, as a run would load them."""
     torch.manual_seed(seed)

@@ -62,10 +62,11 @@ def train_command(
     stage1_run: Path | None = typer.Option(None, "--stage1-run", help="Stage-1 run (stage 2)."),
     gt_mask: bool = typer.Option(False, "--gt-mask", help="Use the rendered mask, not the net's."),
     variant: str = typer.Option("full", "--variant", help="Model variant (stage 1)."),
-    attitude: bool = typer.Option(
-        False,
-        "--attitude/--no-attitude",
-        help="Stage 1: also feed the head's attitude against gravity (beyond the paper).",
+    attitude: Literal["off", "head", "window"] = typer.Option(
+        "off",
+        "--attitude",
+        help="Stage 1: the head's attitude against gravity as an input (beyond the paper): "
+        "'head' to the f/u heads, 'window' to the motion net; 'off' as in the paper.",
     ),
     coord_maps: bool = typer.Option(
         True, "--coord-maps/--no-coord-maps", help="Shape net with/without coordinate maps."
@@ -168,7 +169,7 @@ def train_command(
                 val_subjects=subjects,
                 seed=cfg.seed,
                 full_rate_only=variant == "stage1_rnn",  # clips of consecutive frames
-                attitude=model_cfg.attitude,
+                attitude=model_cfg.has_attitude,
                 **view,
             )
             task = Stage1Task(
@@ -191,7 +192,7 @@ def train_command(
                 window=window,
                 val_subjects=subjects,
                 seed=cfg.seed,
-                attitude=s1.model_config.attitude,
+                attitude=s1.model_config.has_attitude,
                 **view,
             )
             task = Stage2Task(

@@ -162,7 +162,7 @@ class RunPredictor:
             fields=self.fields,
             window=window,
             name=f"eval:{key}",
-            attitude=self.cfg1.attitude,
+            attitude=self.cfg1.has_attitude,
         )
 
     def _pose_inputs(self, camera: Any) -> PoseInputs:

@@ -22,7 +22,11 @@ net; ``stage1_rnn`` is stage 1 with a GRU over time (:class:`egopose.models.Stag
 
 Beyond the paper: ``attitude`` appends the head's attitude against gravity (three rows, the
 gravity direction in the camera frame: :mod:`egopose.features.attitude`) to the motion history
-window, so ``mhi_rows`` is 16; the paper's Table 1 variants leave it off.
+window, so ``mhi_rows`` is 16; the paper's Table 1 variants leave it off (``"off"``). Where it
+goes: ``"head"``, the current frame's attitude joins the fused feature of the ``f`` and ``u``
+heads only (the motion feature net and the keypoint head see the paper's 13 rows); ``"window"``,
+the motion feature net sees all 16 rows (every output sees the attitude). docs/models.md has
+what each measured.
 """
 
 from __future__ import annotations
@@ -35,7 +39,16 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol, get_args, overload
 from egopose.features.attitude import ATTITUDE_ROWS
 from egopose.features.motion_history import HEIGHT_ROW, NUM_MHI_ROWS
 
-__all__ = ["PRESETS", "SHAPE_DECODERS", "VARIANTS", "ModelConfig", "ShapeDecoder", "Variant"]
+__all__ = [
+    "ATTITUDES",
+    "PRESETS",
+    "SHAPE_DECODERS",
+    "VARIANTS",
+    "Attitude",
+    "ModelConfig",
+    "ShapeDecoder",
+    "Variant",
+]
 
 PRESETS: tuple[str, ...] = ("paper", "cpu")
 Variant = Literal["full", "motion_only", "shape_only", "no_height", "stage1_rnn", "hand_map"]
@@ -43,6 +56,9 @@ Variant = Literal["full", "motion_only", "shape_only", "no_height", "stage1_rnn"
 VARIANTS: tuple[str, ...] = get_args(Variant)
 ShapeDecoder = Literal["paper", "unet"]
 SHAPE_DECODERS: tuple[str, ...] = get_args(ShapeDecoder)
+Attitude = Literal["off", "head", "window"]
+"""Where the attitude rows go (module docstring)."""
+ATTITUDES: tuple[str, ...] = get_args(Attitude)
 
 SHAPE_NET_STAGES = 4
 """Stride-2 stages of the shape net (features at 1/2 … 1/16): the image side must divide by 16."""
@@ -84,8 +100,9 @@ class ModelConfig:
         mhi_window: motion history columns per window (frames).
         mhi_rows: motion history rows (13: ``vec(R−I)``, ``a·d̂``, ``c(g−m)``; 16 with
             ``attitude``).
-        attitude: the motion window carries the head's attitude against gravity (rows 13-15,
-            :mod:`egopose.features.attitude`); beyond the paper, off in its variants.
+        attitude: whether the motion window carries the head's attitude against gravity (rows
+            13-15, :mod:`egopose.features.attitude`) and where it goes, one of
+            :data:`ATTITUDES` (module docstring); beyond the paper, ``"off"`` in its variants.
         motion_feature_dim: length of the motion feature (paper: 512).
         shape_feature_dim: length of the balanced shape feature (paper: 16).
         mask_size: side of the shape feature net's input (the mask or hand map, downsampled).
@@ -125,7 +142,7 @@ class ModelConfig:
     use_coord_maps: bool = True
     mhi_window: int = 30
     mhi_rows: int = 13
-    attitude: bool = False
+    attitude: Attitude = "off"
     motion_feature_dim: int = 512
     shape_feature_dim: int = 16
     mask_size: int = 64
@@ -158,9 +175,14 @@ class ModelConfig:
             )
         if self.variant not in VARIANTS:
             raise ValueError(f"ModelConfig.variant must be one of {VARIANTS}, got {self.variant!r}")
-        for name in ("use_coord_maps", "attitude"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        if not isinstance(self.use_coord_maps, bool):
+            raise ValueError(
+                f"ModelConfig.use_coord_maps must be a bool, got {self.use_coord_maps!r}"
+            )
+        if self.attitude not in ATTITUDES:
+            raise ValueError(
+                f"ModelConfig.attitude must be one of {ATTITUDES}, got {self.attitude!r}"
+            )
         for name in (
             "image_size",
             "mhi_window",
@@ -211,7 +233,12 @@ class ModelConfig:
                 f"ModelConfig.mhi_rows must exceed the height row {HEIGHT_ROW} for the no_height "
                 f"variant, got {self.mhi_rows}"
             )
-        if self.attitude and self.mhi_rows != ATTITUDE_ROWS.stop:
+        if self.attitude == "head" and not self.uses_motion:
+            raise ValueError(
+                "ModelConfig.attitude 'head' reads the attitude from the motion window; the "
+                f"{self.variant!r} variant has none"
+            )
+        if self.has_attitude and self.mhi_rows != ATTITUDE_ROWS.stop:
             raise ValueError(
                 f"ModelConfig.mhi_rows must be {ATTITUDE_ROWS.stop} with attitude (the motion "
                 f"history's {NUM_MHI_ROWS} rows and 3 attitude rows), got {self.mhi_rows}"
@@ -224,6 +251,16 @@ class ModelConfig:
                 raise ValueError(f"ModelConfig.{name} must be a positive number, got {value!r}")
 
     # Derived properties: what each variant builds.
+    @property
+    def has_attitude(self) -> bool:
+        """Whether the motion window carries the attitude rows (``attitude`` not ``"off"``)."""
+        return self.attitude != "off"
+
+    @property
+    def motion_net_rows(self) -> int:
+        """Rows the motion feature net sees: the paper's 13 in ``"head"`` mode, else all."""
+        return NUM_MHI_ROWS if self.attitude == "head" else self.mhi_rows
+
     @property
     def uses_motion(self) -> bool:
         """Whether stage 1 has the motion branch (all variants but ``shape_only``)."""
@@ -270,6 +307,9 @@ class ModelConfig:
         }
         # Configs saved before the decoder was a choice had the paper's, whatever their preset.
         values.setdefault("shape_net_decoder", "paper")
+        # The attitude was first a bool: True fed the motion net all 16 rows.
+        if isinstance(values.get("attitude"), bool):
+            values["attitude"] = "window" if values["attitude"] else "off"
         return _preset(cls, values.pop("preset", "paper"), **values)
 
 
@@ -293,7 +333,7 @@ def _preset(cls: type[ModelConfig], name: str, **overrides: Any) -> ModelConfig:
     unknown = sorted(set(overrides) - names)
     if unknown:
         raise ValueError(f"ModelConfig.preset: unknown field(s) {unknown}")
-    if overrides.get("attitude") is True:
+    if overrides.get("attitude", "off") != "off":
         overrides.setdefault("mhi_rows", ATTITUDE_ROWS.stop)
     return cls(**{**_PRESET_VALUES[name], **overrides, "preset": name})
 

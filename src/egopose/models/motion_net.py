@@ -51,17 +51,19 @@ class MotionFeatureNet(nn.Module):
             conv_stage(c1, c2, stride=1),
             nn.MaxPool2d(kernel_size=2, stride=2, ceil_mode=True),
         )
-        rows = math.ceil(math.ceil(cfg.mhi_rows / 2) / 2)
+        rows = math.ceil(math.ceil(cfg.motion_net_rows / 2) / 2)
         cols = math.ceil(math.ceil(cfg.mhi_window / 2) / 2)
         self.fc = nn.Sequential(
             nn.Flatten(), nn.Linear(c2 * rows * cols, cfg.motion_feature_dim), nn.ReLU()
         )
-        row_mask = torch.ones(cfg.mhi_rows, 1)
+        row_mask = torch.ones(cfg.motion_net_rows, 1)
         if cfg.variant == "no_height":
             row_mask[HEIGHT_ROW] = 0.0
         self.register_buffer("row_mask", row_mask, persistent=False)
 
     def forward(self, mhi: Float[Tensor, "b r t"]) -> Float[Tensor, "b d"]:
-        """Motion feature (after ReLU) of ``(B, mhi_rows, mhi_window)`` windows."""
-        check_shape(mhi, (None, self.cfg.mhi_rows, self.cfg.mhi_window), "MotionFeatureNet mhi")
+        """Motion feature (after ReLU) of ``(B, motion_net_rows, mhi_window)`` windows (the
+        paper's 13 rows, or 16 with the ``"window"`` attitude)."""
+        rows = self.cfg.motion_net_rows
+        check_shape(mhi, (None, rows, self.cfg.mhi_window), "MotionFeatureNet mhi")
         return self.fc(self.conv((mhi * self.row_mask)[:, None]))

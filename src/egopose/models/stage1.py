@@ -11,6 +11,12 @@ vectors ``f`` and ``u`` from it (the paper's Fig. 5a). The head vectors come out
 orthogonality loss ``L_o`` keeps them near orthonormal, and a consumer that needs an exact frame
 re-orthonormalises (``egopose.losses.camera_pose_from_head``).
 
+Attitude (``cfg.attitude``, beyond the paper; the window then has 16 rows, rows 13-15 the
+gravity direction in the camera frame, :mod:`egopose.features.attitude`): ``"window"`` gives all
+16 rows to the motion feature net; ``"head"`` gives it the paper's 13 and appends the current
+frame's attitude (the last column of rows 13-15) to the fused feature of the ``f`` and ``u``
+heads only, so the keypoint head sees what it sees without the attitude.
+
 Variants: ``motion_only`` and ``shape_only`` build only one branch (the fused feature is then
 512-d or 16-d, and the absent input may be ``None``); ``shape_only`` has no motion feature, so its
 :class:`Stage1Output` carries ``motion_feature=None``; ``no_height`` and ``hand_map`` change the
@@ -30,6 +36,8 @@ import torch
 from jaxtyping import Float
 from torch import Tensor, nn
 
+from egopose.features.attitude import ATTITUDE_ROWS, NUM_ATTITUDE_ROWS
+from egopose.features.motion_history import NUM_MHI_ROWS
 from egopose.models.blocks import check_shape, mlp
 from egopose.models.config import ModelConfig
 from egopose.models.motion_net import MotionFeatureNet
@@ -79,6 +87,7 @@ class Stage1Features(nn.Module):
         self, mhi: Float[Tensor, "b r t"] | None, shape_input: Float[Tensor, "b c s s"] | None
     ) -> tuple[Float[Tensor, "b d"], Float[Tensor, "b m"] | None]:
         """Fused feature ``(B, out_dim)`` and the motion feature (``None`` without the branch).
+        In the ``"head"`` attitude mode the motion feature net sees rows 0-12 of ``mhi``.
 
         Args:
             mhi: ``(B, mhi_rows, mhi_window)``; may be ``None`` for ``shape_only``.
@@ -92,7 +101,8 @@ class Stage1Features(nn.Module):
         if self.motion_net is not None:
             if mhi is None:
                 raise ValueError(f"variant {self.cfg.variant!r} needs the mhi input, got None")
-            motion_feature = self.motion_net(mhi)
+            rows = mhi if self.cfg.attitude != "head" else mhi[:, :NUM_MHI_ROWS]
+            motion_feature = self.motion_net(rows)
             parts.append(motion_feature)
         if self.shape_net is not None:
             if shape_input is None:
@@ -105,19 +115,26 @@ class Stage1Features(nn.Module):
 
 
 class _Heads(nn.Module):
-    """The three fully connected heads: keypoints, f, u."""
+    """The three fully connected heads: keypoints, f, u (the last two also take the current
+    attitude in the ``"head"`` attitude mode)."""
 
     def __init__(self, cfg: ModelConfig, d_in: int) -> None:
         super().__init__()
+        self.head_attitude = cfg.attitude == "head"
+        d_head = d_in + (NUM_ATTITUDE_ROWS if self.head_attitude else 0)
         self.keypoints = mlp(d_in, cfg.keypoint_head_hidden, NUM_KEYPOINTS * 3)
-        self.f = mlp(d_in, cfg.head_vector_hidden, 3)
-        self.u = mlp(d_in, cfg.head_vector_hidden, 3)
+        self.f = mlp(d_head, cfg.head_vector_hidden, 3)
+        self.u = mlp(d_head, cfg.head_vector_hidden, 3)
 
     def forward(
-        self, x: Float[Tensor, "*b d"]
+        self, x: Float[Tensor, "*b d"], mhi: Float[Tensor, "*b r t"] | None
     ) -> tuple[Float[Tensor, "*b 17 3"], Float[Tensor, "*b 3"], Float[Tensor, "*b 3"]]:
         kp = self.keypoints(x)
-        return kp.reshape(*kp.shape[:-1], NUM_KEYPOINTS, 3), self.f(x), self.u(x)
+        xh = x
+        if self.head_attitude:
+            assert mhi is not None  # the head mode needs the motion branch (config check)
+            xh = torch.cat((x, mhi[..., ATTITUDE_ROWS, -1]), dim=-1)
+        return kp.reshape(*kp.shape[:-1], NUM_KEYPOINTS, 3), self.f(xh), self.u(xh)
 
 
 class Stage1(nn.Module):
@@ -141,7 +158,7 @@ class Stage1(nn.Module):
     ) -> Stage1Output:
         """Stage-1 estimates for ``(B, mhi_rows, mhi_window)`` and ``(B, C, S, S)`` inputs."""
         fused, motion_feature = self.features(mhi, shape_input)
-        keypoints, f, u = self.heads(fused)
+        keypoints, f, u = self.heads(fused, mhi)
         return Stage1Output(keypoints, f, u, motion_feature)
 
 
@@ -186,7 +203,7 @@ class Stage1RNN(nn.Module):
         )
         fused, motion_feature = self.features(mhi.flatten(0, 1), shape_input.flatten(0, 1))
         seq, hidden = self.gru(fused.reshape(b, length, -1), hidden)
-        keypoints, f, u = self.heads(seq)
+        keypoints, f, u = self.heads(seq, mhi)
         assert motion_feature is not None  # stage1_rnn has both branches
         return Stage1Output(keypoints, f, u, motion_feature.reshape(b, length, -1)), hidden
 

@@ -417,7 +417,7 @@ def infer_video(
         "camera": camera.to_dict(),
         "training_camera": est.camera.to_dict(),
         "R_train_cam": remap.R_train_cam,
-        "attitude": attitude_note(est.cfg1.attitude, trajectory, calibration),
+        "attitude": attitude_note(est.cfg1.has_attitude, trajectory, calibration),
         "remap": {"prescale": remap.prescale, "coverage": round(remap.coverage, 4)},
         "stream_config": asdict(stream_cfg),
         "run": str(Path(run_dir).resolve()),

@@ -355,7 +355,7 @@ class StreamingEstimator:
             height_m=self.config.height_m,
             standing_cam_m=self.config.standing_cam_m,
             full=len(self._poses) == self._poses.maxlen,
-            attitude=self.cfg1.attitude,
+            attitude=self.cfg1.has_attitude,
         )
 
     def step(self, image: Any, T_world_cam: Any, timestamp_s: float) -> EgoPose:
