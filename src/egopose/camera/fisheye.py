@@ -348,19 +348,45 @@ class FisheyeCamera:
         in float32) and the same ``valid``. For per-frame hot paths that need no gradient (the
         pose volume, :func:`egopose.features.pose_volume.pose_volume`).
         """
+        x, y, z = p_cam.unbind(-1)
+        u, v, valid = self.project_coords_no_grad(x, y, z)
+        return torch.stack([u, v], -1), valid
+
+    def project_coords_no_grad(
+        self, x: Tensor, y: Tensor, z: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """:meth:`project_no_grad` of points given as three coordinate tensors of one shape
+        (contiguous ones are fastest): ``(u, v, valid)``, each of that shape. Every step but
+        the first works in place on a few buffers: about 25 passes over the points, the pose
+        volume's hot path."""
         with torch.no_grad():
-            x, y, z = p_cam.unbind(-1)
-            rho2 = x * x + y * y
-            rho = torch.sqrt(rho2)
-            theta = torch.atan2(rho, z)
+            rho2 = x * x
+            rho2.addcmul_(y, y)
+            theta = torch.sqrt(rho2)
+            theta = torch.atan2(theta, z, out=theta)
+            # θ_d = θ (1 + w (k1 + w (k2 + w (k3 + w k4)))), w = θ², by Horner in place.
             w = theta * theta
             k1, k2, k3, k4 = self.k
-            theta_d = theta * (1.0 + w * (k1 + w * (k2 + w * (k3 + w * k4))))
-            # m_d = θ_d · (x, y)/ρ; on the axis (ρ = 0) both are 0 (θ = 0 or π).
-            scale = torch.where(rho2 > 0, theta_d / torch.where(rho2 > 0, rho, 1.0), 0.0)
-            uv = torch.stack([self.fx * x * scale + self.cx, self.fy * y * scale + self.cy], -1)
-            valid = ((rho2 + z * z) > 0) & (theta <= self._valid_theta_rad) & self._in_image(uv)
-        return uv, valid
+            poly = w * k4
+            for k in (k3, k2, k1, 1.0):
+                if k != 1.0:
+                    poly.add_(k).mul_(w)
+                else:
+                    poly.add_(1.0)
+            poly.mul_(theta)
+            # m_d = θ_d · (x, y)/ρ; on the axis (ρ = 0) x = y = 0, so any finite scale gives 0.
+            poly.div_(torch.sqrt(rho2).clamp_min_(1e-30))
+            u = torch.addcmul(torch.full_like(x, self.cx), x, poly, value=self.fx)
+            v = torch.addcmul(torch.full_like(y, self.cy), y, poly, value=self.fy)
+            # Not the origin, inside the field of view and the image (a non-finite u or v
+            # fails the range tests).
+            valid = rho2.addcmul_(z, z) > 0
+            valid &= theta <= self._valid_theta_rad
+            valid &= u >= -0.5
+            valid &= u <= self.width - 0.5
+            valid &= v >= -0.5
+            valid &= v <= self.height - 0.5
+        return u, v, valid
 
     @overload
     def unproject(self, uv: Real[Tensor, "*b 2"]) -> Float[Tensor, "*b 3"]: ...

@@ -275,14 +275,15 @@ def pose_volume(
         R = R_body_cam.detach()
         p = p_body_cam.detach().to(R.dtype)
         voxels = _voxels(size, float(extent_m), tuple(map(float, centre_body_m)), R.dtype, R.device)
-        # p_cam = Rᵀ (p_body - p), as row vectors: (p_body - p) @ R.
-        p_cam = (voxels - p[:, None, :]) @ R
-        uv, valid = camera.project_no_grad(p_cam)
+        # p_cam = Rᵀ (p_body - p), as three contiguous coordinate rows: Rᵀ (Vᵀ - p).
+        p_cam = R.transpose(1, 2) @ (voxels.transpose(1, 2) - p[:, :, None])
+        u, v, valid = camera.project_coords_no_grad(p_cam[:, 0], p_cam[:, 1], p_cam[:, 2])
         # Nearest pixel centre (integers); valid pixels lie in [-0.5, W - 0.5], so clamp the edge.
-        col = torch.floor(uv[..., 0] + 0.5).clamp_(0, width - 1).long()
-        row = torch.floor(uv[..., 1] + 0.5).clamp_(0, height - 1).long()
+        col = u.add_(0.5).floor_().clamp_(0, width - 1)
+        row = v.add_(0.5).floor_().clamp_(0, height - 1)
+        index = row.mul_(width).add_(col).long()
         foreground = mask.detach().to(R.device)
         foreground = foreground if foreground.dtype == torch.bool else foreground > 0.5
         flat = foreground.reshape(batch, height * width)
-        hit = torch.gather(flat, 1, row * width + col) & valid
+        hit = torch.gather(flat, 1, index) & valid
         return hit.to(R.dtype).reshape(batch, size, size, size)
