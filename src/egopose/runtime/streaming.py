@@ -451,7 +451,7 @@ class StreamingEstimator:
         with self._timed("reposition"):
             kp_world, T_world_body = reposition_to_world(kp_body, R_np, p_np, T)
             p_cam = (kp_world - T[:3, 3]) @ T[:3, :3]
-            _, in_view = self.camera.project(p_cam)
+            _, in_view = self.camera.project_no_grad(torch.from_numpy(p_cam))
         return EgoPose(
             timestamp_s=t,
             keypoints_body_m=kp_body,
@@ -459,7 +459,7 @@ class StreamingEstimator:
             u_body=-R_np[:, 1],
             keypoints_world_m=kp_world,
             T_world_body=T_world_body,
-            in_view=np.asarray(in_view, bool),
+            in_view=in_view.numpy(),
             valid=status == "ok",
             status=status,
             window_frames=self._window_frames,
