@@ -20,14 +20,9 @@ from egopose.features.motion_history import MotionHistoryConfig
 from egopose.geometry import axis_angle_matrix, make_transform
 from egopose.runs.inputs import motion_window
 
+from ..training.test_mirror import random_trajectory
 
-def wandering(rng: np.random.Generator, n: int) -> np.ndarray:
-    rotvecs = np.cumsum(rng.normal(scale=0.1, size=(n, 3)), axis=0)
-    pos = np.cumsum(rng.normal(scale=0.03, size=(n, 3)), axis=0)
-    pos[:, 1] = 1.5
-    return np.stack(
-        [make_transform(axis_angle_matrix(r), p) for r, p in zip(rotvecs, pos, strict=True)]
-    )
+wandering = random_trajectory
 
 
 def test_gravity_of_level_and_downward_cameras() -> None:
