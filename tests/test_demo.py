@@ -116,6 +116,11 @@ def test_quick_demo_scores_the_shipped_model_on_an_unseen_video(
     )
     for name in ("infer/overlay.mp4", "infer/trajectory.png", "infer/poses.npz", "results.md"):
         assert (tmp_path / name).stat().st_size > 1000, name
+    # The shipped model takes the head's attitude from the (gravity-aligned) trajectory.
+    infer_summary = json.loads((tmp_path / "infer" / "summary.json").read_text())
+    assert infer_summary["attitude"]["used"] is True
+    head = {m: e["head_u_deg"]["mean"] for m, e in results["methods"].items()}
+    assert head["FullModel"] <= 0.5 * head["AllStand"], head
 
 
 def test_quick_demo_config_refuses_bad_values() -> None:
