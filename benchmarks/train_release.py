@@ -33,6 +33,9 @@ Run (resumable: finished jobs are recorded in ``WORK/release_state.json``; an in
     .venv/bin/python benchmarks/train_release.py --data ../shared/data --work out/release
 
 Then ``--package-only`` rewrites ``src/egopose/pretrained`` from the finished runs.
+``--ablation`` also trains ``pretrained``'s MotionOnly and ShapeOnly stage 1 (its recipe with one
+branch removed) and scores them beside FullModel, Stage1 and the paper-input FullModel in
+``WORK/eval/ablation`` (docs/model_card.md, "What each branch gives").
 """
 
 from __future__ import annotations
@@ -122,6 +125,39 @@ def synth_args(data: Path, ds: Path, progress: bool, procedural: int = PROCEDURA
         args += ["--test-subjects", subject]
     args += ["--workers", "2", "--out", str(ds)]
     return args if progress else [*args, "--no-progress"]
+
+
+def ablation_jobs(work: Path, args: argparse.Namespace) -> list[dict]:
+    """``pretrained``'s MotionOnly and ShapeOnly stage 1 and one evaluation of the branches."""
+    ds, runs = work / "dataset", work / "runs" / "pretrained"
+    folders = run_folders(runs)
+    common = ["--data", str(ds), "--preset", "cpu", "--max-steps", str(STEPS["stage1"])]
+    for s in VAL_SUBJECTS:
+        common += ["--val-subjects", s]
+    if not args.progress:
+        common.append("--no-progress")
+    attitude = ["--attitude", ATTITUDE] if ATTITUDE != "off" else []
+    motion_only = runs / f"motion_only{'-attitude-' + ATTITUDE if attitude else ''}"
+    shape_only = runs / "shape_only"  # no motion window, so no attitude
+    score = ["eval", "--data", str(ds)]
+    for method, run in (
+        ("FullModel", folders["stage2"]),
+        ("Stage1", folders["stage1"]),
+        ("MotionOnly", motion_only),
+        ("ShapeOnly", shape_only),
+        ("FullModel-paper-input", runs / "stage2"),
+    ):
+        score += ["--runs", f"{method}={run}"]
+    score += ["--out", str(work / "eval" / "ablation")]
+    if not args.progress:
+        score.append("--no-progress")
+    return [
+        {"name": "ablation:motion_only", "args": ["train", "stage1", *common, "--out",
+         str(motion_only), "--variant", "motion_only", *attitude]},
+        {"name": "ablation:shape_only", "args": ["train", "stage1", *common, "--out",
+         str(shape_only), "--variant", "shape_only", "--shape-run", str(folders["shape"])]},
+        {"name": "ablation:eval", "args": score},
+    ]  # fmt: skip
 
 
 def jobs(data: Path, work: Path, args: argparse.Namespace) -> list[dict]:
@@ -249,6 +285,7 @@ def main() -> None:
     ap.add_argument("--max-steps", type=int, help="Smoke run: this many steps per stage.")
     ap.add_argument("--max-frames", type=int, help="Score at most N test frames.")
     ap.add_argument("--procedural", type=int, default=PROCEDURAL, help="Procedural sequences.")
+    ap.add_argument("--ablation", action="store_true", help="Also MotionOnly and ShapeOnly.")
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     args = ap.parse_args()
 
@@ -257,7 +294,10 @@ def main() -> None:
 
     t0 = time.perf_counter()
     if not args.package_only:
-        todo = select_jobs(jobs(args.data, args.work, args), args.only)
+        every = jobs(args.data, args.work, args)
+        if args.ablation:
+            every += ablation_jobs(args.work, args)
+        todo = select_jobs(every, args.only)
         state = run_jobs(todo, args.work / "release_state.json", log)
         write_json_atomic(args.work / "release_times.json", state)
     if not args.no_package and not args.only:
