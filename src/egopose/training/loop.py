@@ -15,6 +15,12 @@ Determinism and resume. Everything random in a step is a pure function of ``(see
 * torch's global generator (dropout, if a model has any) is reseeded from ``(seed, step, rank)``
   before each step.
 
+Batches are built one step ahead, in a background thread, while the current step computes
+(:func:`_batches`): a batch is a pure function of ``(seed, step)`` that draws nothing from torch's
+global generator, so this changes no number, and the composites, JPEG decoding and resizing of a
+shape-net step (numpy, OpenCV and torch kernels that release the GIL) overlap the network's
+forward and backward passes instead of adding to them.
+
 The optimiser state is checkpointed exactly, so a run that is killed and rerun with the same
 command continues from its last checkpoint and ends with the same weights as an uninterrupted run
 (``tests/training/test_loop.py`` asserts bitwise equality on CPU).
@@ -33,7 +39,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -259,6 +265,23 @@ def _barrier(ctx: DistContext) -> None:
         dist.barrier()
 
 
+def _batches(make: Callable[[int], Any], start: int, stop: int) -> Iterator[Any]:
+    """``make(step)`` for ``step = start … stop - 1``, each built in a background thread while
+    the caller works on the one before (one batch ahead; an error is raised where its batch is
+    taken). The thread stops with the generator."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    if start >= stop:
+        return
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="egopose-batch") as pool:
+        pending = pool.submit(make, start)
+        for step in range(start + 1, stop + 1):
+            batch = pending.result()
+            if step < stop:
+                pending = pool.submit(make, step)
+            yield batch
+
+
 def train(
     task: TrainTask,
     cfg: TrainConfig,
@@ -355,56 +378,63 @@ def train(
                 plot_metrics(run_dir)
         _barrier(ctx)
 
-    model.train()
-    for step in range(start, cfg.max_steps):
-        t_step = time.perf_counter()
-        lr = learning_rate(
-            step,
-            lr=cfg.lr,
-            warmup_steps=cfg.warmup_steps,
-            max_steps=cfg.max_steps,
-            min_lr_ratio=cfg.min_lr_ratio,
-        )
-        for group in optimizer.param_groups:
-            group["lr"] = lr
+    def make_batch(step: int) -> Any:
         indices = step_indices(cfg.seed, step, cfg.batch_size, task.num_train)
         mirror = step_mirror_flags(cfg.seed, step, cfg.batch_size, cfg.mirror)
-        batch = task.train_batch(
+        return task.train_batch(
             indices[ctx.rank :: ctx.world_size], mirror[ctx.rank :: ctx.world_size], ctx.device
         )
-        torch.manual_seed(_seed_int(cfg.seed, step, ctx.rank))
-        loss, terms = task.loss(stepped, batch)
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"loss is {loss.item()} at step {step} ({terms})")
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = (
-            float(torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)) if cfg.grad_clip else 0.0
-        )
-        optimizer.step()
-        done = step + 1
-        step_times.append(time.perf_counter() - t_step)
-        if done % cfg.log_every == 0 or done == cfg.max_steps:
-            names = sorted(terms)
-            reduced = _all_reduce_mean([float(loss.detach()), *(terms[k] for k in names)], ctx)
-            last_loss = reduced[0]
-            if ctx.is_main:
-                record = {"step": done, "split": "train", "lr": lr, "loss": last_loss}
-                record.update(dict(zip(names, reduced[1:], strict=True)))
-                record.update(
-                    grad_norm=grad_norm,
-                    step_time_s=float(np.mean(step_times[-cfg.log_every :])),
-                    time_s=time.perf_counter() - t0,
-                )
-                _append_metrics(run_dir, record)
-            bar.set_postfix(loss=f"{last_loss:.4g}", lr=f"{lr:.2e}", refresh=False)
-        bar.update(1)
-        if done % cfg.val_every == 0 or done == cfg.max_steps:
-            checkpoint(done, validate=True)
-        elif cfg.checkpoint_every and done % cfg.checkpoint_every == 0:
-            checkpoint(done, validate=False)
-        if on_step is not None:
-            on_step(done)
+
+    model.train()
+    batches = _batches(make_batch, start, cfg.max_steps)
+    try:
+        for step in range(start, cfg.max_steps):
+            t_step = time.perf_counter()
+            lr = learning_rate(
+                step,
+                lr=cfg.lr,
+                warmup_steps=cfg.warmup_steps,
+                max_steps=cfg.max_steps,
+                min_lr_ratio=cfg.min_lr_ratio,
+            )
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            batch = next(batches)
+            torch.manual_seed(_seed_int(cfg.seed, step, ctx.rank))
+            loss, terms = task.loss(stepped, batch)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"loss is {loss.item()} at step {step} ({terms})")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = 0.0
+            if cfg.grad_clip:
+                grad_norm = float(torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip))
+            optimizer.step()
+            done = step + 1
+            step_times.append(time.perf_counter() - t_step)
+            if done % cfg.log_every == 0 or done == cfg.max_steps:
+                names = sorted(terms)
+                reduced = _all_reduce_mean([float(loss.detach()), *(terms[k] for k in names)], ctx)
+                last_loss = reduced[0]
+                if ctx.is_main:
+                    record = {"step": done, "split": "train", "lr": lr, "loss": last_loss}
+                    record.update(dict(zip(names, reduced[1:], strict=True)))
+                    record.update(
+                        grad_norm=grad_norm,
+                        step_time_s=float(np.mean(step_times[-cfg.log_every :])),
+                        time_s=time.perf_counter() - t0,
+                    )
+                    _append_metrics(run_dir, record)
+                bar.set_postfix(loss=f"{last_loss:.4g}", lr=f"{lr:.2e}", refresh=False)
+            bar.update(1)
+            if done % cfg.val_every == 0 or done == cfg.max_steps:
+                checkpoint(done, validate=True)
+            elif cfg.checkpoint_every and done % cfg.checkpoint_every == 0:
+                checkpoint(done, validate=False)
+            if on_step is not None:
+                on_step(done)
+    finally:
+        batches.close()  # waits for a batch still being built
     bar.close()
     if start >= cfg.max_steps:
         stored = read_run_config(run_dir).result or TrainOutcome()
