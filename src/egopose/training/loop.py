@@ -39,7 +39,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Generator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -265,7 +265,7 @@ def _barrier(ctx: DistContext) -> None:
         dist.barrier()
 
 
-def _batches(make: Callable[[int], Any], start: int, stop: int) -> Iterator[Any]:
+def _batches(make: Callable[[int], Any], start: int, stop: int) -> Generator[Any, None, None]:
     """``make(step)`` for ``step = start … stop - 1``, each built in a background thread while
     the caller works on the one before (one batch ahead; an error is raised where its batch is
     taken). The thread stops with the generator."""
