@@ -160,7 +160,8 @@ def test_where_the_attitude_goes() -> None:
         mhi, shape = _inputs(cfg, 4)
         other = mhi.clone()
         other[:, 13:16] = torch.nn.functional.normalize(torch.randn(4, 3, 1), dim=1)
-        a, b = net(mhi, shape), net(other, shape)
+        with torch.no_grad():
+            a, b = net(mhi, shape), net(other, shape)
         moved_kp = float((a.keypoints - b.keypoints).abs().max())
         moved_f = float((a.f - b.f).abs().max())
         assert moved_f > 1e-4, mode
