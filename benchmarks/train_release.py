@@ -71,9 +71,14 @@ ATTITUDE = "head"
 ``"off"`` for the paper's input)."""
 
 
+ATTITUDE_ARGS = ["--attitude", ATTITUDE] if ATTITUDE != "off" else []
+ATTITUDE_SUFFIX = f"-attitude-{ATTITUDE}" if ATTITUDE != "off" else ""
+"""The stage-1 arguments and the run-folder suffix of :data:`ATTITUDE`."""
+
+
 def run_folders(runs: Path) -> dict[str, Path]:
     """The run folder of each stage of a model (the attitude runs have their own)."""
-    suffix = f"-attitude-{ATTITUDE}" if ATTITUDE != "off" else ""
+    suffix = ATTITUDE_SUFFIX
     return {
         "shape": runs / "shape",
         "stage1": runs / f"stage1{suffix}",
@@ -136,8 +141,7 @@ def ablation_jobs(work: Path, args: argparse.Namespace) -> list[dict]:
         common += ["--val-subjects", s]
     if not args.progress:
         common.append("--no-progress")
-    attitude = ["--attitude", ATTITUDE] if ATTITUDE != "off" else []
-    motion_only = runs / f"motion_only{'-attitude-' + ATTITUDE if attitude else ''}"
+    motion_only = runs / f"motion_only{ATTITUDE_SUFFIX}"
     shape_only = runs / "shape_only"  # no motion window, so no attitude
     score = ["eval", "--data", str(ds)]
     for method, run in (
@@ -153,7 +157,7 @@ def ablation_jobs(work: Path, args: argparse.Namespace) -> list[dict]:
         score.append("--no-progress")
     return [
         {"name": "ablation:motion_only", "args": ["train", "stage1", *common, "--out",
-         str(motion_only), "--variant", "motion_only", *attitude]},
+         str(motion_only), "--variant", "motion_only", *ATTITUDE_ARGS]},
         {"name": "ablation:shape_only", "args": ["train", "stage1", *common, "--out",
          str(shape_only), "--variant", "shape_only", "--shape-run", str(folders["shape"])]},
         {"name": "ablation:eval", "args": score},
@@ -188,10 +192,9 @@ def jobs(data: Path, work: Path, args: argparse.Namespace) -> list[dict]:
                 cmd += ["--val-every", steps, "--val-max-frames", "16"]
             return {"name": f"{name}:{stage}", "args": [*cmd, *extra]}
 
-        attitude = ["--attitude", ATTITUDE] if ATTITUDE != "off" else []
         out += [
             train("shape"),
-            train("stage1", "--shape-run", str(folders["shape"]), *attitude),
+            train("stage1", "--shape-run", str(folders["shape"]), *ATTITUDE_ARGS),
             train("stage2", "--stage1-run", str(folders["stage1"])),
         ]
     for name in MODELS:

@@ -36,7 +36,6 @@ from egopose.features.motion_history import NUM_MHI_ROWS, ROTATION_ROWS
 
 __all__ = [
     "ATTITUDE_ROWS",
-    "ATTITUDE_ROW_LABELS",
     "NUM_ATTITUDE_ROWS",
     "attitude_rows",
     "gravity_in_camera",
@@ -45,7 +44,6 @@ __all__ = [
 
 NUM_ATTITUDE_ROWS = 3
 ATTITUDE_ROWS = slice(NUM_MHI_ROWS, NUM_MHI_ROWS + NUM_ATTITUDE_ROWS)
-ATTITUDE_ROW_LABELS: tuple[str, ...] = ("ĝx", "ĝy", "ĝz")
 
 
 def gravity_in_camera(Ts_world_cam: Float[np.ndarray, "*n 4 4"]) -> Float[np.ndarray, "*n 3"]:
