@@ -161,7 +161,7 @@ def _link_pool_subset(data: Path, per_subject: int, bandai_every: int, into: Pat
     _subset(data / "cmu_mocap", per_subject, cmu)
     bandai.mkdir(parents=True)
     for path in sorted((data / "bandai_namco_1").glob("*.bvh"))[::bandai_every]:
-        (bandai / path.name).symlink_to(path)
+        (bandai / path.name).symlink_to(path.resolve())  # as in _subset
     shutil.copy(data / "bandai_namco_1" / "MANIFEST.tsv", bandai / "MANIFEST.tsv")
     return [cmu, bandai]
 

@@ -7,6 +7,7 @@ exercised end to end in tests/commands/test_synth_cli.py.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -124,10 +125,39 @@ def test_shards_union_equals_full_build(tmp_path: Path) -> None:
     assert len(SyntheticDataset(partial, "all", allow_partial=True)) == 48
 
 
-def test_workers_give_the_same_arrays(tmp_path: Path) -> None:
-    build(tmp_path / "one", ["procedural:3"], workers=1)
-    build(tmp_path / "two", ["procedural:3"], workers=2)
+def test_workers_give_the_same_arrays_and_manifest(tmp_path: Path) -> None:
+    # Clips of 4, 9 and 12 frames: a pool starts the longest first (egopose.synthesis.workers),
+    # and the manifest still lists the sequences in task order.
+    src = tmp_path / "bvh"
+    for name, frames in (("a.bvh", 4), ("b.bvh", 9), ("c.bvh", 30)):
+        (src / "01").mkdir(parents=True, exist_ok=True)
+        (src / "01" / name).write_text(tiny_bvh_text(frames=frames))
+    one = build(tmp_path / "one", [f"bvh:{src}", "procedural:2"], workers=1)
+    two = build(tmp_path / "two", [f"bvh:{src}", "procedural:2"], workers=2)
+    assert one.frames == two.frames == 4 + 9 + 12 + 12 + 12
     assert_same_arrays(arrays_of(tmp_path / "one"), arrays_of(tmp_path / "two"))
+    m1 = json.loads((tmp_path / "one" / "manifest.json").read_text())
+    m2 = json.loads((tmp_path / "two" / "manifest.json").read_text())
+    assert [r["id"] for r in m1["sequences"]] == [r["id"] for r in m2["sequences"]]
+    assert m1["sequences"] == m2["sequences"]
+
+
+def test_a_short_clip_draws_fewer_backgrounds(tmp_path: Path) -> None:
+    calls: list[int] = []
+    base = fake_backend()
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return base.background(*args, **kwargs)
+
+    backend = dataclasses.replace(base, background=counting)
+    config = SynthConfig(**{**CONFIG.to_dict(), "frames_per_background": 5})
+    build(tmp_path / "ds", ["procedural:1"], backend=backend, config=config)
+    assert len(calls) == 3  # ceil(12 / 5)
+    assert [config.num_backgrounds(n) for n in (1, 5, 6, 40, 41, 1000)] == [1, 1, 2, 8, 8, 8]
+    assert SynthConfig().num_backgrounds(130) == 3  # a typical Bandai Namco clip at 30 fps
+    with pytest.raises(ValueError, match="frames_per_background"):
+        SynthConfig(frames_per_background=0)
 
 
 def test_paper_split_is_three_to_one_and_by_subject_is_disjoint(tmp_path: Path) -> None:

@@ -165,11 +165,11 @@ def test_disk_full_while_writing_a_sequence_names_it_and_keeps_the_rest(
     before = files_of(out)
     manifest_before = (out / "manifest.json").read_bytes()
 
-    def half_then_full(fh, **_arrays):
+    def half_then_full(fh, _arrays):
         fh.write(b"PK\x03\x04 partial")
         _no_space()
 
-    monkeypatch.setattr(storage.np, "savez_compressed", half_then_full)
+    monkeypatch.setattr(storage, "_write_npz", half_then_full)
     with pytest.raises(SynthError) as info:
         build(out, 3)
     message = str(info.value)

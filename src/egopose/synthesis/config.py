@@ -42,9 +42,13 @@ class SynthConfig:
             keypoint's own parts within this depth counts as visible.
         num_body_shapes: size of the body shape bank (the paper uses 190 meshes).
         backgrounds_dir: a folder of background photos (``None``: procedural backgrounds).
-        backgrounds_per_sequence: each sequence draws this many backgrounds once and each frame
-            pastes one of them at random (a procedural room costs 15-30 ms to trace, more than
-            everything else per frame together; the shape net sees a new mix every sequence).
+        backgrounds_per_sequence: each sequence draws at most this many backgrounds once and
+            each frame pastes one of them at random (a procedural room costs 15-30 ms to trace,
+            more than everything else per frame together; the shape net sees a new mix every
+            sequence).
+        frames_per_background: a sequence of ``N`` frames draws
+            ``min(backgrounds_per_sequence, ceil(N / frames_per_background))`` backgrounds, so
+            a short clip does not pay for eight (:meth:`num_backgrounds`).
         phases: time phases per BVH source whose file rate is an integer multiple ``m`` of
             ``fps`` (at most ``m``, evenly spread: ``sources.phase_offsets``).
         speeds: playback speeds, each a sequence per phase (sorted, distinct, in
@@ -63,6 +67,7 @@ class SynthConfig:
     num_body_shapes: int = 190
     backgrounds_dir: str | None = None
     backgrounds_per_sequence: int = 8
+    frames_per_background: int = 60
     phases: int = 1
     speeds: tuple[float, ...] = (1.0,)
 
@@ -98,6 +103,11 @@ class SynthConfig:
                 "SynthConfig.backgrounds_per_sequence must be >= 1, got "
                 f"{self.backgrounds_per_sequence}"
             )
+        if not (isinstance(self.frames_per_background, int) and self.frames_per_background >= 1):
+            raise ValueError(
+                "SynthConfig.frames_per_background must be an int >= 1, got "
+                f"{self.frames_per_background!r}"
+            )
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(
                 f"SynthConfig.jpeg_quality must be in [1, 100], got {self.jpeg_quality}"
@@ -111,6 +121,10 @@ class SynthConfig:
             raise ValueError(
                 f"SynthConfig.num_body_shapes must be >= 1, got {self.num_body_shapes}"
             )
+
+    def num_backgrounds(self, frames: int) -> int:
+        """How many backgrounds a sequence of ``frames`` frames draws (at least one)."""
+        return max(1, min(self.backgrounds_per_sequence, -(-frames // self.frames_per_background)))
 
     def camera(self) -> FisheyeCamera:
         return FisheyeCamera.from_fov(self.image_size, self.image_size, self.fov_deg)

@@ -307,7 +307,8 @@ def build_dataset(
     with tqdm(
         total=total, unit="frame", desc="synth", disable=not progress, dynamic_ncols=True
     ) as bar:
-        for task, result in iter_results(tasks, workers, bar):
+        cost = [stored_frames(t.src, cap) for t in tasks]
+        for task, result in iter_results(tasks, workers, bar, cost):
             if "skipped" in result:
                 if strict:
                     raise SynthError(f"--strict: {result['source']}: {result['skipped']}")

@@ -214,7 +214,7 @@ def synthesize_sequence(
     backgrounds = np.stack(
         [
             _np(backend.background(rng_bg, camera, config.backgrounds_dir)).astype(np.float32)
-            for _ in range(config.backgrounds_per_sequence)
+            for _ in range(config.num_backgrounds(N))
         ]
     )
     for start in range(0, N, config.batch_frames):

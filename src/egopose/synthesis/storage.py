@@ -1,10 +1,13 @@
 """The on-disk format of a synthetic dataset (docs/dataset.md): one ``.npz`` per sequence.
 
-Design. A sequence file is a compressed ``.npz`` that ``np.load(path, allow_pickle=False)``
-opens: only numeric arrays, no object arrays, no pickle. Per-frame arrays have the frame axis
-first. The RGB composites are JPEG bytes concatenated into one ``uint8`` array with an
-``int64`` offsets array (frame ``i`` is ``rgb_jpeg[rgb_offsets[i]:rgb_offsets[i+1]]``), the masks
-are ``np.packbits`` of the flattened ``H·W`` booleans, and the sequence's metadata is a UTF-8 JSON
+Design. A sequence file is an ``.npz`` that ``np.load(path, allow_pickle=False)`` opens: only
+numeric arrays, no object arrays, no pickle. Its members are deflated at zlib level 1, except the
+JPEG bytes, which are stored (deflate gains 4 % on them at the cost of half the time of a whole
+sequence's writing; level 1 costs a quarter of the default level's time; the files are about 7 %
+larger than at the default level): :func:`write_sequence`. Per-frame arrays have the frame axis
+first. The RGB composites are JPEG bytes concatenated into one ``uint8`` array with an ``int64``
+offsets array (frame ``i`` is ``rgb_jpeg[rgb_offsets[i]:rgb_offsets[i+1]]``), the masks are
+``np.packbits`` of the flattened ``H·W`` booleans, and the sequence's metadata is a UTF-8 JSON
 document stored as a ``uint8`` array (``meta_json``), so the config hash can be read without
 touching the big arrays (``np.load`` of an ``.npz`` inflates members lazily).
 
@@ -17,6 +20,7 @@ as ``null``).
 
 from __future__ import annotations
 
+import io
 import json
 import zipfile
 from collections.abc import Mapping
@@ -136,8 +140,27 @@ def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], meta: Mapping[s
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path, "wb") as fh:
-        # numpy's stub types ``allow_pickle: bool``, which mypy matches ``**out`` against
-        np.savez_compressed(fh, **out)  # type: ignore[arg-type]
+        _write_npz(fh, out)
+
+
+_STORED_MEMBERS = frozenset({"rgb_jpeg"})
+"""Members written without compression (JPEG bytes do not deflate)."""
+
+
+def _write_npz(fh: Any, arrays: Mapping[str, np.ndarray]) -> None:
+    """``arrays`` as the members ``NAME.npy`` of a zip file, as ``np.savez_compressed`` writes
+    them but deflated at level 1 and with :data:`_STORED_MEMBERS` stored."""
+    with zipfile.ZipFile(fh, "w", allowZip64=True) as zf:
+        for name, array in arrays.items():
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.asanyarray(array), allow_pickle=False)
+            stored = name in _STORED_MEMBERS
+            zf.writestr(
+                zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0)),
+                buf.getbuffer(),
+                compress_type=zipfile.ZIP_STORED if stored else zipfile.ZIP_DEFLATED,
+                compresslevel=None if stored else 1,
+            )
 
 
 def read_sequence_meta(path: Path) -> dict[str, Any] | None:

@@ -1,24 +1,26 @@
 """Running a build's sequences: in-process, or in a spawn pool of worker processes.
 
 Design. A :class:`SequenceTask` is everything one sequence needs (its source, the config, the
-backend, its file, its config hash and the file's sha256 as the previous manifest recorded it);
-it pickles, so a ``spawn`` pool can run it. :func:`run_task` keeps a sequence file whose
+backend, its file, its config hash and the file's sha256 as the previous manifest recorded it); it
+pickles, so a ``spawn`` pool can run it. :func:`run_task` keeps a sequence file whose
 ``config_hash`` matches and that passes :func:`~egopose.synthesis.integrity.check_sequence_file`
 (its sha256 against the recorded one; without one, its structure and every member's CRC), and
 otherwise renders and writes it (atomically); it returns the sequence's manifest record (with the
 file's sha256 and size), the reason it was skipped, or, when the file cannot be written (disk
 full), a ``write_error`` naming the file; the previous file is then untouched. A file rebuilt
 because it was damaged is named in the result's ``damaged``. :func:`iter_results` yields the
-results in task order. Every process renders with one thread in each native pool (torch,
-OpenBLAS, OpenCV: :mod:`egopose.synthesis.threads`; the in-process path too, for the time of
-the build), so float reductions, and therefore the bytes written, do not depend on the number of
-workers, and no worker's threads compete with the others for the cores.
+results in task order; a pool starts the costliest tasks first (longest processing time first), so
+that no worker is left rendering one long sequence alone at the end. Every process renders with one
+thread in each native pool (torch, OpenBLAS, OpenCV: :mod:`egopose.synthesis.threads`; the
+in-process path too, for the time of the build), so float reductions, and therefore the bytes
+written, do not depend on the number of workers, and no worker's threads compete with the others
+for the cores.
 """
 
 from __future__ import annotations
 
 import multiprocessing
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -102,11 +104,20 @@ def _init_worker() -> None:
     use_one_thread()
 
 
+def _run_indexed(item: tuple[int, SequenceTask]) -> tuple[int, dict[str, Any]]:
+    return item[0], run_task(item[1])
+
+
 def iter_results(
-    tasks: list[SequenceTask], workers: int, bar: Any
+    tasks: list[SequenceTask],
+    workers: int,
+    bar: Any,
+    cost: Sequence[int] | None = None,
 ) -> Iterator[tuple[SequenceTask, dict[str, Any]]]:
     """``(task, run_task(task))`` in task order, with ``workers`` spawn processes (1: here);
-    ``bar`` (a tqdm bar) advances by every frame rendered, kept or skipped."""
+    ``bar`` (a tqdm bar) advances by every frame rendered, kept or skipped. With a pool, the
+    tasks start in decreasing ``cost`` (e.g. their frames; default: task order) and their
+    results are held back until every earlier task's result has been yielded."""
     if workers <= 1 or len(tasks) <= 1:
         with single_threaded():
             for task in tasks:
@@ -117,7 +128,16 @@ def iter_results(
         return
     ctx = multiprocessing.get_context("spawn")
     # Scripts that call build_dataset(workers > 1) need an ``if __name__ == "__main__":`` guard.
+    if cost is not None and len(cost) != len(tasks):
+        raise ValueError(f"cost has {len(cost)} entries for {len(tasks)} tasks")
+    order = sorted(range(len(tasks)), key=lambda i: -cost[i]) if cost is not None else None
+    items = [(i, tasks[i]) for i in (order if order is not None else range(len(tasks)))]
+    done: dict[int, dict[str, Any]] = {}
+    next_index = 0
     with ctx.Pool(workers, initializer=_init_worker) as pool:
-        for task, result in zip(tasks, pool.imap(run_task, tasks), strict=True):
+        for index, result in pool.imap_unordered(_run_indexed, items):
             bar.update(result.get("frames", 0))
-            yield task, result
+            done[index] = result
+            while next_index in done:
+                yield tasks[next_index], done.pop(next_index)
+                next_index += 1
