@@ -9,12 +9,14 @@ One resumable command, every step an ``egopose`` command a user could type (prin
    Bandai Namco 2 at a frame stride of 12 (its 400 clips are much alike).
 2. ``pretrained`` (the default model): the shape net, stage 1 and stage 2 on the train side,
    validated on the whole CMU subject 06 (held out of training), longer than the ``cpu``
-   preset: shape 3000 steps × 16 (preset 2000), stage 1 4000 × 64 (2000), stage 2 1000 × 32.
+   preset: shape 6000 steps × 16 (preset 2000), stage 1 4000 × 64 (2000), stage 2 1000 × 32.
    Stage 1 takes the head's attitude against gravity (``--attitude head``, beyond the paper:
-   :mod:`egopose.features.attitude`, the f and u heads only); its run folders are
-   ``stage1-attitude-head`` and ``stage2-attitude-head``, so the runs without it (``stage1``,
-   ``stage2``) and with the ``window`` attitude (``stage1-attitude``, ``stage2-attitude``) stay
-   beside them as the comparison (docs/model_card.md).
+   :mod:`egopose.features.attitude`, the f and u heads only). The run folders name the
+   recipe: ``shape-6000``, ``stage1-attitude-head-shape-6000`` and
+   ``stage2-attitude-head-shape-6000``, so earlier recipes' runs (the 3000-step ``shape`` with
+   ``stage1``/``stage2`` without the attitude, ``stage1-attitude``/``stage2-attitude`` with the
+   ``window`` attitude, ``stage1-attitude-head``/``stage2-attitude-head``) stay beside them as
+   the comparison (docs/model_card.md).
 3. ``pretrained-permissive``: the same on CMU and procedural motion only (``--sources``), for
    users who may not use weights made from CC BY-NC or CC BY-SA data (docs/model_card.md).
 4. ``egopose eval`` of both on the held-out test side (whole subjects neither model saw), with
@@ -34,8 +36,8 @@ Run (resumable: finished jobs are recorded in ``WORK/release_state.json``; an in
 
 Then ``--package-only`` rewrites ``src/egopose/pretrained`` from the finished runs.
 ``--ablation`` also trains ``pretrained``'s MotionOnly and ShapeOnly stage 1 (its recipe with one
-branch removed) and scores them beside FullModel, Stage1 and the paper-input FullModel in
-``WORK/eval/ablation`` (docs/model_card.md, "What each branch gives").
+branch removed) and scores them beside FullModel and Stage1 in ``WORK/eval/ablation``
+(docs/model_card.md, "What each branch gives").
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ TRAIN_ONLY = ("bandai_namco_1", "bandai_namco_2")
 STRIDES = {"bandai_namco_2": 12}
 TEST_SUBJECTS = ("cmu:07", "cmu:08", "acclaim:dg", "procedural:0", "procedural:1")
 VAL_SUBJECTS = ("cmu:06",)
-STEPS = {"shape": 3000, "stage1": 4000, "stage2": 1000}
+STEPS = {"shape": 6000, "stage1": 4000, "stage2": 1000}
 ATTITUDE = "head"
 """Where stage 1 of the shipped models takes the attitude (``egopose train stage1 --attitude``;
 ``"off"`` for the paper's input)."""
@@ -74,13 +76,15 @@ ATTITUDE = "head"
 ATTITUDE_ARGS = ["--attitude", ATTITUDE] if ATTITUDE != "off" else []
 ATTITUDE_SUFFIX = f"-attitude-{ATTITUDE}" if ATTITUDE != "off" else ""
 """The stage-1 arguments and the run-folder suffix of :data:`ATTITUDE`."""
+SHAPE_SUFFIX = f"-shape-{STEPS['shape']}"
+"""The run-folder suffix of the shape net's recipe (its steps), on every run trained on it."""
 
 
 def run_folders(runs: Path) -> dict[str, Path]:
-    """The run folder of each stage of a model (the attitude runs have their own)."""
-    suffix = ATTITUDE_SUFFIX
+    """The run folder of each stage of a model, named by its recipe (attitude, shape steps)."""
+    suffix = ATTITUDE_SUFFIX + SHAPE_SUFFIX
     return {
-        "shape": runs / "shape",
+        "shape": runs / f"shape-{STEPS['shape']}",
         "stage1": runs / f"stage1{suffix}",
         "stage2": runs / f"stage2{suffix}",
     }
@@ -142,14 +146,13 @@ def ablation_jobs(work: Path, args: argparse.Namespace) -> list[dict]:
     if not args.progress:
         common.append("--no-progress")
     motion_only = runs / f"motion_only{ATTITUDE_SUFFIX}"
-    shape_only = runs / "shape_only"  # no motion window, so no attitude
+    shape_only = runs / f"shape_only{SHAPE_SUFFIX}"  # no motion window, so no attitude
     score = ["eval", "--data", str(ds)]
     for method, run in (
         ("FullModel", folders["stage2"]),
         ("Stage1", folders["stage1"]),
         ("MotionOnly", motion_only),
         ("ShapeOnly", shape_only),
-        ("FullModel-paper-input", runs / "stage2"),
     ):
         score += ["--runs", f"{method}={run}"]
     score += ["--out", str(work / "eval" / "ablation")]
