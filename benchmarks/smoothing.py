@@ -1,17 +1,18 @@
 """The streaming smoother's settings measured on held-out data (issue #14, item 3).
 
 For each ``--runs`` (a ``stage1`` or ``stage2`` run folder, ``RUN`` or ``NAME=RUN``) the run
-predicts every frame of the test side's sequences (``--max-sequences`` of them, evenly spread
-over the test side; at most the first ``--max-frames-per-sequence`` frames of each), whole
-sequences in order, as ``egopose eval`` does (:class:`egopose.evaluation.run_predictor.
-RunPredictor`: a frame's estimate does not depend on the batch). The raw estimates are then
-passed through the causal One-Euro smoother (:func:`egopose.runtime.smoothing.smooth_track`,
-what ``StreamingEstimator`` applies frame by frame) for every ``(min_cutoff_hz, beta)`` of the
+predicts every frame of the test side's sequences (``--max-sequences`` of them, evenly spread over
+the test side; at most the first ``--max-frames-per-sequence`` frames of each), whole sequences in
+order, as ``egopose eval`` does (:class:`egopose.evaluation.run_predictor.RunPredictor`: a frame's
+estimate does not depend on the batch). The raw estimates are then passed through the One-Euro
+smoother (:func:`egopose.runtime.smoothing.smooth_track`, what ``StreamingEstimator`` applies frame
+by frame), alone (``latency_frames`` 0) and followed by the centred step of one frame of lookahead
+(``latency_frames`` 1), for every ``(min_cutoff_hz, beta, d_cutoff_hz, latency_frames)`` of the
 grid (:class:`~egopose.runtime.smoothed_predictor.SmoothedPredictor`, as ``egopose eval
 --smooth``), from a fresh filter at each sequence's first frame, at the dataset's frame rate. Every
 setting is scored by the evaluation's code: keypoint error (cm) and Head V1/V2 (degrees)
-(:mod:`egopose.evaluation.metrics`), acceleration error (cm/frame²) and jitter (cm/frame³) with
-its ratio to the truth's own jitter (:mod:`egopose.evaluation.temporal`).
+(:mod:`egopose.evaluation.metrics`), acceleration error (cm/frame²) and jitter (cm/frame³) with its
+ratio to the truth's own jitter (:mod:`egopose.evaluation.temporal`).
 
 ``--noisy-truth SIGMA_CM`` (repeatable) adds a surrogate method, ``Truth+noise(σ)``: the true
 keypoints plus independent Gaussian noise of ``σ`` cm per coordinate and frame, the true head
@@ -140,7 +141,7 @@ def suggest_overall(results: dict[str, Any]) -> dict[str, Any] | None:
     entries = list(results.values())
     if not entries or not entries[0]["settings"]:
         return None
-    keys = ("min_cutoff_hz", "beta", "d_cutoff_hz")
+    keys = ("min_cutoff_hz", "beta", "d_cutoff_hz", "latency_frames")
 
     def rank(k: int) -> tuple[int, float]:
         rows = [e["settings"][k] for e in entries]
@@ -179,7 +180,8 @@ def format_table(name: str, result: dict[str, Any]) -> str:
         label = (
             "raw"
             if "min_cutoff_hz" not in s
-            else f"mc={s['min_cutoff_hz']:g} b={s['beta']:g} dc={s['d_cutoff_hz']:g}"
+            else f"mc={s['min_cutoff_hz']:g} b={s['beta']:g} dc={s['d_cutoff_hz']:g} "
+            f"lat={s['latency_frames']}"
         )
         marks = "" if "targets" not in s else " ".join(
             ("+" if ok else "-") + k.split("_")[0] for k, ok in s["targets"].items()
@@ -195,7 +197,7 @@ def format_table(name: str, result: dict[str, Any]) -> str:
         met = "meets all targets" if all(best["targets"].values()) else "meets NOT all targets"
         lines.append(
             f"suggested: min_cutoff_hz={best['min_cutoff_hz']:g} beta={best['beta']:g} "
-            f"d_cutoff_hz={best['d_cutoff_hz']:g} ({met})"
+            f"d_cutoff_hz={best['d_cutoff_hz']:g} latency_frames={best['latency_frames']} ({met})"
         )
     return "\n".join(lines)
 
@@ -224,6 +226,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                     help="grid of beta (comma list)")  # fmt: skip
     ap.add_argument("--d-cutoff-hz", type=_floats, default=[1.0, 3.0],
                     help="grid of d_cutoff_hz (comma list)")  # fmt: skip
+    ap.add_argument("--latency-frames", type=_floats, default=[0, 1],
+                    help="grid of latency_frames, 0 and/or 1 (comma list)")  # fmt: skip
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=False)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/smoothing.json"))
@@ -244,7 +248,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     runs = frame_runs(dataset, idx)
     gt = ground_truth(dataset, idx)
     grid = [
-        SmoothingConfig(min_cutoff_hz=mc, beta=b, d_cutoff_hz=dc)
+        SmoothingConfig(min_cutoff_hz=mc, beta=b, d_cutoff_hz=dc, latency_frames=int(lat))
+        for lat in args.latency_frames
         for dc in args.d_cutoff_hz
         for mc in args.min_cutoff_hz
         for b in args.beta
@@ -284,6 +289,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 "min_cutoff_hz": cfg.min_cutoff_hz,
                 "beta": cfg.beta,
                 "d_cutoff_hz": cfg.d_cutoff_hz,
+                "latency_frames": cfg.latency_frames,
             } | score(smoothed, gt, runs)
             settings.append(mark(row, raw))
         truth = temporal_summary(temporal_errors(gt.keypoints, gt.keypoints, runs))
@@ -303,7 +309,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     if overall is not None:
         print(
             f"overall: min_cutoff_hz={overall['min_cutoff_hz']:g} beta={overall['beta']:g} "
-            f"d_cutoff_hz={overall['d_cutoff_hz']:g} meets all targets for "
+            f"d_cutoff_hz={overall['d_cutoff_hz']:g} latency_frames={overall['latency_frames']} "
+            "meets all targets for "
             f"{overall['methods_meeting_all']} of {len(results)} methods"
         )
     payload = {

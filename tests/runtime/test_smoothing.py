@@ -1,6 +1,8 @@
 """The One-Euro smoother: hand-computed steps, causality, reset, jitter on a noisy sine; the
-streaming estimator applies it to its raw estimates and restarts it with the window; the
-smoothed benchmark method (``egopose eval --smooth``) predicts once and smooths per run."""
+one-frame lookahead (centred step) by hand and on the sine; the streaming estimator applies
+both to its raw estimates, returns each pose one call later with the lookahead, and restarts
+them with the window; the smoothed benchmark method (``egopose eval --smooth``) predicts once
+and smooths per run."""
 
 from __future__ import annotations
 
@@ -20,7 +22,14 @@ from egopose.runs.networks import RunNetworks
 from egopose.runtime.backends import TorchNetworks
 from egopose.runtime.latency import synthetic_stream
 from egopose.runtime.smoothed_predictor import MemoPredictor, SmoothedPredictor
-from egopose.runtime.smoothing import OneEuroFilter, PoseSmoother, SmoothingConfig, smooth_track
+from egopose.runtime.smoothing import (
+    Lookahead,
+    OneEuroFilter,
+    PoseSmoother,
+    SmoothingConfig,
+    centred_step,
+    smooth_track,
+)
 from egopose.runtime.stream_config import StreamConfig
 from egopose.runtime.streaming import StreamingEstimator
 
@@ -87,7 +96,7 @@ def test_smoothing_a_noisy_sine_cuts_jitter_and_keeps_it_close() -> None:
     u = np.tile([0.0, 1.0, 0.0], (n, 1))
     # A fast-adapting setting (the default, 0.3 / 3 / 1, is tuned on the shipped model, whose
     # noise is far larger than this sine's 5 mm; here it would lag more than it removes).
-    config = SmoothingConfig(min_cutoff_hz=1.0, beta=20.0, d_cutoff_hz=3.0)
+    config = SmoothingConfig(min_cutoff_hz=1.0, beta=20.0, d_cutoff_hz=3.0, latency_frames=0)
     kp, fs, us = smooth_track(noisy, f, u, fps, config)
     run = [np.arange(n)]
     assert jitter_cm(kp, run).mean() < 0.5 * jitter_cm(noisy, run).mean()
@@ -96,6 +105,43 @@ def test_smoothing_a_noisy_sine_cuts_jitter_and_keeps_it_close() -> None:
     np.testing.assert_allclose(np.linalg.norm(fs, axis=1), 1.0)  # re-normalised
     np.testing.assert_allclose(us, u)  # a constant unit vector passes unchanged
     np.testing.assert_array_equal(kp[0], noisy[0])
+    # One frame of lookahead: the centred step over the One-Euro track cuts the jitter at
+    # least 3 times more and removes more noise than it adds lag.
+    ahead = SmoothingConfig(min_cutoff_hz=1.0, beta=20.0, d_cutoff_hz=3.0, latency_frames=1)
+    kp1, fs1, us1 = smooth_track(noisy, f, u, fps, ahead)
+    assert jitter_cm(kp1, run).mean() < jitter_cm(kp, run).mean() / 3
+    assert err(kp1) < err(kp)
+    np.testing.assert_allclose(kp1[1:-1], (kp[:-2] + 2 * kp[1:-1] + kp[2:]) / 4)
+    np.testing.assert_allclose(kp1[0], (3 * kp[0] + kp[1]) / 4)  # an end repeats itself
+    np.testing.assert_allclose(np.linalg.norm(fs1, axis=1), 1.0)
+    np.testing.assert_allclose(us1, u)
+
+
+def test_lookahead_holds_one_frame_and_keeps_the_order() -> None:
+    x = [np.array([0.0, 4.0]), np.array([8.0, 0.0]), np.array([4.0, 4.0])]
+    np.testing.assert_allclose(centred_step(x[0], x[1], x[2]), [5.0, 2.0])
+    np.testing.assert_allclose(centred_step(None, x[1], None), x[1])
+    look = Lookahead()
+    assert look.push("a", x[0], False) is None and look.holding
+    a = look.push("b", x[1], True)
+    assert a is not None and a[0] == "a"
+    np.testing.assert_allclose(a[1], (3 * x[0] + x[1]) / 4)  # the run starts at "a"
+    b = look.push("lost", None, False)  # a frame without an estimate ends the run
+    assert b is not None and b[0] == "b"
+    np.testing.assert_allclose(b[1], (x[0] + 3 * x[1]) / 4)
+    assert look.push("d", x[2], False) == ("lost", None)
+    e = look.push("e", x[0], False)  # a restart: "d" is finished alone
+    assert e is not None and e[0] == "d"
+    np.testing.assert_allclose(e[1], x[2])
+    f = look.flush()
+    assert f is not None and f[0] == "e"
+    np.testing.assert_allclose(f[1], x[0])
+    assert look.flush() is None and not look.holding
+    look.push("g", x[0], False)
+    look.reset()
+    assert look.flush() is None
+    with pytest.raises(ValueError, match="latency_frames"):
+        SmoothingConfig(latency_frames=2)
 
 
 def make_nets() -> RunNetworks:
@@ -116,7 +162,7 @@ def make_nets() -> RunNetworks:
 def test_streaming_estimator_smooths_its_raw_estimates() -> None:
     nets = make_nets()
     images, Ts, ts = synthetic_stream(nets.camera, 10, seed=0)
-    cfg = SmoothingConfig()
+    cfg = SmoothingConfig(latency_frames=0)
     raw = StreamingEstimator(nets, TorchNetworks(nets), StreamConfig(warmup_frames=2))
     smooth = StreamingEstimator(
         nets, TorchNetworks(nets), StreamConfig(warmup_frames=2, smoothing=cfg)
@@ -182,11 +228,10 @@ def test_smoothed_predictor_smooths_each_run_and_shares_one_pass(small_dataset: 
     )
     inner = Counting(track)
     memo = MemoPredictor(inner)
-    cfg = SmoothingConfig()
+    cfg = SmoothingConfig(latency_frames=0)
     smoothed = SmoothedPredictor(memo, cfg)
     assert smoothed.name == "Fixed+smooth"
-    assert smoothed.source()["smoothing"] == {"filter": "one_euro", "min_cutoff_hz": 0.3,
-                                              "beta": 3.0, "d_cutoff_hz": 1.0}  # fmt: skip
+    assert smoothed.source()["smoothing"] == {"filter": "one_euro", **vars(cfg)}
     idx = np.arange(n)
     raw = memo.predict(ds, idx)
     out = smoothed.predict(ds, idx)
@@ -200,3 +245,53 @@ def test_smoothed_predictor_smooths_each_run_and_shares_one_pass(small_dataset: 
     # Frames with no scored neighbour pass unchanged (a run of one).
     sparse = smoothed.predict(ds, idx[::2])
     np.testing.assert_array_equal(sparse.keypoints, raw.keypoints[::2])
+
+
+def test_streaming_with_lookahead_returns_each_pose_one_call_later() -> None:
+    nets = make_nets()
+    images, Ts, ts = synthetic_stream(nets.camera, 10, seed=3)
+    cfg = SmoothingConfig()
+    assert cfg.latency_frames == 1  # the default
+    raw = StreamingEstimator(nets, TorchNetworks(nets), StreamConfig(warmup_frames=2))
+    est = StreamingEstimator(
+        nets, TorchNetworks(nets), StreamConfig(warmup_frames=2, smoothing=cfg)
+    )
+    assert est.latency_frames == 1 and raw.latency_frames == 0
+    raw_poses = raw.run(images, Ts, ts)
+    assert est.step(images[0], Ts[0], float(ts[0])) is None  # nothing to return yet
+    first = est.step(images[1], Ts[1], float(ts[1]))
+    assert first is not None and first.timestamp_s == float(ts[0])
+    est.reset()
+    poses = est.run(images, Ts, ts)
+    assert [p.timestamp_s for p in poses] == [float(t) for t in ts]  # one per frame, in order
+    assert est.flush() is None
+    kp = np.stack([r.keypoints_body_m for r in raw_poses])
+    f = np.stack([r.f_body for r in raw_poses])
+    u = np.stack([r.u_body for r in raw_poses])
+    kp_s, f_s, u_s = smooth_track(kp, f, u, 1.0 / float(ts[1] - ts[0]), cfg)
+    for k, p in enumerate(poses):
+        np.testing.assert_allclose(p.keypoints_body_m, kp_s[k], atol=1e-9)
+        np.testing.assert_allclose(p.f_body, f_s[k], atol=1e-9)
+        u_perp = u_s[k] - (u_s[k] @ f_s[k]) * f_s[k]
+        np.testing.assert_allclose(p.u_body, u_perp / np.linalg.norm(u_perp), atol=1e-9)
+        assert p.status == raw_poses[k].status and p.window_frames == raw_poses[k].window_frames
+        np.testing.assert_array_equal(p.mask, raw_poses[k].mask)
+    # A lost frame keeps its place and ends the run on both sides.
+    est.reset()
+    lost = [None if k == 4 else T for k, T in enumerate(Ts)]
+    out = est.run(images, lost, ts)
+    assert len(out) == len(ts) and out[4].status == "tracking_lost"
+    assert np.isnan(out[4].keypoints_body_m).all() and out[5].window_frames == 1
+    raw.reset()
+    before = raw.run(images[:4], Ts[:4], ts[:4])
+    kb = np.stack([r.keypoints_body_m for r in before])
+    ref, _, _ = smooth_track(kb, np.stack([r.f_body for r in before]),
+                             np.stack([r.u_body for r in before]), 30.0, cfg)  # fmt: skip
+    np.testing.assert_allclose(out[3].keypoints_body_m, ref[3], atol=1e-9)  # finished alone
+    # skip() frames come out in order too.
+    est.reset()
+    assert est.step(images[0], Ts[0], 0.0) is None
+    held = est.skip(0.1)
+    assert held is not None and held.timestamp_s == 0.0
+    tail = est.flush()
+    assert tail is not None and tail.status == "trajectory_gap" and tail.timestamp_s == 0.1

@@ -3,7 +3,7 @@ networks would see of the wearer (``egopose show mask``, docs/runtime.md "See wh
 
 The frame goes the way ``egopose infer`` takes it: :class:`~egopose.device.LensRemap` into the
 run's training camera (through the camera's mounting rotation ``R_train_cam``), then the
-streaming estimator's own steps: :func:`~egopose.runtime.streaming.image_to_tensor`,
+streaming estimator's own steps: :func:`~egopose.runtime.frame_input.image_to_tensor`,
 :func:`~egopose.runs.inputs.resize_rgb` to the shape net's input and
 :func:`~egopose.runs.inputs.mask_from_logits`. The mask is at the shape net's image size (the
 training camera scaled to it, :func:`~egopose.runs.inputs.mask_camera`).
@@ -23,7 +23,7 @@ from egopose.device import LensRemap
 from egopose.models import ShapeNet
 from egopose.runs import RunShapeNet
 from egopose.runs.inputs import mask_camera, mask_from_logits, resize_rgb
-from egopose.runtime.streaming import image_to_tensor
+from egopose.runtime.frame_input import image_to_tensor
 
 __all__ = ["FrameMask", "frame_mask", "shape_net_mask"]
 

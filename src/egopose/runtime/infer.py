@@ -41,8 +41,10 @@ Geometry conventions: docs/conventions.md; the behaviour of each step: docs/runt
 
 from __future__ import annotations
 
+import functools
 import math
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -85,8 +87,9 @@ class InferConfig:
         max_trajectory_gap_s: trajectory samples further apart than this (seconds) are a hole,
             not interpolated across (module docstring, step 2); ``None``: the motion window's
             duration, ``mhi_window / fps`` (1 s for the default 30 frames at 30 fps).
-        smoothing: the estimator's causal smoother (``StreamConfig.smoothing``; on by default
-            here, ``None``: the raw per-frame estimates).
+        smoothing: the estimator's smoother (``StreamConfig.smoothing``: One-Euro and, by
+            default, one frame of lookahead; on by default here, ``None``: the raw per-frame
+            estimates).
     """
 
     time_offset_s: float = 0.0
@@ -294,23 +297,21 @@ def infer_video(
     try:
         with tqdm(total=total, unit="frame", desc="infer", disable=not progress) as bar:
             schedule = schedule_ticks(counted(), fps=fps, start_s=start_v, end_s=end_v)
-            for tick_v, index, t_frame, rgb in schedule:
-                if config.max_frames is not None and len(ticks) >= config.max_frames:
-                    break
-                t = tick_v + config.time_offset_s
-                image = remap(rgb)
-                if world.in_hole([t], max_gap_s)[0]:
-                    T = np.full((4, 4), np.nan)  # never interpolated across a hole
-                    pose = est.skip(t, "trajectory_gap")
-                else:
-                    T = world.interpolate([min(max(t, t_traj[0]), t_traj[-1])]).Ts_world_cam[0]
-                    pose = est.step(image, T, t)
+            # The estimator may return a frame's pose one call later (its smoother's lookahead):
+            # each tick waits in ``waiting`` until its pose comes out, in tick order.
+            waiting: deque[tuple[float, int, float, np.ndarray, Any, float]] = deque()
+
+            def emit(pose: EgoPose | None) -> None:
+                nonlocal writer
+                if pose is None:
+                    return
+                t, index, t_frame, T, image, latency_ms = waiting.popleft()
+                if pose.timestamp_s != t:
+                    raise RuntimeError(f"pose of t={pose.timestamp_s} for the tick at t={t}")
                 poses.append(pose)
-                ticks.append((t, index, t_frame))
-                Ts_used.append(T)
-                latency_ms = 1000.0 * est.last_timings_s.get("total", math.nan)
                 rows.append(pose_row(len(rows), t, index, t_frame, pose, T, latency_ms))
-                if config.overlay:
+                frame = None
+                if config.overlay and image is not None:
                     uv, ok = skeleton_uv(pose.keypoints_world_m, T, est.camera)
                     frame = overlay_frame(
                         image,
@@ -331,25 +332,46 @@ def infer_video(
                         rows, frame, preview_dir, config.preview_frames, config.max_frames,
                         total, fps, info,
                     )  # fmt: skip
-                if recording is not None and pose.status != "trajectory_gap":
-                    recording.log_frame(
-                        len(rows) - 1,
-                        t,
-                        T,
-                        pose.keypoints_world_m,
-                        pose.T_world_body[:3, :3] @ pose.f_body,
-                        frame if config.overlay else None,
-                    )
+                if recording is not None and image is not None:
+                    if pose.status != "trajectory_gap":
+                        recording.log_frame(
+                            len(rows) - 1,
+                            t,
+                            T,
+                            pose.keypoints_world_m,
+                            pose.T_world_body[:3, :3] @ pose.f_body,
+                            frame,
+                        )
+
+            for tick_v, index, t_frame, rgb in schedule:
+                if config.max_frames is not None and len(ticks) >= config.max_frames:
+                    break
+                t = tick_v + config.time_offset_s
+                image = remap(rgb)
+                if world.in_hole([t], max_gap_s)[0]:
+                    T = np.full((4, 4), np.nan)  # never interpolated across a hole
+                    call = functools.partial(est.skip, t, "trajectory_gap")
+                else:
+                    T = world.interpolate([min(max(t, t_traj[0]), t_traj[-1])]).Ts_world_cam[0]
+                    call = functools.partial(est.step, image, T, t)
+                ticks.append((t, index, t_frame))
+                Ts_used.append(T)
+                waiting.append((t, index, t_frame, T, image, math.nan))
+                pose = call()
+                latency_ms = 1000.0 * est.last_timings_s.get("total", math.nan)
+                waiting[-1] = (*waiting[-1][:5], latency_ms)
+                emit(pose)
         if ticks and (config.max_frames is None or len(ticks) < config.max_frames):
             budget = None if config.max_frames is None else config.max_frames - len(ticks)
             last_v = ticks[-1][0] - config.time_offset_s
             for tick_v in missing_ticks(last_v, end_v, fps, budget):
                 t = tick_v + config.time_offset_s
-                pose, T = est.skip(t, "video_missing"), np.full((4, 4), np.nan)
-                poses.append(pose)
+                T = np.full((4, 4), np.nan)
                 ticks.append((t, -1, math.nan))
                 Ts_used.append(T)
-                rows.append(pose_row(len(rows), t, -1, math.nan, pose, T, math.nan))
+                waiting.append((t, -1, math.nan, T, None, math.nan))
+                emit(est.skip(t, "video_missing"))
+        emit(est.flush())
         if not ticks:
             raise InferError(
                 f"{video} (frames at [{_fmt(decoded[1])}, {_fmt(decoded[2])}] s video time, "

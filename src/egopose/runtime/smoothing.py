@@ -13,6 +13,16 @@ smoothed hard (less jitter), fast motion lightly (less lag). For each scalar ``x
 
 and ``x̂ = x``, ``ẋ̂ = 0`` at the first sample after a reset. The output at ``t`` depends only on
 inputs up to ``t``: no lookahead, zero frames of latency (the price is the lag of a low-pass).
+
+**One frame of lookahead** (``latency_frames = 1``, the default). The One-Euro outputs ``x̂``
+then pass a centred binomial step, ``y_t = (x̂_{t−1} + 2 x̂_t + x̂_{t+1}) / 4``, so the estimate
+of frame ``t`` is final when frame ``t + 1`` has come in: one frame of latency. At a run's first
+or last frame the missing neighbour is the frame itself. Its gain ``cos²(ω/2)`` is 0 at the
+frame rate's Nyquist frequency, where frame-to-frame noise and its third difference (the jitter)
+live, and close to 1 for motion, with no phase lag about ``t``: on the shipped model's held-out
+frames it cuts the jitter about 3.5 times more than the One-Euro filter can at the same keypoint
+error (docs/runtime.md, "Smoothing"). :class:`Lookahead` holds the frame back in a stream;
+:func:`smooth_track` applies both over a recorded track.
 Units: cutoffs in Hz, ``Δt`` in seconds, so ``beta`` is Hz per (metre per second) for keypoints
 and Hz per (1/s) for the unit head vectors; one setting serves both.
 
@@ -28,13 +38,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from jaxtyping import Float
 
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
-__all__ = ["OneEuroFilter", "PoseSmoother", "SmoothingConfig", "smooth_track", "smoothing_factor"]
+__all__ = [
+    "Lookahead",
+    "OneEuroFilter",
+    "PoseSmoother",
+    "SmoothingConfig",
+    "centred_step",
+    "smooth_track",
+    "smoothing_factor",
+]
 
 
 @dataclass(frozen=True)
@@ -48,11 +67,14 @@ class SmoothingConfig:
         beta: how fast the cutoff rises with speed (Hz per unit/s); higher: less lag in fast
             motion.
         d_cutoff_hz: the cutoff of the speed estimate's own low-pass (Hz).
+        latency_frames: ``1``: the centred step after the filter (module docstring), the pose
+            of a frame is returned one frame later; ``0``: the One-Euro filter alone.
     """
 
     min_cutoff_hz: float = 0.3
     beta: float = 3.0
     d_cutoff_hz: float = 1.0
+    latency_frames: int = 1
 
     def __post_init__(self) -> None:
         for name in ("min_cutoff_hz", "d_cutoff_hz"):
@@ -61,6 +83,10 @@ class SmoothingConfig:
                 raise ValueError(f"SmoothingConfig.{name} must be positive, got {v!r}")
         if isinstance(self.beta, bool) or not (math.isfinite(self.beta) and self.beta >= 0):
             raise ValueError(f"SmoothingConfig.beta must be >= 0, got {self.beta!r}")
+        if self.latency_frames not in (0, 1) or isinstance(self.latency_frames, bool):
+            raise ValueError(
+                f"SmoothingConfig.latency_frames must be 0 or 1, got {self.latency_frames!r}"
+            )
 
 
 def smoothing_factor(dt_s: float, cutoff_hz: np.ndarray | float) -> np.ndarray:
@@ -112,6 +138,63 @@ class OneEuroFilter:
         return self._x.copy()
 
 
+def centred_step(
+    before: np.ndarray | None, current: np.ndarray, after: np.ndarray | None
+) -> np.ndarray:
+    """``(before + 2 current + after) / 4``; a missing neighbour (``None``) is ``current``."""
+    b = current if before is None else before
+    a = current if after is None else after
+    return (np.asarray(b, np.float64) + 2.0 * np.asarray(current, np.float64) + a) / 4.0
+
+
+class Lookahead:
+    """Holds one frame back for :func:`centred_step` in a stream.
+
+    ``push(context, vector, continues)`` takes a frame's One-Euro output (``vector``; ``None`` for
+    a frame without an estimate) with whatever the caller needs to finish the frame
+    (``context``), and whether it continues the previous frame's run (``False`` after a restart);
+    it returns the previous frame, ``(context, smoothed vector or None)``, or ``None`` when no
+    frame was held. :meth:`flush` returns the held frame, finished without its successor.
+    """
+
+    def __init__(self) -> None:
+        self._held: tuple[Any, np.ndarray | None, np.ndarray | None] | None = None
+
+    def reset(self) -> None:
+        """Drop the held frame (call :meth:`flush` first to keep it)."""
+        self._held = None
+
+    @property
+    def holding(self) -> bool:
+        """Whether a frame is held back."""
+        return self._held is not None
+
+    def push(
+        self, context: Any, vector: np.ndarray | None, continues: bool
+    ) -> tuple[Any, np.ndarray | None] | None:
+        """Hold this frame and return the previous one (class docstring)."""
+        joined = continues and vector is not None
+        out = None
+        before = None
+        if self._held is not None:
+            out = self._finish(vector if joined else None)
+            if joined:
+                before = self._held[1]
+        self._held = (context, None if vector is None else np.asarray(vector, np.float64), before)
+        return out
+
+    def flush(self) -> tuple[Any, np.ndarray | None] | None:
+        """The held frame, finished with no successor (``None``: nothing held)."""
+        out = None if self._held is None else self._finish(None)
+        self._held = None
+        return out
+
+    def _finish(self, after: np.ndarray | None) -> tuple[Any, np.ndarray | None]:
+        assert self._held is not None
+        context, vector, before = self._held
+        return context, None if vector is None else centred_step(before, vector, after)
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(v)
     return v / n if n > 0 else v
@@ -160,11 +243,23 @@ def smooth_track(
     config: SmoothingConfig,
 ) -> tuple[Float[np.ndarray, "n 17 3"], Float[np.ndarray, "n 3"], Float[np.ndarray, "n 3"]]:
     """:class:`PoseSmoother` over ``n`` consecutive frames at ``fps`` from a fresh state: frame
-    ``k`` sees frames ``0 … k`` only, as in a stream."""
+    ``k`` sees frames ``0 … k`` only, as in a stream; with ``config.latency_frames == 1`` then
+    :func:`centred_step` over the filtered track (frame ``k`` also sees frame ``k + 1``), the
+    head vectors made unit again."""
     if not fps > 0:
         raise ValueError(f"fps must be positive, got {fps}")
     smoother = PoseSmoother(config)
     kp, fo, uo = np.zeros(np.shape(keypoints_m)), np.zeros(np.shape(f)), np.zeros(np.shape(u))
     for k in range(len(kp)):
         kp[k], fo[k], uo[k], _ = smoother(k / fps, keypoints_m[k], f[k], u[k])
+    if config.latency_frames == 1 and len(kp) > 1:
+        kp, fo, uo = (_centred_track(a) for a in (kp, fo, uo))
+        fo, uo = (a / np.linalg.norm(a, axis=-1, keepdims=True).clip(1e-12) for a in (fo, uo))
     return kp, fo, uo
+
+
+def _centred_track(x: np.ndarray) -> np.ndarray:
+    """:func:`centred_step` at every frame of a track (its ends repeat themselves)."""
+    before = np.concatenate([x[:1], x[:-1]])
+    after = np.concatenate([x[1:], x[-1:]])
+    return (before + 2.0 * x + after) / 4.0

@@ -27,11 +27,14 @@ as the offline path (training and :mod:`egopose.evaluation`), those of
 4. stage 1; 5. :func:`egopose.features.pose_volume.camera_pose_from_head` and
    :func:`~egopose.features.pose_volume.pose_volume` of the mask (the camera scaled to the mask's
    resolution, as in training); 6. stage 2 (stage-2 runs only); 7. with
-   ``StreamConfig.smoothing`` set, the causal One-Euro smoother
-   (:class:`~egopose.runtime.smoothing.PoseSmoother`: no lookahead, zero frames of latency) over
-   the keypoints, the head vectors and the eye point, with the frame timestamps; it restarts with
-   the motion window (``reset()``, tracking loss, a jump or a gap), so it never smooths across
-   a discontinuity.
+   ``StreamConfig.smoothing`` set, the One-Euro smoother
+   (:class:`~egopose.runtime.smoothing.PoseSmoother`) over the keypoints, the head vectors and
+   the eye point, with the frame timestamps; it restarts with the motion window (``reset()``,
+   tracking loss, a jump or a gap), so it never smooths across a discontinuity. With
+   ``SmoothingConfig.latency_frames == 1`` (the default) the centred step of
+   :mod:`egopose.runtime.smoothing` follows: each call returns the **previous** frame's pose
+   (``None`` at a stream's first call), :meth:`StreamingEstimator.flush` the last one. Frames
+   without an estimate keep their place, so the poses come out one per frame, in order.
 
 **Global repositioning** (paper 4.2, :mod:`egopose.runtime.reposition`): the body pose is yawed
 so that the predicted head heading matches the tracked camera's and shifted so that the predicted
@@ -82,22 +85,22 @@ from jaxtyping import Float
 from torch import Tensor
 
 from egopose.features.motion_history import MotionHistoryConfig
-from egopose.features.pose_volume import camera_pose_from_head
 from egopose.runs.inputs import (
     mask_camera,
     mask_from_logits,
     motion_window,
     resize_rgb,
-    rgb_to_tensor,
     shape_input,
     stage1_camera,
     volume_input,
 )
 from egopose.runs.networks import RunNetworks
 from egopose.runtime.backends import Networks, TorchNetworks, load_run_networks
+from egopose.runtime.frame_input import head_rotation, image_to_tensor, is_rigid, rotation_angle_rad
 from egopose.runtime.reposition import reposition_to_world
-from egopose.runtime.smoothing import PoseSmoother
+from egopose.runtime.smoothing import Lookahead, PoseSmoother
 from egopose.runtime.stream_config import EgoPose, StreamConfig, lost_pose
+from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
 __all__ = ["STAGES", "StreamingEstimator", "image_to_tensor"]
 
@@ -112,60 +115,6 @@ STAGES: tuple[str, ...] = (
     "reposition",
 )
 """Timed parts of :meth:`StreamingEstimator.step` (``last_timings_s`` also has ``"total"``)."""
-_RIGID_TOL = 1e-3  # |RᵀR - I| and |det R - 1| above this: not a rotation (a failed tracker)
-
-
-def image_to_tensor(image: Any, height: int, width: int) -> Float[Tensor, "1 3 h w"]:
-    """A ``(H, W, 3)`` RGB frame as ``(1, 3, H, W)`` float32 in [0, 1].
-
-    ``uint8`` is divided by 255 (as the training pool does with its decoded JPEGs); float
-    images must already be in [0, 1].
-
-    Raises:
-        ValueError: not an array of shape ``(height, width, 3)``, another dtype, non-finite or
-            out-of-range float values (each named).
-    """
-    if not isinstance(image, np.ndarray | Tensor):
-        raise ValueError(f"image must be a numpy array or tensor, got {type(image).__name__}")
-    arr = image.detach().cpu().numpy() if isinstance(image, Tensor) else image
-    if arr.ndim != 3 or arr.shape[2] != 3:
-        raise ValueError(
-            f"image must be (H, W, 3) RGB, channels last; got shape {tuple(arr.shape)}"
-        )
-    if arr.shape[:2] != (height, width):
-        raise ValueError(
-            f"image is {arr.shape[0]}x{arr.shape[1]} (HxW) but the run's camera is "
-            f"{height}x{width}; remap the frame into the training camera first (the shape net "
-            "and the pose volume hold only for that camera)"
-        )
-    if arr.dtype == np.uint8:
-        return rgb_to_tensor(np.ascontiguousarray(arr)[None])
-    if arr.dtype in (np.float32, np.float64, np.float16):
-        t = torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32)).permute(2, 0, 1)[None]
-        lo, hi = float(t.min()), float(t.max())
-        if not (math.isfinite(lo) and math.isfinite(hi)):
-            raise ValueError("image has non-finite values")
-        if lo < 0.0 or hi > 1.0:
-            raise ValueError(
-                f"float image values must be in [0, 1], got [{lo:.4g}, {hi:.4g}] "
-                "(pass uint8 for 0-255 images)"
-            )
-        return t.contiguous()
-    raise ValueError(f"image dtype must be uint8 or float in [0, 1], got {arr.dtype}")
-
-
-def _rigid(T: np.ndarray) -> bool:
-    if not np.all(np.isfinite(T)):
-        return False
-    R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > _RIGID_TOL:
-        return False
-    return abs(np.linalg.det(R) - 1.0) <= _RIGID_TOL and np.allclose(T[3], (0, 0, 0, 1))
-
-
-def _rotation_angle_rad(R_a: np.ndarray, R_b: np.ndarray) -> float:
-    c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
-    return float(math.acos(min(1.0, max(-1.0, c))))
 
 
 class StreamingEstimator:
@@ -207,6 +156,9 @@ class StreamingEstimator:
         self._gap_pending = False
         smoothing = self.config.smoothing
         self._smoother = None if smoothing is None else PoseSmoother(smoothing)
+        self._lookahead = (
+            Lookahead() if smoothing is not None and smoothing.latency_frames == 1 else None
+        )
 
     @classmethod
     def from_run(
@@ -270,10 +222,24 @@ class StreamingEstimator:
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the motion window, the GRU state, the smoother and the timestamps (a new
-        stream)."""
+        stream); a frame the smoother holds back is dropped (:meth:`flush` first to keep it)."""
         self._restart()
         self._last_t = None
         self._last_good_t = None
+        if self._lookahead is not None:
+            self._lookahead.reset()
+
+    @property
+    def latency_frames(self) -> int:
+        """Frames between a frame's :meth:`step` and the call that returns its pose (0 or 1)."""
+        return 0 if self._lookahead is None else 1
+
+    def flush(self) -> EgoPose | None:
+        """The pose the smoother holds back (``latency_frames == 1``), finished without its next
+        frame; ``None`` when none is held. Call it when a stream ends."""
+        if self._lookahead is None:
+            return None
+        return self._released(self._lookahead.flush())
 
     def _restart(self) -> None:
         self._gap_pending = False
@@ -313,7 +279,7 @@ class StreamingEstimator:
 
     def _classify(self, T: np.ndarray | None, t: float) -> str:
         """Update the window for this frame's pose; return its status."""
-        if T is None or not _rigid(T):
+        if T is None or not is_rigid(T):
             self._restart()
             return "tracking_lost"
         status = ""
@@ -326,7 +292,7 @@ class StreamingEstimator:
                 status = "reset_gap"
             else:
                 moved = float(np.linalg.norm(T[:3, 3] - prev[:3, 3]))
-                turned = math.degrees(_rotation_angle_rad(prev[:3, :3], T[:3, :3]))
+                turned = math.degrees(rotation_angle_rad(prev[:3, :3], T[:3, :3]))
                 if (
                     moved > self.config.max_speed_m_s * dt
                     or turned > self.config.max_angular_speed_deg_s * dt
@@ -358,7 +324,7 @@ class StreamingEstimator:
             attitude=self.cfg1.has_attitude,
         )
 
-    def step(self, image: Any, T_world_cam: Any, timestamp_s: float) -> EgoPose:
+    def step(self, image: Any, T_world_cam: Any, timestamp_s: float) -> EgoPose | None:
         """Estimate the pose at one frame.
 
         Args:
@@ -368,7 +334,9 @@ class StreamingEstimator:
             timestamp_s: the frame time; must increase from frame to frame.
 
         Returns:
-            The :class:`EgoPose` (``status`` says whether it is usable; module docstring).
+            The :class:`EgoPose` (``status`` says whether it is usable; module docstring) of
+            this frame, or with :attr:`latency_frames` ``== 1`` of the previous one (``None``
+            when there is none).
 
         Raises:
             ValueError: bad image (shape, dtype, range), a pose that is not 4×4, a timestamp
@@ -388,16 +356,17 @@ class StreamingEstimator:
         status = self._classify(T, t)
         if status == "tracking_lost":
             self.last_timings_s["total"] = time.perf_counter() - t_start
-            return lost_pose(t)
+            return self._without_estimate(lost_pose(t))
         assert T is not None
         with torch.inference_mode():
             pose = self._estimate(rgb.to(self.device), T, t, status)
         self.last_timings_s["total"] = time.perf_counter() - t_start
         return pose
 
-    def skip(self, timestamp_s: float, status: str = "trajectory_gap") -> EgoPose:
-        """A frame without usable input (module docstring): the all-NaN pose with ``status``;
-        the next frame with a pose restarts the window (``"reset_gap"``).
+    def skip(self, timestamp_s: float, status: str = "trajectory_gap") -> EgoPose | None:
+        """A frame without usable input (module docstring): the all-NaN pose with ``status``
+        (returned as :meth:`step` returns poses: with one frame of latency, the previous
+        frame's pose); the next frame with a pose restarts the window (``"reset_gap"``).
 
         Raises:
             ValueError: a timestamp that is not finite or does not increase, an unknown status.
@@ -407,9 +376,31 @@ class StreamingEstimator:
         pose = lost_pose(t, status)
         self._last_t = t
         self._gap_pending = True
-        return pose
+        return self._without_estimate(pose)
 
-    def _estimate(self, rgb: Tensor, T: np.ndarray, t: float, status: str) -> EgoPose:
+    def _without_estimate(self, pose: EgoPose) -> EgoPose | None:
+        """A frame with no estimate, in its place in the (delayed) output stream."""
+        if self._lookahead is None:
+            return pose
+        return self._released(self._lookahead.push(pose, None, False))
+
+    def _released(self, held: tuple[Any, np.ndarray | None] | None) -> EgoPose | None:
+        """The pose of a frame the lookahead released: its context and smoothed vector
+        (``None`` vector: the context is the frame's all-NaN pose)."""
+        if held is None:
+            return None
+        context, vector = held
+        if vector is None:
+            return context
+        t, T, status, window_frames, mask = context
+        f = vector[NUM_KEYPOINTS] / np.linalg.norm(vector[NUM_KEYPOINTS])
+        u = vector[NUM_KEYPOINTS + 1] / np.linalg.norm(vector[NUM_KEYPOINTS + 1])
+        R = head_rotation(f, u)
+        return self._pose(
+            t, vector[:NUM_KEYPOINTS], R, vector[NUM_KEYPOINTS + 2], T, status, window_frames, mask
+        )
+
+    def _estimate(self, rgb: Tensor, T: np.ndarray, t: float, status: str) -> EgoPose | None:
         cfg = self.cfg1
         mask = shape = None
         if self.image_px is not None:
@@ -435,19 +426,37 @@ class StreamingEstimator:
         kp_body = kp[0].double().cpu().numpy()
         R_np = R[0].double().cpu().numpy()
         p_np = p[0].double().cpu().numpy()
+        mask_np = None if mask is None else mask[0].cpu().numpy()
+        frames = self._window_frames
         if self._smoother is not None:
             with self._timed("smooth"):
                 kp_body, f_s, u_s, eye = self._smoother(
                     t, kp_body, R_np[:, 2], -R_np[:, 1], p_np[None]
                 )
                 assert eye is not None
-                R_s, _ = camera_pose_from_head(
-                    torch.zeros(1, 3, dtype=torch.float64),
-                    torch.from_numpy(f_s)[None],
-                    torch.from_numpy(u_s)[None],
-                    (0.0, 0.0, 0.0),
-                )
-                R_np, p_np = R_s[0].numpy(), eye[0]
+                if self._lookahead is None:
+                    R_np, p_np = head_rotation(f_s, u_s), eye[0]
+                else:
+                    vector = np.concatenate([kp_body, f_s[None], u_s[None], eye])
+                    # A frame continues the previous one's run unless the window restarted.
+                    held = self._lookahead.push((t, T, status, frames, mask_np), vector, frames > 1)
+            if self._lookahead is not None:
+                return self._released(held)  # (its repositioning timed on its own)
+        return self._pose(t, kp_body, R_np, p_np, T, status, frames, mask_np)
+
+    def _pose(
+        self,
+        t: float,
+        kp_body: np.ndarray,
+        R_np: np.ndarray,
+        p_np: np.ndarray,
+        T: np.ndarray,
+        status: str,
+        window_frames: int,
+        mask: np.ndarray | None,
+    ) -> EgoPose:
+        """The :class:`EgoPose` of body-frame keypoints and head (rotation ``R_np``, eye point
+        ``p_np``), repositioned by the tracked camera pose ``T``."""
         with self._timed("reposition"):
             kp_world, T_world_body = reposition_to_world(kp_body, R_np, p_np, T)
             p_cam = (kp_world - T[:3, 3]) @ T[:3, :3]
@@ -462,8 +471,8 @@ class StreamingEstimator:
             in_view=in_view.numpy(),
             valid=status == "ok",
             status=status,
-            window_frames=self._window_frames,
-            mask=None if mask is None else mask[0].cpu().numpy(),
+            window_frames=window_frames,
+            mask=mask,
         )
 
     def run(
@@ -474,11 +483,17 @@ class StreamingEstimator:
         *,
         on_pose: Callable[[EgoPose], None] | None = None,
     ) -> list[EgoPose]:
-        """:meth:`step` over a sequence (from the current state); returns every pose."""
-        out = []
+        """:meth:`step` over a sequence (from the current state), then :meth:`flush`; returns
+        every pose, one per frame in frame order (``on_pose`` is called as each comes out)."""
+        out: list[EgoPose] = []
+
+        def emit(pose: EgoPose | None) -> None:
+            if pose is not None:
+                out.append(pose)
+                if on_pose is not None:
+                    on_pose(pose)
+
         for image, T, ts in zip(images, Ts_world_cam, timestamps_s, strict=True):
-            pose = self.step(image, T, float(ts))
-            if on_pose is not None:
-                on_pose(pose)
-            out.append(pose)
+            emit(self.step(image, T, float(ts)))
+        emit(self.flush())
         return out
