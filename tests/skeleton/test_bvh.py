@@ -442,3 +442,22 @@ def test_write_keeps_names_of_leaves_that_are_not_parent_end(tmp_path: Path) -> 
         np.testing.assert_allclose(
             p1[:, back.skeleton.index(name)], p0[:, skel.index(name)], atol=1e-9
         )
+
+
+def test_fast_motion_parser_gives_the_line_by_line_values(monkeypatch: pytest.MonkeyPatch):
+    # Values with many digits, exponents and signs; the fast path (np.loadtxt) and the
+    # line-by-line path must read the same float64 bits.
+    rng = np.random.default_rng(4)
+    vals = rng.normal(0, 300, size=(25, 2))
+    text = _root_series_bvh(
+        25, 1 / 30, lambda i: repr(float(vals[i, 0])), lambda i: f"{vals[i, 1]:.6e}"
+    )
+    fast = parse_bvh(text, source="fast.bvh", units_to_m=0.01, drop_root_jumps=False)
+
+    def refuse(*_a, **_k):
+        raise ValueError("no fast path")
+
+    monkeypatch.setattr(np, "loadtxt", refuse)
+    slow = parse_bvh(text, source="slow.bvh", units_to_m=0.01, drop_root_jumps=False)
+    np.testing.assert_array_equal(fast.local_translations_m, slow.local_translations_m)
+    np.testing.assert_array_equal(fast.local_rotations, slow.local_rotations)

@@ -69,6 +69,15 @@ def _parse_values(lines: Sequence[str], info: BVHInfo) -> np.ndarray:
     """All motion values as ``(N, C)`` float64; errors name the offending line."""
     source, C, N = info.source, info.num_channels, info.num_frames
     start = info.motion_line - 1
+    if N > 0:
+        # The fast path (numpy's C parser, the same float64 values); any file it does not
+        # read as N finite rows of C values goes the line-by-line way, whose errors name lines.
+        try:
+            fast = np.loadtxt(lines[start:], dtype=np.float64, ndmin=2, comments=None)
+        except ValueError:
+            fast = None
+        if fast is not None and fast.shape == (N, C) and np.isfinite(fast).all():
+            return fast
     rows: list[list[str]] = []
     row_lines: list[int] = []
     for idx in range(start, len(lines)):
