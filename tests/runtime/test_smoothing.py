@@ -94,7 +94,7 @@ def test_smoothing_a_noisy_sine_cuts_jitter_and_keeps_it_close() -> None:
     noisy = truth + rng.normal(0, 0.005, truth.shape)
     f = np.tile([0.0, 0.0, 2.0], (n, 1)) + rng.normal(0, 0.02, (n, 3))
     u = np.tile([0.0, 1.0, 0.0], (n, 1))
-    # A fast-adapting setting (the default, 0.3 / 3 / 1, is tuned on the shipped model, whose
+    # A fast-adapting setting (the default, 1 / 3 / 1, is tuned on the shipped model, whose
     # noise is far larger than this sine's 5 mm; here it would lag more than it removes).
     config = SmoothingConfig(min_cutoff_hz=1.0, beta=20.0, d_cutoff_hz=3.0, latency_frames=0)
     kp, fs, us = smooth_track(noisy, f, u, fps, config)

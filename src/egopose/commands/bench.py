@@ -61,7 +61,7 @@ def latency(
         help="Time the lens remap from a 384-px 200-degree lens into the training camera too.",
     ),
     smooth: bool = typer.Option(
-        True, "--smooth/--no-smooth", help="Time infer's causal smoother too (on by default)."
+        True, "--smooth/--no-smooth", help="Time infer's smoother too (on by default)."
     ),
 ) -> None:
     """Time every stage of the per-frame path and print a median / p99 table."""

@@ -4,7 +4,7 @@ Every method is scored on the same frames by the same code (:mod:`egopose.evalua
 command prints the paper's Table 1, then the temporal table (acceleration error, jitter), and writes
 ``results.json`` (stable schema), ``results.md`` and the figures into ``--out``. Table 1 scores
 the networks' raw per-frame estimates; ``--smooth`` adds every run once more, as
-``NAME+smooth``, through the causal smoother ``egopose infer`` uses
+``NAME+smooth``, through the smoother ``egopose infer`` uses
 (:mod:`egopose.runtime.smoothed_predictor`).
 """
 
@@ -80,7 +80,7 @@ def eval_command(
     smooth: bool = typer.Option(
         False,
         "--smooth/--no-smooth",
-        help="Also score every run through egopose infer's causal smoother (NAME+smooth).",
+        help="Also score every run through egopose infer's smoother (NAME+smooth).",
     ),
 ) -> None:
     """Score runs and baselines on a dataset; print the paper's table, write results and figures."""

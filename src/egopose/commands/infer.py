@@ -70,7 +70,9 @@ def infer(
     ),
     overlay: bool = typer.Option(True, "--overlay/--no-overlay", help="Write overlay.mp4."),
     smooth: bool = typer.Option(
-        True, "--smooth/--no-smooth", help="Smooth the estimates causally (One-Euro filter)."
+        True,
+        "--smooth/--no-smooth",
+        help="Smooth the estimates (One-Euro filter, one frame of lookahead).",
     ),
     rerun: Path | None = typer.Option(
         None, "--rerun", help="Also write a Rerun recording (.rrd; needs egopose[viz])."

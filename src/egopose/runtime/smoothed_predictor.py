@@ -53,7 +53,7 @@ class MemoPredictor:
 
 
 class SmoothedPredictor:
-    """``inner``'s estimates smoothed causally along each run of consecutive frames (module
+    """``inner``'s estimates smoothed along each run of consecutive frames (module
     docstring).
 
     Args:

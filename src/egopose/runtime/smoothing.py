@@ -1,5 +1,6 @@
-"""The causal smoother of the streaming estimate: a One-Euro filter (Casiez, Roussel and Vogel,
-CHI 2012) per keypoint coordinate and per component of the head vectors ``f`` and ``u``.
+"""The smoother of the streaming estimate: a One-Euro filter (Casiez, Roussel and Vogel,
+CHI 2012) per keypoint coordinate and per component of the head vectors ``f`` and ``u``, then
+one frame of lookahead.
 
 The filter is a first-order low-pass whose cutoff rises with the signal's speed: slow motion is
 smoothed hard (less jitter), fast motion lightly (less lag). For each scalar ``x_t`` sampled at
@@ -20,8 +21,8 @@ of frame ``t`` is final when frame ``t + 1`` has come in: one frame of latency. 
 or last frame the missing neighbour is the frame itself. Its gain ``cos²(ω/2)`` is 0 at the
 frame rate's Nyquist frequency, where frame-to-frame noise and its third difference (the jitter)
 live, and close to 1 for motion, with no phase lag about ``t``: on the shipped model's held-out
-frames it cuts the jitter about 3.5 times more than the One-Euro filter can at the same keypoint
-error (docs/runtime.md, "Smoothing"). :class:`Lookahead` holds the frame back in a stream;
+frames it cuts the jitter 3.7 times more than the One-Euro filter alone with the same settings
+(docs/runtime.md, "Smoothing"). :class:`Lookahead` holds the frame back in a stream;
 :func:`smooth_track` applies both over a recorded track.
 Units: cutoffs in Hz, ``Δt`` in seconds, so ``beta`` is Hz per (metre per second) for keypoints
 and Hz per (1/s) for the unit head vectors; one setting serves both.
@@ -58,9 +59,10 @@ __all__ = [
 
 @dataclass(frozen=True)
 class SmoothingConfig:
-    """One-Euro settings (module docstring). The defaults are those ``benchmarks/smoothing.py``
-    suggested (docs/runtime.md, "Smoothing": measured on the truth plus frame-to-frame noise, as
-    the runs at hand were too weakly trained to show a network's jitter).
+    """Smoother settings (module docstring). The defaults were measured by
+    ``benchmarks/smoothing.py`` on the shipped model over 24 held-out sequences (docs/runtime.md,
+    "Smoothing"): jitter 0.97 × the truth's (raw 15.7 ×), acceleration error −83 %, keypoint
+    error −0.10 cm.
 
     Attributes:
         min_cutoff_hz: the cutoff at rest (Hz); lower: less jitter, more lag.
@@ -71,7 +73,7 @@ class SmoothingConfig:
             of a frame is returned one frame later; ``0``: the One-Euro filter alone.
     """
 
-    min_cutoff_hz: float = 0.3
+    min_cutoff_hz: float = 1.0
     beta: float = 3.0
     d_cutoff_hz: float = 1.0
     latency_frames: int = 1

@@ -82,8 +82,8 @@ class StreamConfig:
         max_angular_speed_deg_s: likewise for the camera rotation (1800°/s = 60° per frame).
         warmup_frames: poses in the window before estimates are ``"ok"``; ``None``: the run's
             ``mhi_window`` (a full window).
-        smoothing: the causal One-Euro smoother of the estimates
-            (:mod:`egopose.runtime.smoothing`), or ``None`` for the networks' raw per-frame
+        smoothing: the smoother of the estimates (One-Euro and one frame of lookahead,
+            :mod:`egopose.runtime.smoothing`), or ``None`` for the networks' raw per-frame
             output (the default here, as the offline evaluation scores it; ``egopose infer``
             turns it on with :class:`SmoothingConfig`'s measured defaults).
     """
