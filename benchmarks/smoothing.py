@@ -137,7 +137,8 @@ def suggest(settings: list[dict[str, Any]]) -> dict[str, Any] | None:
 
 def suggest_overall(results: dict[str, Any]) -> dict[str, Any] | None:
     """The grid setting meeting all targets for the most methods, then with the lowest mean
-    keypoint cost (``{"min_cutoff_hz", "beta", "d_cutoff_hz", "methods_meeting_all"}``)."""
+    keypoint cost (``{"min_cutoff_hz", "beta", "d_cutoff_hz", "latency_frames",
+    "methods_meeting_all"}``)."""
     entries = list(results.values())
     if not entries or not entries[0]["settings"]:
         return None
@@ -206,6 +207,13 @@ def _floats(text: str) -> list[float]:
     return [float(v) for v in text.split(",") if v.strip()]
 
 
+def _latencies(text: str) -> list[int]:
+    values = [v.strip() for v in text.split(",") if v.strip()]
+    if not values or any(v not in ("0", "1") for v in values):
+        raise argparse.ArgumentTypeError(f"latency frames are 0 and/or 1, got {text!r}")
+    return [int(v) for v in values]
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, nargs="+", action="extend", required=True,
@@ -226,7 +234,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                     help="grid of beta (comma list)")  # fmt: skip
     ap.add_argument("--d-cutoff-hz", type=_floats, default=[1.0, 3.0],
                     help="grid of d_cutoff_hz (comma list)")  # fmt: skip
-    ap.add_argument("--latency-frames", type=_floats, default=[0, 1],
+    ap.add_argument("--latency-frames", type=_latencies, default=[0, 1],
                     help="grid of latency_frames, 0 and/or 1 (comma list)")  # fmt: skip
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=False)

@@ -140,8 +140,9 @@ def test_lookahead_holds_one_frame_and_keeps_the_order() -> None:
     look.push("g", x[0], False)
     look.reset()
     assert look.flush() is None
-    with pytest.raises(ValueError, match="latency_frames"):
-        SmoothingConfig(latency_frames=2)
+    for bad in (2, True):  # (a float is the runtime type check's, under the tests)
+        with pytest.raises(ValueError, match="latency_frames"):
+            SmoothingConfig(latency_frames=bad)
 
 
 def make_nets() -> RunNetworks:
@@ -288,6 +289,19 @@ def test_streaming_with_lookahead_returns_each_pose_one_call_later() -> None:
     ref, _, _ = smooth_track(kb, np.stack([r.f_body for r in before]),
                              np.stack([r.u_body for r in before]), 30.0, cfg)  # fmt: skip
     np.testing.assert_allclose(out[3].keypoints_body_m, ref[3], atol=1e-9)  # finished alone
+    # The held frame keeps its own camera pose when the caller reuses one buffer.
+    est.reset()
+    buf = np.array(Ts[0])
+    assert est.step(images[0], buf, float(ts[0])) is None
+    buf[:] = Ts[1]
+    held_pose = est.step(images[1], buf, float(ts[1]))
+    assert held_pose is not None
+    np.testing.assert_allclose(held_pose.keypoints_world_m, poses[0].keypoints_world_m, atol=1e-6)
+    # run(flush=False) keeps the last frame for the next chunk.
+    est.reset()
+    assert len(est.run(images[:3], Ts[:3], ts[:3], flush=False)) == 2
+    rest = est.run(images[3:], Ts[3:], ts[3:])
+    assert [p.timestamp_s for p in rest] == [float(t) for t in ts[2:]]
     # skip() frames come out in order too.
     est.reset()
     assert est.step(images[0], Ts[0], 0.0) is None

@@ -156,8 +156,9 @@ def test_a_short_clip_draws_fewer_backgrounds(tmp_path: Path) -> None:
     assert len(calls) == 3  # ceil(12 / 5)
     assert [config.num_backgrounds(n) for n in (1, 5, 6, 40, 41, 1000)] == [1, 1, 2, 8, 8, 8]
     assert SynthConfig().num_backgrounds(130) == 3  # a typical Bandai Namco clip at 30 fps
-    with pytest.raises(ValueError, match="frames_per_background"):
-        SynthConfig(frames_per_background=0)
+    for bad in (0, True):
+        with pytest.raises(ValueError, match="frames_per_background"):
+            SynthConfig(frames_per_background=bad)
 
 
 def test_paper_split_is_three_to_one_and_by_subject_is_disjoint(tmp_path: Path) -> None:
@@ -319,6 +320,14 @@ def test_bad_bvh_is_skipped_and_recorded_or_fails_under_strict(tmp_path: Path) -
     assert all(len(h) == 64 for h in manifest["source_files"].values())
     with pytest.raises(SynthError, match="--strict"):
         build(tmp_path / "strict", [f"bvh:{src}"], strict=True)
+    # A file that fails only when its motion is read, in a pool: the error comes through
+    # whatever order the workers finish in (egopose.synthesis.workers, "urgent" results).
+    late = tmp_path / "late"
+    (late / "07").mkdir(parents=True)
+    (late / "07" / "07_01.bvh").write_text(tiny_bvh_text(frames=20))
+    (late / "short.bvh").write_text(broken_motion)
+    with pytest.raises(SynthError, match=r"--strict: .*short\.bvh: BVHError"):
+        build(tmp_path / "strict2", [f"bvh:{late}", "procedural:2"], strict=True, workers=2)
 
 
 def test_manifest_tsv_names_subjects_and_checks_hashes(tmp_path: Path) -> None:

@@ -73,7 +73,8 @@ class SmoothedPredictor:
         """The wrapped predictor's provenance plus the smoother's settings."""
         source = getattr(self.inner, "source", None)
         out = dict(source()) if callable(source) else {"kind": type(self.inner).__name__}
-        out["smoothing"] = {"filter": "one_euro", **asdict(self.config)}
+        kind = "one_euro+lookahead" if self.config.latency_frames else "one_euro"
+        out["smoothing"] = {"filter": kind, **asdict(self.config)}
         return out
 
     def predict(self, dataset: SyntheticDataset, indices: np.ndarray) -> Prediction:

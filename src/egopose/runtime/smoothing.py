@@ -13,7 +13,8 @@ smoothed hard (less jitter), fast motion lightly (less lag). For each scalar ``x
     x̂_t   = α(fc_t) x_t + (1 − α(fc_t)) x̂_{t−1}
 
 and ``x̂ = x``, ``ẋ̂ = 0`` at the first sample after a reset. The output at ``t`` depends only on
-inputs up to ``t``: no lookahead, zero frames of latency (the price is the lag of a low-pass).
+inputs up to ``t``: the filter alone has no lookahead and zero frames of latency (the price is
+the lag of a low-pass).
 
 **One frame of lookahead** (``latency_frames = 1``, the default). The One-Euro outputs ``x̂``
 then pass a centred binomial step, ``y_t = (x̂_{t−1} + 2 x̂_t + x̂_{t+1}) / 4``, so the estimate
@@ -85,7 +86,7 @@ class SmoothingConfig:
                 raise ValueError(f"SmoothingConfig.{name} must be positive, got {v!r}")
         if isinstance(self.beta, bool) or not (math.isfinite(self.beta) and self.beta >= 0):
             raise ValueError(f"SmoothingConfig.beta must be >= 0, got {self.beta!r}")
-        if self.latency_frames not in (0, 1) or isinstance(self.latency_frames, bool):
+        if type(self.latency_frames) is not int or self.latency_frames not in (0, 1):
             raise ValueError(
                 f"SmoothingConfig.latency_frames must be 0 or 1, got {self.latency_frames!r}"
             )

@@ -1,4 +1,5 @@
-"""The streaming estimator: one fisheye frame and one camera pose in, one ego pose out.
+"""The streaming estimator: one fisheye frame and one camera pose in, one ego pose out (with the
+smoother's lookahead, the previous frame's).
 
 Geometry conventions (world +y up, body-local frame facing +z, OpenCV camera frame
 ``z_cam = f``, ``y_cam = -u``, ``T_a_b`` naming): docs/conventions.md. Behaviour, tracking loss
@@ -6,11 +7,11 @@ and the latency table: docs/runtime.md.
 
 Design
 ------
-The contract is ``reset()`` + ``step(image, T_world_cam, timestamp_s) -> EgoPose`` over bounded
-state: a ``deque`` of the last ``mhi_window + 1`` camera poses (one more than the window, because
-a motion-history column is the motion *from* the previous frame), the last good timestamp and,
-for the ``stage1_rnn`` variant, the GRU state. Every frame goes through the same pure functions
-as the offline path (training and :mod:`egopose.evaluation`), those of
+The contract is ``reset()`` + ``step(image, T_world_cam, timestamp_s) -> EgoPose | None`` over
+bounded state: a ``deque`` of the last ``mhi_window + 1`` camera poses (one more than the window,
+because a motion-history column is the motion *from* the previous frame), the last good timestamp
+and, for the ``stage1_rnn`` variant, the GRU state. Every frame goes through the same pure
+functions as the offline path (training and :mod:`egopose.evaluation`), those of
 :mod:`egopose.runs.inputs`:
 
 1. the image, ``uint8`` or float RGB in [0, 1] at the run's camera size, becomes ``(1, 3, H, W)``
@@ -74,7 +75,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -237,9 +238,12 @@ class StreamingEstimator:
     def flush(self) -> EgoPose | None:
         """The pose the smoother holds back (``latency_frames == 1``), finished without its next
         frame; ``None`` when none is held. Call it when a stream ends."""
-        if self._lookahead is None:
+        if self._lookahead is None or not self._lookahead.holding:
             return None
-        return self._released(self._lookahead.flush())
+        self.last_timings_s, t_start = {}, time.perf_counter()
+        pose = self._released(self._lookahead.flush())
+        self.last_timings_s["total"] = time.perf_counter() - t_start
+        return pose
 
     def _restart(self) -> None:
         self._gap_pending = False
@@ -264,7 +268,7 @@ class StreamingEstimator:
         yield
         if sync:
             torch.cuda.synchronize(self.device)
-        self.last_timings_s[name] = time.perf_counter() - t0
+        self.last_timings_s[name] = self.last_timings_s.get(name, 0.0) + time.perf_counter() - t0
 
     def _check_timestamp(self, timestamp_s: float) -> float:
         t = float(timestamp_s)
@@ -347,19 +351,19 @@ class StreamingEstimator:
         t = self._check_timestamp(timestamp_s)
         T = None
         if T_world_cam is not None:
-            T = np.asarray(T_world_cam, dtype=np.float64)
+            T = np.array(T_world_cam, dtype=np.float64)  # a copy: the smoother may hold it
             if T.shape != (4, 4):
                 raise ValueError(f"T_world_cam must be (4, 4), got shape {T.shape}")
         with self._timed("image"):
             rgb = image_to_tensor(image, self.camera.height, self.camera.width)
         self._last_t = t
         status = self._classify(T, t)
-        if status == "tracking_lost":
-            self.last_timings_s["total"] = time.perf_counter() - t_start
-            return self._without_estimate(lost_pose(t))
-        assert T is not None
         with torch.inference_mode():
-            pose = self._estimate(rgb.to(self.device), T, t, status)
+            if status == "tracking_lost":
+                pose = self._without_estimate(lost_pose(t))
+            else:
+                assert T is not None
+                pose = self._estimate(rgb.to(self.device), T, t, status)
         self.last_timings_s["total"] = time.perf_counter() - t_start
         return pose
 
@@ -371,12 +375,14 @@ class StreamingEstimator:
         Raises:
             ValueError: a timestamp that is not finite or does not increase, an unknown status.
         """
-        self.last_timings_s = {}
+        self.last_timings_s, t_start = {}, time.perf_counter()
         t = self._check_timestamp(timestamp_s)
         pose = lost_pose(t, status)
         self._last_t = t
         self._gap_pending = True
-        return self._without_estimate(pose)
+        out = self._without_estimate(pose)
+        self.last_timings_s["total"] = time.perf_counter() - t_start
+        return out
 
     def _without_estimate(self, pose: EgoPose) -> EgoPose | None:
         """A frame with no estimate, in its place in the (delayed) output stream."""
@@ -393,9 +399,10 @@ class StreamingEstimator:
         if vector is None:
             return context
         t, T, status, window_frames, mask = context
-        f = vector[NUM_KEYPOINTS] / np.linalg.norm(vector[NUM_KEYPOINTS])
-        u = vector[NUM_KEYPOINTS + 1] / np.linalg.norm(vector[NUM_KEYPOINTS + 1])
-        R = head_rotation(f, u)
+        with self._timed("smooth"):
+            f = vector[NUM_KEYPOINTS] / np.linalg.norm(vector[NUM_KEYPOINTS])
+            u = vector[NUM_KEYPOINTS + 1] / np.linalg.norm(vector[NUM_KEYPOINTS + 1])
+            R = head_rotation(f, u)
         return self._pose(
             t, vector[:NUM_KEYPOINTS], R, vector[NUM_KEYPOINTS + 2], T, status, window_frames, mask
         )
@@ -476,24 +483,10 @@ class StreamingEstimator:
         )
 
     def run(
-        self,
-        images: Any,
-        Ts_world_cam: Any,
-        timestamps_s: Any,
-        *,
-        on_pose: Callable[[EgoPose], None] | None = None,
+        self, images: Any, Ts_world_cam: Any, timestamps_s: Any, *, flush: bool = True
     ) -> list[EgoPose]:
-        """:meth:`step` over a sequence (from the current state), then :meth:`flush`; returns
-        every pose, one per frame in frame order (``on_pose`` is called as each comes out)."""
-        out: list[EgoPose] = []
-
-        def emit(pose: EgoPose | None) -> None:
-            if pose is not None:
-                out.append(pose)
-                if on_pose is not None:
-                    on_pose(pose)
-
-        for image, T, ts in zip(images, Ts_world_cam, timestamps_s, strict=True):
-            emit(self.step(image, T, float(ts)))
-        emit(self.flush())
-        return out
+        """:meth:`step` over a sequence (from the current state), then :meth:`flush` (``False``:
+        keep the last frame held, for a stream fed in chunks); the poses in frame order."""
+        frames = zip(images, Ts_world_cam, timestamps_s, strict=True)
+        steps = [self.step(image, T, float(ts)) for image, T, ts in frames]
+        return [p for p in (*steps, self.flush() if flush else None) if p is not None]

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Sequence
 from itertools import chain
 from typing import Any
@@ -73,7 +74,9 @@ def _parse_values(lines: Sequence[str], info: BVHInfo) -> np.ndarray:
         # The fast path (numpy's C parser, the same float64 values); any file it does not
         # read as N finite rows of C values goes the line-by-line way, whose errors name lines.
         try:
-            fast = np.loadtxt(lines[start:], dtype=np.float64, ndmin=2, comments=None)
+            with warnings.catch_warnings():  # "input contained no data": the slow path says why
+                warnings.simplefilter("ignore", UserWarning)
+                fast = np.loadtxt(lines[start:], dtype=np.float64, ndmin=2, comments=None)
         except ValueError:
             fast = None
         if fast is not None and fast.shape == (N, C) and np.isfinite(fast).all():

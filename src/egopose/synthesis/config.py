@@ -103,7 +103,7 @@ class SynthConfig:
                 "SynthConfig.backgrounds_per_sequence must be >= 1, got "
                 f"{self.backgrounds_per_sequence}"
             )
-        if not (isinstance(self.frames_per_background, int) and self.frames_per_background >= 1):
+        if type(self.frames_per_background) is not int or self.frames_per_background < 1:
             raise ValueError(
                 "SynthConfig.frames_per_background must be an int >= 1, got "
                 f"{self.frames_per_background!r}"

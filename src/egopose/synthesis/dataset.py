@@ -308,7 +308,11 @@ def build_dataset(
         total=total, unit="frame", desc="synth", disable=not progress, dynamic_ncols=True
     ) as bar:
         cost = [stored_frames(t.src, cap) for t in tasks]
-        for task, result in iter_results(tasks, workers, bar, cost):
+
+        def stops(result: dict[str, Any]) -> bool:  # what the loop below raises on
+            return "write_error" in result or (strict and "skipped" in result)
+
+        for task, result in iter_results(tasks, workers, bar, cost, stops):
             if "skipped" in result:
                 if strict:
                     raise SynthError(f"--strict: {result['source']}: {result['skipped']}")

@@ -113,11 +113,13 @@ def iter_results(
     workers: int,
     bar: Any,
     cost: Sequence[int] | None = None,
+    urgent: Callable[[dict[str, Any]], bool] | None = None,
 ) -> Iterator[tuple[SequenceTask, dict[str, Any]]]:
     """``(task, run_task(task))`` in task order, with ``workers`` spawn processes (1: here);
     ``bar`` (a tqdm bar) advances by every frame rendered, kept or skipped. With a pool, the
     tasks start in decreasing ``cost`` (e.g. their frames; default: task order) and their
-    results are held back until every earlier task's result has been yielded."""
+    results are held back until every earlier task's result has been yielded, except those
+    ``urgent`` marks (an error the caller stops on), which are yielded as soon as they come."""
     if workers <= 1 or len(tasks) <= 1:
         with single_threaded():
             for task in tasks:
@@ -132,12 +134,18 @@ def iter_results(
         raise ValueError(f"cost has {len(cost)} entries for {len(tasks)} tasks")
     order = sorted(range(len(tasks)), key=lambda i: -cost[i]) if cost is not None else None
     items = [(i, tasks[i]) for i in (order if order is not None else range(len(tasks)))]
-    done: dict[int, dict[str, Any]] = {}
+    done: dict[int, dict[str, Any] | None] = {}
     next_index = 0
     with ctx.Pool(workers, initializer=_init_worker) as pool:
         for index, result in pool.imap_unordered(_run_indexed, items):
             bar.update(result.get("frames", 0))
-            done[index] = result
+            if urgent is not None and urgent(result):
+                yield tasks[index], result
+                done[index] = None  # given already: the ordered ones after it go on
+            else:
+                done[index] = result
             while next_index in done:
-                yield tasks[next_index], done.pop(next_index)
+                held = done.pop(next_index)
+                if held is not None:
+                    yield tasks[next_index], held
                 next_index += 1
