@@ -119,7 +119,8 @@ def test_eval_smooth_adds_smoothed_columns_and_the_temporal_table(
     results = json.loads((out / "results.json").read_text())
     methods = results["methods"]
     assert list(methods) == ["MotionOnly", "MotionOnly+smooth", "AllStand"]
-    assert methods["MotionOnly+smooth"]["source"]["smoothing"]["filter"] == "one_euro"
+    smoothing = methods["MotionOnly+smooth"]["source"]["smoothing"]
+    assert smoothing["filter"] == "one_euro+lookahead" and smoothing["latency_frames"] == 1
     terms = results["dataset"]["temporal"]["accel_terms"]
     ds = SyntheticDataset(str(runs["ds"]), "test", fields=())
     assert terms == sum(int(rec["frames"]) - 2 for rec in ds.records)
