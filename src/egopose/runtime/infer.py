@@ -41,7 +41,6 @@ Geometry conventions: docs/conventions.md; the behaviour of each step: docs/runt
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from collections import deque
@@ -348,18 +347,18 @@ def infer_video(
                     break
                 t = tick_v + config.time_offset_s
                 image = remap(rgb)
-                if world.in_hole([t], max_gap_s)[0]:
+                hole = bool(world.in_hole([t], max_gap_s)[0])
+                if hole:
                     T = np.full((4, 4), np.nan)  # never interpolated across a hole
-                    call = functools.partial(est.skip, t, "trajectory_gap")
                 else:
                     T = world.interpolate([min(max(t, t_traj[0]), t_traj[-1])]).Ts_world_cam[0]
-                    call = functools.partial(est.step, image, T, t)
                 ticks.append((t, index, t_frame))
                 Ts_used.append(T)
                 waiting.append((t, index, t_frame, T, image, math.nan))
-                pose = call()
-                latency_ms = 1000.0 * est.last_timings_s.get("total", math.nan)
-                waiting[-1] = (*waiting[-1][:5], latency_ms)
+                pose = est.skip(t, "trajectory_gap") if hole else est.step(image, T, t)
+                if not hole:  # a skipped tick has no model time
+                    latency_ms = 1000.0 * est.last_timings_s.get("total", math.nan)
+                    waiting[-1] = (*waiting[-1][:5], latency_ms)
                 emit(pose)
         if ticks and (config.max_frames is None or len(ticks) < config.max_frames):
             budget = None if config.max_frames is None else config.max_frames - len(ticks)
