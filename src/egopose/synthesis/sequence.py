@@ -133,14 +133,15 @@ def _shape_bank(fn: Callable[[int, int], Sequence[Any]], n: int, seed: int) -> t
 
 
 def _jpeg_frames(rgb: np.ndarray, circle_u8: np.ndarray, quality: int) -> list[bytes]:
-    """JPEG files of ``(B, H, W, 3)`` float RGB frames: clipped to ``[0, 1]``, rounded to 8 bits
-    (``rint(255 x)``, half to even, as OpenCV's float32 ``convertScaleAbs``), and black outside
-    the image circle (``circle_u8``: 255 inside, 0 outside, ``(H, W, 3)``), as a real fisheye
-    records it whatever the augmentation did."""
+    """JPEG files of ``(B, H, W, 3)`` float RGB frames: clipped to ``[0, 1]`` (**in place**: the
+    caller's frames are consumed), rounded to 8 bits (``rint(255 x)``, half to even, as OpenCV's
+    float32 ``convertScaleAbs``), and black outside the image circle (``circle_u8``: 255 inside,
+    0 outside, ``(H, W, 3)``), as a real fisheye records it whatever the augmentation did."""
     import cv2
 
     out = []
-    for frame in np.clip(rgb, 0.0, 1.0):
+    for frame in rgb:
+        np.clip(frame, 0.0, 1.0, out=frame)  # a frame at a time: no copy of the batch
         rgb8 = cv2.bitwise_and(cv2.convertScaleAbs(frame, alpha=255.0), circle_u8)
         out.append(storage.encode_jpeg_bgr(cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR), quality))
     return out
@@ -242,6 +243,8 @@ def synthesize_sequence(
         bgs = backgrounds[rng_bg.integers(len(backgrounds), size=len(idx))]
         comp = backend.composite(_np(fg), mask, bgs, camera=camera)
         rgb = _np(backend.photometric_augment(comp, rng_aug)).astype(np.float32, copy=False)
+        if not rgb.flags.writeable:  # (a backend's read-only view: _jpeg_frames clips in place)
+            rgb = rgb.copy()
         jpegs.extend(_jpeg_frames(rgb, circle_u8, config.jpeg_quality))
         if progress is not None:
             progress(len(idx))
