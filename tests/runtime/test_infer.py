@@ -130,6 +130,7 @@ def test_infer_end_to_end_on_a_self_rendered_video(bundle: dict[str, Path], tmp_
                                         "reset_gap": 0, "tracking_lost": 0, "trajectory_gap": 0,
                                         "video_missing": 0}  # fmt: skip
     assert summary["warnings"] == [] and "warning:" not in r.output
+    assert summary["stream_config"]["smoothing"]["latency_frames"] == 1  # the lookahead
     assert summary["attitude"] == {
         "used": False,
         "why": "the run was trained without the attitude input",
@@ -348,3 +349,19 @@ def test_the_summary_says_where_gravity_comes_from() -> None:
         "used": True,
         "gravity_from": "the trajectory's own gravity-aligned world (aria:x.csv)",
     }
+
+
+def test_infer_without_the_smoothers_lookahead(bundle: dict[str, Path], tmp_path: Path) -> None:
+    traj = ["--trajectory", str(bundle["trajectory"]), "--metric", "--up-axis", "y"]
+    common = [*traj, "--time-offset-s", "1000", "--no-overlay", "--max-frames", "12"]
+    a, b = tmp_path / "lookahead", tmp_path / "none"
+    assert _infer(bundle, a, *common).exit_code == 0
+    r = _infer(bundle, b, *common, "--smooth-latency-frames", "0")
+    assert r.exit_code == 0, r.output
+    assert "latency_frames=0" in r.output
+    ka, kb = (np.load(d / "poses.npz")["keypoints_body_m"] for d in (a, b))
+    assert ka.shape == kb.shape == (12, 17, 3)
+    np.testing.assert_array_equal(ka[0] == kb[0], np.zeros_like(ka[0], bool))  # (3 x0 + x1) / 4
+    np.testing.assert_allclose(ka[1:-1], (kb[:-2] + 2 * kb[1:-1] + kb[2:]) / 4, atol=1e-9)
+    bad = _infer(bundle, tmp_path / "bad", *common, "--smooth-latency-frames", "2")
+    assert bad.exit_code == 2 and "--smooth-latency-frames" in bad.output

@@ -74,6 +74,14 @@ def infer(
         "--smooth/--no-smooth",
         help="Smooth the estimates (One-Euro filter, one frame of lookahead).",
     ),
+    smooth_latency_frames: int = typer.Option(
+        1,
+        "--smooth-latency-frames",
+        min=0,
+        max=1,
+        help="1: the smoother's centred step (each pose final one frame later); 0: the One-Euro "
+        "filter alone, no latency.",
+    ),
     rerun: Path | None = typer.Option(
         None, "--rerun", help="Also write a Rerun recording (.rrd; needs egopose[viz])."
     ),
@@ -107,7 +115,7 @@ def infer(
             max_trajectory_gap_s=max_trajectory_gap_s,
             overlay=overlay,
             rerun_path=None if rerun is None else str(rerun),
-            smoothing=SmoothingConfig() if smooth else None,
+            smoothing=SmoothingConfig(latency_frames=smooth_latency_frames) if smooth else None,
         )
     for path, opt in ((video, "--video"), (trajectory, "--trajectory")):
         if not path.is_file():
