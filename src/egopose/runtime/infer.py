@@ -354,11 +354,10 @@ def infer_video(
                     T = world.interpolate([min(max(t, t_traj[0]), t_traj[-1])]).Ts_world_cam[0]
                 ticks.append((t, index, t_frame))
                 Ts_used.append(T)
-                waiting.append((t, index, t_frame, T, image, math.nan))
                 pose = est.skip(t, "trajectory_gap") if hole else est.step(image, T, t)
-                if not hole:  # a skipped tick has no model time
-                    latency_ms = 1000.0 * est.last_timings_s.get("total", math.nan)
-                    waiting[-1] = (*waiting[-1][:5], latency_ms)
+                # (a skipped tick has no model time)
+                latency_ms = math.nan if hole else 1000.0 * est.last_timings_s["total"]
+                waiting.append((t, index, t_frame, T, image, latency_ms))
                 emit(pose)
         if ticks and (config.max_frames is None or len(ticks) < config.max_frames):
             budget = None if config.max_frames is None else config.max_frames - len(ticks)

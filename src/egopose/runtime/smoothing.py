@@ -263,6 +263,4 @@ def smooth_track(
 
 def _centred_track(x: np.ndarray) -> np.ndarray:
     """:func:`centred_step` at every frame of a track (its ends repeat themselves)."""
-    before = np.concatenate([x[:1], x[:-1]])
-    after = np.concatenate([x[1:], x[-1:]])
-    return (before + 2.0 * x + after) / 4.0
+    return centred_step(np.concatenate([x[:1], x[:-1]]), x, np.concatenate([x[1:], x[-1:]]))
