@@ -14,8 +14,10 @@
    subjects held out of the train side (never a train-only source, never the test split).
    Stage1RNN, pd-egopose and HeadOnly, whose inputs span consecutive frames, train on the
    unstrided sequences only (CMU and Bandai Namco 1).
-3. FullModel again on the CMU train side alone (``--sources cmu_mocap``): what the extra data
-   does.
+3. Stage 1 and stage 2 again on the CMU train side alone (``--sources cmu_mocap``): what the
+   extra motion does to them. They use the pool's shape net (as the FullModel rows of
+   benchmarks/pool_ablation.py do), whose masks of the CMU train side are already cached
+   (``<shape run>/mask_cache``): no second shape training, no second mask pass (~15 min).
 4. FullModel, MotionOnly and ShapeOnly on the ``by-subject`` split of the same pool
    (``--split-method by-subject``: CMU subjects disjoint between train and test, the extra
    sources still train-only), against AllStand / AllSit.
@@ -132,9 +134,8 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
         train("xr_egopose", "xr_egopose", r / "xr_egopose"),
         train("pd_egopose", "pd_egopose", r / "pd_egopose"),
         train("head_only", "head_only", r / "head_only"),
-        # FullModel on the CMU train side alone.
-        train("cmu_shape", "shape", r / "cmu" / "shape", *cmu),
-        stage1("cmu_stage1", r / "cmu" / "stage1", r / "cmu" / "shape", *cmu),
+        # FullModel on the CMU train side alone, with the pool's shape net (module docstring, 3).
+        stage1("cmu_stage1", r / "cmu" / "stage1", r / "shape", *cmu),
         train("cmu_stage2", "stage2", r / "cmu" / "stage2", *cmu,
               "--stage1-run", str(r / "cmu" / "stage1")),
         # The by-subject split of the same pool.
