@@ -303,3 +303,30 @@ def test_single_threaded_pools_give_the_same_products_and_are_restored() -> None
     _blas_threads(before[2])
     assert (torch.get_num_threads(), cv2.getNumThreads(), _blas_threads(None)) == before
     assert one.tobytes() == many.tobytes()
+
+
+def test_sphere_cull_keeps_every_tile_a_ray_of_which_hits_the_sphere() -> None:
+    """``render._cull`` (one matrix product per chunk) against the exact ray-sphere test of
+    every ray of every tile: conservative (no hit tile dropped), not trivial (most miss tiles
+    dropped), a camera inside a sphere keeps every tile, and ``pieces`` is the any() of runs."""
+    from egopose.synthesis.render import _cull
+
+    tiles = _ray_tiles(CAM, "cpu", 8)
+    rng = np.random.default_rng(3)
+    centres = rng.normal(size=(2, 40, 3)) * 0.4 + np.array([0.0, 0.0, 0.3])
+    radii = rng.uniform(0.02, 0.15, size=(2, 40))
+    centres[0, 0], radii[0, 0] = (0.01, 0.0, 0.02), 0.05  # the camera is inside this one
+    c32, r32 = torch.tensor(centres, dtype=torch.float32), torch.tensor(radii, dtype=torch.float32)
+    kept = _cull(c32, r32, tiles).numpy()  # (2, 40, T)
+    rays = tiles.cast.rays.transpose(1, 2, 0).astype(np.float64)  # (T, S2, 3)
+    real = tiles.cast.real
+    along = np.einsum("tsi,bqi->bqts", rays, centres)  # distance along each ray to the foot
+    miss2 = (centres**2).sum(-1)[..., None, None] - along**2
+    hits = ((along > 0) & (miss2 <= radii[..., None, None] ** 2) & real).any(axis=-1)
+    hits |= (np.linalg.norm(centres, axis=-1) <= radii)[..., None]
+    assert kept[0, 0].all() and hits[0, 0].all()
+    assert not (hits & ~kept).any()
+    assert hits.sum() > 150
+    assert (kept & ~hits).sum() < 0.5 * (~hits).sum()
+    runs = _cull(c32, r32, tiles, pieces=4).numpy()
+    np.testing.assert_array_equal(runs, kept.reshape(2, 10, 4, -1).any(axis=2))

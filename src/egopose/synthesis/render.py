@@ -63,6 +63,7 @@ __all__ = ["RenderOutput", "render_self_view"]
 _CAPSULE_CULL_SPHERES = 6
 _DEFAULT_TILE = 8
 _DEFAULT_CHUNK_FRAMES = 16
+_INSIDE_ROW = torch.tensor([0.0, 0.0, 0.0, 0.0, 1.0])
 
 
 @dataclass
@@ -98,10 +99,9 @@ class _RayTiles:
     tile_quad: Tensor  # (6, T, S2) dx², dy², dz², 2dxdy, 2dxdz, 2dydz
     tile_pixels: Tensor  # (T, S2) flat pixel index; H*W marks a padding slot
     tile_dirs: Tensor  # (T, 3) unit cone axes
-    tile_cos: Tensor  # (T,) cosine of each cone's half-angle
-    tile_sin: Tensor  # (T,) its sine
-    tile_chord: Tensor  # (T,) 2 sin(half-angle / 2): the largest |d - axis| of a tile ray
-    tile_axis_quad: Tensor  # (6, T) products of the axes' components, as tile_quad
+    cull_cone: Tensor  # (5, T) [tile_dirs.T; tile_cos; tile_sin]: the sphere test's columns
+    cull_quad: Tensor  # (7, T) [tile_axis_quad; 2 tile_chord]: the ellipsoid quadric bound's
+    cull_axis: Tensor  # (4, T) [tile_dirs.T; tile_chord]: the ellipsoid front-side bound's
     cast: RayTilesNP  # the same rays, quadratic products and real slots as numpy
     slot_pixels_all: np.ndarray  # (T*S2,) flat pixel index of every slot; H*W for padding
 
@@ -138,6 +138,7 @@ def _ray_tiles(camera: FisheyeCamera, device: str, tile: int) -> _RayTiles:
     quad = np.stack([dx * dx, dy * dy, dz * dz, 2 * dx * dy, 2 * dx * dz, 2 * dy * dz])
     ax, ay, az = dirs.T
     axis_quad = np.stack([ax * ax, ay * ay, az * az, 2 * ax * ay, 2 * ax * az, 2 * ay * az])
+    chord = 2.0 * np.sin(half / 2.0)
     dev = torch.device(device)
     f32 = functools.partial(_f32, device=dev)
     tile_rays, tile_quad = f32(np.moveaxis(members, -1, 0)), f32(quad)
@@ -147,10 +148,9 @@ def _ray_tiles(camera: FisheyeCamera, device: str, tile: int) -> _RayTiles:
         tile_quad=tile_quad,
         tile_pixels=torch.as_tensor(flat, dtype=torch.long, device=dev),
         tile_dirs=f32(dirs),
-        tile_cos=f32(np.cos(half)),
-        tile_sin=f32(np.sin(half)),
-        tile_chord=f32(2.0 * np.sin(half / 2.0)),
-        tile_axis_quad=f32(axis_quad),
+        cull_cone=f32(np.concatenate([dirs.T, np.cos(half)[None], np.sin(half)[None]])),
+        cull_quad=f32(np.concatenate([axis_quad, 2.0 * chord[None]])),
+        cull_axis=f32(np.concatenate([dirs.T, chord[None]])),
         cast=RayTilesNP(rays=tile_rays.cpu().numpy(), quad=tile_quad.cpu().numpy(), real=real),
         slot_pixels_all=flat.reshape(-1),
     )
@@ -178,21 +178,20 @@ def _cull_ellipsoids(c: Tensor, M: Tensor, tiles: _RayTiles) -> Tensor:
     w = (M @ c[..., None])[..., 0]  # (B, E, 3)
     C = (c * w).sum(-1) - 1.0
     Q = w[..., :, None] * w[..., None, :] - C[..., None, None] * M
-    g_axis = sum(
-        q[..., None] * a for q, a in zip(_sym6(Q), tiles.tile_axis_quad, strict=True)
-    )  # (B, E, T)
-    eps = tiles.tile_chord
-    q_norm = Q.flatten(-2).norm(dim=-1)
-    w_axis = torch.einsum("bei,ti->bet", w, tiles.tile_dirs)
+    # Both bounds are one product each with the per-tile columns of ``_RayTiles.cull_quad`` and
+    # ``cull_axis``: [sym6(Q), ‖Q‖_F] · [axis quad; 2ε] and [w, ‖w‖] · [axis; ε].
+    q_rows = torch.stack([*_sym6(Q), Q.flatten(-2).norm(dim=-1)], dim=-1)  # (B, E, 7)
+    w_rows = torch.cat([w, w.norm(dim=-1, keepdim=True)], dim=-1)  # (B, E, 4)
     return (
-        (g_axis + 2.0 * eps * q_norm[..., None] >= 0)
-        & (w_axis + eps * w.norm(dim=-1)[..., None] > 0)
+        (q_rows @ tiles.cull_quad >= 0)
+        & (w_rows @ tiles.cull_axis > 0)
         & (C > 0)[..., None]
     )
 
 
-def _cull(centres: Tensor, radii: Tensor, tiles: _RayTiles) -> Tensor:
-    """``(B, Q, T)`` bool: does each bounding sphere's cone overlap each tile's cone.
+def _cull(centres: Tensor, radii: Tensor, tiles: _RayTiles, pieces: int = 1) -> Tensor:
+    """``(B, Q / pieces, T)`` bool: does each bounding sphere's cone overlap each tile's cone
+    (with ``pieces > 1``: any of each run of ``pieces`` consecutive spheres, a capsule's).
 
     The sphere (centre at distance ``ρ``, radius ``r``) subtends ``h = asin(r/ρ)``; the cones
     overlap when the angle between the axes is at most ``h + α``, i.e.
@@ -201,9 +200,17 @@ def _cull(centres: Tensor, radii: Tensor, tiles: _RayTiles) -> Tensor:
     """
     dist = centres.norm(dim=-1)  # (B, Q)
     dist_cos_h = torch.sqrt((dist * dist - radii * radii).clamp_min(0.0))
-    lhs = torch.einsum("bqi,ti->bqt", centres, tiles.tile_dirs)
-    rhs = dist_cos_h[..., None] * tiles.tile_cos - radii[..., None] * tiles.tile_sin
-    return (lhs >= rhs) | (dist <= radii)[..., None]
+    # ``c · d - ρ cos h cos α + r sin α`` is one product [c, -ρ cos h, r] · [d; cos α; sin α]
+    # (``_RayTiles.cull_cone``); a camera inside a sphere gets the row [0, 0, 0, 0, 1], whose
+    # product ``sin α`` is positive on every tile.
+    rows = torch.cat([centres, -dist_cos_h[..., None], radii[..., None]], dim=-1)  # (B, Q, 5)
+    inside = dist <= radii
+    if bool(inside.any()):
+        rows = torch.where(inside[..., None], _INSIDE_ROW, rows)
+    gap = rows @ tiles.cull_cone  # (B, Q, T)
+    if pieces > 1:
+        gap = gap.unflatten(1, (-1, pieces)).amax(dim=2)
+    return gap >= 0
 
 
 def _capsule_terms(a: Tensor, b: Tensor, r: Tensor, per_frame: int) -> CapsuleTerms:
@@ -340,12 +347,11 @@ def render_self_view(
             centres = a[:, :, None] + piece[None, None, :, None] * (b - a)[:, :, None]
             radii = (b - a).norm(dim=-1)[:, :, None] / (2 * S) + cap_r[None, :, None]
             T_ = tiles.tile_dirs.shape[0]
-            hit_caps = (
-                _cull(
-                    centres.reshape(nb, C * S, 3), radii.expand(nb, C, S).reshape(nb, C * S), tiles
-                )
-                .reshape(nb, C, S, T_)
-                .any(dim=2)
+            hit_caps = _cull(
+                centres.reshape(nb, C * S, 3),
+                radii.expand(nb, C, S).reshape(nb, C * S),
+                tiles,
+                pieces=S,
             )
             # The cone test of the quadric is loose for small ellipsoids far from the camera (the
             # hands, the feet), their bounding sphere (the largest semi-axis) is tight there.
