@@ -182,11 +182,7 @@ def _cull_ellipsoids(c: Tensor, M: Tensor, tiles: _RayTiles) -> Tensor:
     # ``cull_axis``: [sym6(Q), ‖Q‖_F] · [axis quad; 2ε] and [w, ‖w‖] · [axis; ε].
     q_rows = torch.stack([*_sym6(Q), Q.flatten(-2).norm(dim=-1)], dim=-1)  # (B, E, 7)
     w_rows = torch.cat([w, w.norm(dim=-1, keepdim=True)], dim=-1)  # (B, E, 4)
-    return (
-        (q_rows @ tiles.cull_quad >= 0)
-        & (w_rows @ tiles.cull_axis > 0)
-        & (C > 0)[..., None]
-    )
+    return (q_rows @ tiles.cull_quad >= 0) & (w_rows @ tiles.cull_axis > 0) & (C > 0)[..., None]
 
 
 def _cull(centres: Tensor, radii: Tensor, tiles: _RayTiles, pieces: int = 1) -> Tensor:
