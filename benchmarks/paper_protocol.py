@@ -21,7 +21,12 @@
 4. FullModel, MotionOnly and ShapeOnly on the ``by-subject`` split of the same pool
    (``--split-method by-subject``: CMU subjects disjoint between train and test, the extra
    sources still train-only), against AllStand / AllSit.
-5. ``egopose eval`` on the CMU test split (and on the by-subject test side); the tables, the
+5. With ``--beyond-paper`` (issue #14, "The headline"), beyond the paper's Table 1: the recipe
+   of the shipped models, FullModel with the head's attitude (stage 1 ``--attitude head``,
+   column ``FullModel+attitude``), on both splits, and the baselines xr-egopose, pd-egopose and
+   HeadOnly on the by-subject split too. Seven more training jobs, timed apart from the
+   paper's.
+6. ``egopose eval`` on the CMU test split (and on the by-subject test side); the tables, the
    target checks of the issue, the per-job wall times, to ``benchmarks/results/paper_protocol.json``
    and ``WORK/protocol.md``.
 
@@ -75,6 +80,20 @@ EXTRA_SOURCES = (("bandai_namco_1", "bvh"), ("bandai_namco_2", "bvh"), ("hdm05",
 """Folders under ``--data`` used as train-only data, with their ``--source`` kinds."""
 DEFAULT_STRIDES = {"bandai_namco_2": 12, "hdm05": 3}
 """Per-source frame strides (module docstring, "Cost")."""
+ATTITUDE = ("--attitude", "head")
+"""The stage-1 option of the shipped models beyond the paper (benchmarks/train_release.py)."""
+BEYOND_PAPER_JOBS = (
+    "attitude_stage1",
+    "attitude_stage2",
+    "bys_attitude_stage1",
+    "bys_attitude_stage2",
+    "bys_xr_egopose",
+    "bys_pd_egopose",
+    "bys_head_only",
+)
+"""The training jobs of ``--beyond-paper`` (timed apart from the paper's)."""
+ATTITUDE_ROW = "FullModel+attitude"
+"""The column of the shipped recipe (``--beyond-paper``), beside the paper-faithful FullModel."""
 
 # The paper's Table 1 (synthetic data; ../shared/paper, table "tab:syn"): per method, mean and
 # std of the keypoint error (cm), head V1 (f) and head V2 (u) (degrees); None where it has "--".
@@ -148,6 +167,19 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
         stage1("bys_shape_only", r / "bys" / "shape_only", r / "bys" / "shape", *bys,
                "--variant", "shape_only"),
     ]  # fmt: skip
+    if args.beyond_paper:  # module docstring, 5; the names are BEYOND_PAPER_JOBS
+        jobs += [
+            stage1("attitude_stage1", r / "attitude" / "stage1", r / "shape", *ATTITUDE),
+            train("attitude_stage2", "stage2", r / "attitude" / "stage2",
+                  "--stage1-run", str(r / "attitude" / "stage1")),
+            stage1("bys_attitude_stage1", r / "bys" / "attitude" / "stage1", r / "bys" / "shape",
+                   *bys, *ATTITUDE),
+            train("bys_attitude_stage2", "stage2", r / "bys" / "attitude" / "stage2", *bys,
+                  "--stage1-run", str(r / "bys" / "attitude" / "stage1")),
+            train("bys_xr_egopose", "xr_egopose", r / "bys" / "xr_egopose", *bys),
+            train("bys_pd_egopose", "pd_egopose", r / "bys" / "pd_egopose", *bys),
+            train("bys_head_only", "head_only", r / "bys" / "head_only", *bys),
+        ]  # fmt: skip
     ev = ["--data", str(ds), "--figure-frames", "6"]
     if args.max_frames:
         ev += ["--max-frames", str(args.max_frames)]
@@ -160,6 +192,8 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
         "xr-egopose": r / "xr_egopose", "pd-egopose": r / "pd_egopose",
         "HeadOnly": r / "head_only", "FullModel-CMUonly": r / "cmu" / "stage2",
     }  # fmt: skip
+    if args.beyond_paper:
+        named[ATTITUDE_ROW] = r / "attitude" / "stage2"
     jobs.append(
         {
             "name": "eval_paper",
@@ -172,6 +206,13 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
         "MotionOnly": r / "bys" / "motion_only",
         "ShapeOnly": r / "bys" / "shape_only",
     }
+    if args.beyond_paper:
+        by_subject |= {
+            ATTITUDE_ROW: r / "bys" / "attitude" / "stage2",
+            "xr-egopose": r / "bys" / "xr_egopose",
+            "pd-egopose": r / "bys" / "pd_egopose",
+            "HeadOnly": r / "bys" / "head_only",
+        }
     jobs.append(
         {
             "name": "eval_by_subject",
@@ -208,6 +249,40 @@ def _targets(paper: dict[str, Any]) -> dict[str, Any]:
             "FullModel (CMU alone)": round(m["FullModel-CMUonly"], 2),
             "gain": round(m["FullModel-CMUonly"] - full, 2),
         }
+    return out
+
+
+BASELINES = ("xr-egopose", "pd-egopose", "HeadOnly")
+HEADLINE_RATIO = {"by_subject": 0.60, "paper": 0.70}
+"""Issue #14, "The headline": the keypoint error over AllStand's, at most, per split."""
+
+
+def _headline(results: dict[str, Any]) -> dict[str, Any]:
+    """Issue #14's headline targets, per split, for FullModel and FullModel+attitude: the ratio
+    to AllStand, and the margin over each baseline (>= 0.5 cm on the by-subject split; ahead of
+    xr-egopose on the paper split)."""
+    out: dict[str, Any] = {}
+    for split, r in results.items():
+        m = {k: v["keypoints_cm"]["mean"] for k, v in r["methods"].items()}
+        rows: dict[str, Any] = {}
+        for method in ("FullModel", ATTITUDE_ROW):
+            if method not in m:
+                continue
+            ratio = m[method] / m["AllStand"]
+            row: dict[str, Any] = {
+                "keypoints_cm": round(m[method], 2),
+                "over_allstand": round(ratio, 3),
+                "target": f"<= {HEADLINE_RATIO[split]}",
+                "met": ratio <= HEADLINE_RATIO[split],
+            }
+            need = 0.5 if split == "by_subject" else 0.0
+            for base in BASELINES if split == "by_subject" else ("xr-egopose",):
+                if base in m:
+                    margin = m[base] - m[method]
+                    row[f"ahead_of_{base}_cm"] = round(margin, 2)
+                    row["met"] = row["met"] and margin > need
+            rows[method] = row
+        out[split] = rows
     return out
 
 
@@ -267,6 +342,11 @@ def main() -> None:
         metavar="NAME=K",
         help=f"override a default stride {DEFAULT_STRIDES} (repeatable)",
     )
+    ap.add_argument(
+        "--beyond-paper",
+        action="store_true",
+        help=f"also {ATTITUDE_ROW} on both splits and the baselines on the by-subject split",
+    )
     ap.add_argument("--only", nargs="*", default=None, help="run only these job names")
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/paper_protocol.json"))
@@ -291,6 +371,7 @@ def main() -> None:
         if path.is_file():
             results[key] = json.loads(path.read_text(encoding="utf-8"))
     seconds = {k: v["seconds"] for k, v in state.items()}
+    beyond = set(BEYOND_PAPER_JOBS)
     paper_table = _paper_results()
     report: dict[str, Any] = {
         "data": str(args.data.resolve()),
@@ -298,11 +379,15 @@ def main() -> None:
         "pool": _pool(ds),
         "seconds": seconds,
         "total_minutes": round(sum(seconds.values()) / 60.0, 1),
+        "paper_minutes": round(sum(v for k, v in seconds.items() if k not in beyond) / 60.0, 1),
+        "beyond_paper_minutes": round(sum(v for k, v in seconds.items() if k in beyond) / 60, 1),
         "paper_table_1": paper_table["methods"],
         "results": results,
     }
     if "paper" in results:
         report["targets"] = _targets(results["paper"])
+    if results:
+        report["headline"] = _headline(results)
     write_json_atomic(args.out, report)
 
     lines = ["# Paper protocol", ""]
@@ -321,9 +406,13 @@ def main() -> None:
               format_table(paper_table), "```", ""]  # fmt: skip
     if "targets" in report:
         lines += ["## Targets", "", "```", json.dumps(report["targets"], indent=2), "```", ""]
+    if "headline" in report:
+        lines += ["## Headline (issue #14)", "", "```", json.dumps(report["headline"], indent=2),
+                  "```", ""]  # fmt: skip
     lines += ["## Wall time per job (s)", "", "```"]
     lines += [f"{k:18s} {v:8.1f}" for k, v in seconds.items()]
-    lines += [f"{'total':18s} {sum(seconds.values()):8.1f}", "```", ""]
+    lines += [f"{'total':18s} {sum(seconds.values()):8.1f}"]
+    lines += [f"{'paper jobs':18s} {60 * report['paper_minutes']:8.1f}", "```", ""]
     text = "\n".join(lines)
     with atomic_open(work / "protocol.md") as fh:
         fh.write(text)

@@ -21,7 +21,7 @@ from egopose.motion.folder import write_motion_folder  # noqa: E402
 
 def _args(**kw: object) -> argparse.Namespace:
     base = {"max_steps": 0, "progress": False, "workers": 2, "procedural": 16, "max_frames": 0,
-            "max_frames_per_sequence": 0, "source_stride": None}  # fmt: skip
+            "max_frames_per_sequence": 0, "source_stride": None, "beyond_paper": False}  # fmt: skip
     return argparse.Namespace(**{**base, **kw})
 
 
@@ -131,3 +131,50 @@ def test_jobs_resume_and_a_new_dataset_reruns_the_rest(
     assert protocol_jobs.select_jobs(jobs, ["train"]) == [jobs[1]]
     with pytest.raises(SystemExit, match="unknown jobs"):
         protocol_jobs.select_jobs(jobs, ["nope"])
+
+
+def test_paper_protocol_jobs_share_the_pool_shape_net_and_add_the_beyond_paper_rows(
+    tmp_path: Path,
+) -> None:
+    ds, runs, ev = tmp_path / "ds", tmp_path / "runs", tmp_path / "eval"
+    jobs = {j["name"]: j["args"] for j in paper_protocol._jobs(ds, runs, ev, _args())}
+    assert "cmu_shape" not in jobs  # FullModel-CMUonly uses the pool's shape net and its masks
+    assert _values(jobs["cmu_stage1"], "--shape-run") == [str(runs / "shape")]
+    assert _values(jobs["cmu_stage1"], "--sources") == ["cmu_mocap"]
+    assert not set(paper_protocol.BEYOND_PAPER_JOBS) & set(jobs)
+    more = {
+        j["name"]: j["args"] for j in paper_protocol._jobs(ds, runs, ev, _args(beyond_paper=True))
+    }
+    assert set(more) - set(jobs) == set(paper_protocol.BEYOND_PAPER_JOBS)
+    for name in ("attitude_stage1", "bys_attitude_stage1"):
+        assert _values(more[name], "--attitude") == ["head"]
+    assert _values(more["bys_attitude_stage1"], "--shape-run") == [str(runs / "bys" / "shape")]
+    for name in ("bys_attitude_stage1", "bys_attitude_stage2", "bys_xr_egopose", "bys_head_only"):
+        assert _values(more[name], "--split-method") == ["by-subject"]
+
+    def runs_of(args: list[str]) -> list[str]:  # --runs takes every argument after it
+        return args[args.index("--runs") + 1 :]
+
+    scored = runs_of(more["eval_by_subject"])
+    assert f"{paper_protocol.ATTITUDE_ROW}={runs / 'bys' / 'attitude' / 'stage2'}" in scored
+    assert {r.split("=")[0] for r in scored} >= {"xr-egopose", "pd-egopose", "HeadOnly"}
+    assert len(runs_of(more["eval_paper"])) == len(runs_of(jobs["eval_paper"])) + 1
+
+
+def test_paper_protocol_headline_ratio_and_baseline_margins() -> None:
+    def cells(**cm: float) -> dict:
+        return {"methods": {k: {"keypoints_cm": {"mean": v}} for k, v in cm.items()}}
+
+    results = {
+        "by_subject": cells(**{"FullModel": 9.0, "FullModel+attitude": 8.0, "AllStand": 14.0,
+                               "xr-egopose": 8.6, "pd-egopose": 10.0, "HeadOnly": 12.0}),
+        "paper": cells(FullModel=9.0, AllStand=12.0, **{"xr-egopose": 9.5}),
+    }  # fmt: skip
+    h = paper_protocol._headline(results)
+    full, att = h["by_subject"]["FullModel"], h["by_subject"]["FullModel+attitude"]
+    assert full["over_allstand"] == pytest.approx(9 / 14, abs=1e-3) and not full["met"]
+    assert att["over_allstand"] == pytest.approx(8 / 14, abs=1e-3)
+    assert att["ahead_of_xr-egopose_cm"] == pytest.approx(0.6) and att["met"]
+    paper = h["paper"]["FullModel"]  # 0.75 > 0.70 although ahead of xr-egopose
+    assert paper["ahead_of_xr-egopose_cm"] == pytest.approx(0.5) and not paper["met"]
+    assert "FullModel+attitude" not in h["paper"]
