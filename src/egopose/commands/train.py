@@ -81,6 +81,18 @@ def train_command(
     kp1_noise_cm: float = typer.Option(
         0.0, "--kp1-noise-cm", help="Stage 2: jitter stage-1 keypoints by N(0, s) cm in training."
     ),
+    fold: str | None = typer.Option(
+        None,
+        "--fold",
+        help="Stage 1: leave fold K of N of the training sequences out (K/N, e.g. 2/3), for a "
+        "stage 2 trained out of fold.",
+    ),
+    fold_runs: list[Path] | None = typer.Option(
+        None,
+        "--fold-run",
+        help="Stage 2: a stage-1 run of one fold (repeatable, folds 1/N..N/N): train on "
+        "out-of-fold stage-1 outputs, without the motion feature.",
+    ),
     clip_frames: int = typer.Option(16, "--clip-frames", help="Clip length for stage1_rnn."),
     device: Device | None = typer.Option(None, "--device", help="Torch device (default: auto)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
@@ -93,6 +105,7 @@ def train_command(
     from egopose.models import ModelConfig
     from egopose.runs import STAGES, CheckpointError, TrainConfig, read_run_config
     from egopose.training.data import open_training_data
+    from egopose.training.folds import parse_fold
     from egopose.training.loop import init_distributed, train
     from egopose.training.shape_augment import ShapeAugment
     from egopose.training.shape_task import ShapeTask, labels_size_for
@@ -106,6 +119,14 @@ def train_command(
             raise BadArgument(f"--data {root}: not a folder")
     if stage == "stage2" and stage1_run is None:
         raise BadArgument("stage 2 needs --stage1-run RUN")
+    if fold is not None and stage != "stage1":
+        raise BadArgument("--fold is for stage 1 (the fold runs of an out-of-fold stage 2)")
+    if fold_runs and stage != "stage2":
+        raise BadArgument("--fold-run is for stage 2")
+    try:
+        fold_of = None if fold is None else parse_fold(fold)
+    except ValueError as exc:
+        raise BadArgument(f"--fold: {exc}") from None
     if stage == "stage1" and variant == "stage1_rnn" and clip_frames < 1:
         raise BadArgument(f"--clip-frames must be >= 1, got {clip_frames}")
     make_cfg: Callable[..., TrainConfig] = (
@@ -170,6 +191,7 @@ def train_command(
                 seed=cfg.seed,
                 full_rate_only=variant == "stage1_rnn",  # clips of consecutive frames
                 attitude=model_cfg.has_attitude,
+                fold=fold_of,
                 **view,
             )
             task = Stage1Task(
@@ -202,6 +224,7 @@ def train_command(
                 val_max_frames=cfg.val_max_frames,
                 progress=progress and ctx.is_main,
                 kp1_noise_m=kp1_noise_cm / 100.0,
+                fold_runs=list(fold_runs or ()),
             )
         with write_failures("the last complete checkpoint is intact; free space and rerun"):
             result = train(task, cfg, out, ctx=ctx, progress=progress)

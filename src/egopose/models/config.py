@@ -129,6 +129,10 @@ class ModelConfig:
         volume_net_widths: channels of the 3D CNN's four stride-2 convolutions.
         volume_feature_dim: length of the flattened-and-projected volume feature.
         stage2_hidden: hidden width of the stage-2 regressor.
+        stage2_motion_feature: stage 2 takes stage 1's motion feature (the paper's). ``False``
+            for a stage 2 trained on out-of-fold stage-1 outputs (``egopose train stage2
+            --fold-run``): each fold run's motion feature is its own network's, not the stage-1
+            run's, so that stage 2 takes the pose volume and the stage-1 keypoints only.
     """
 
     if TYPE_CHECKING:
@@ -164,6 +168,7 @@ class ModelConfig:
     volume_net_widths: tuple[int, ...] = (8, 16, 32, 64)
     volume_feature_dim: int = 256
     stage2_hidden: int = 512
+    stage2_motion_feature: bool = True
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -175,10 +180,9 @@ class ModelConfig:
             )
         if self.variant not in VARIANTS:
             raise ValueError(f"ModelConfig.variant must be one of {VARIANTS}, got {self.variant!r}")
-        if not isinstance(self.use_coord_maps, bool):
-            raise ValueError(
-                f"ModelConfig.use_coord_maps must be a bool, got {self.use_coord_maps!r}"
-            )
+        for name in ("use_coord_maps", "stage2_motion_feature"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
         if self.attitude not in ATTITUDES:
             raise ValueError(
                 f"ModelConfig.attitude must be one of {ATTITUDES}, got {self.attitude!r}"

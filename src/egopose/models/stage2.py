@@ -16,7 +16,8 @@ The regressor predicts a **correction** added to the stage-1 keypoints, and its 
 at zero, so an untrained stage 2 returns the stage-1 pose exactly and training starts from the
 stage-1 error instead of from scratch. Stage 2 is trained on fixed stage-1 outputs: the caller
 passes detached keypoints and motion feature (the network does not detach them). The
-``shape_only`` variant has no motion feature; its stage 2 takes the volume and keypoints only.
+``shape_only`` variant has no motion feature; its stage 2 takes the volume and keypoints only,
+as does a stage 2 trained on out-of-fold stage-1 outputs (``cfg.stage2_motion_feature`` off).
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ class Stage2(nn.Module):
             nn.Linear(w[-1] * side**3, cfg.volume_feature_dim),
             nn.ReLU(inplace=True),
         )
-        self.uses_motion = cfg.uses_motion
+        self.uses_motion = cfg.uses_motion and cfg.stage2_motion_feature
         d_in = cfg.volume_feature_dim + NUM_KEYPOINTS * 3
         d_in += cfg.motion_feature_dim if self.uses_motion else 0
         self.regressor = mlp(d_in, cfg.stage2_hidden, NUM_KEYPOINTS * 3)
@@ -74,7 +75,7 @@ class Stage2(nn.Module):
             volume: ``(B, 1, n, n, n)`` pose volume, ``n = volume_size`` (``(B, n, n, n)`` is
                 accepted too), float {0, 1}.
             motion_feature: ``(B, motion_feature_dim)`` from stage 1; ignored (may be ``None``)
-                for the ``shape_only`` variant.
+                for the ``shape_only`` variant and without ``stage2_motion_feature``.
             kp_stage1: ``(B, 17, 3)`` stage-1 keypoints.
 
         Raises:

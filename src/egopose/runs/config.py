@@ -13,6 +13,7 @@ gets typed fields, not a raw dict. The on-disk schema is the one training has al
     loss_weights                # stage1, stage2, baselines
     upstream                    # stage1: {shape_run}; stage2: {stage1_run, shape_run}
     kp1_noise_m                 # stage2
+    fold_runs                   # stage2 on out-of-fold stage-1 outputs: [{path, sha256}, ...]
     train, code, result, step, weights_sha256
 
 An upstream run is recorded by its resolved path and the sha256 of the weights the run was trained
@@ -86,6 +87,11 @@ class UpstreamRun:
         return {"path": str(self.path), "weights_sha256": self.sha256}
 
 
+def _upstream(stage: str, ref: Mapping[str, Any], here: Path) -> UpstreamRun:
+    """An upstream run as recorded (a relative path is relative to the recording config)."""
+    return UpstreamRun(stage, here / ref["path"], str(ref["weights_sha256"]))  # type: ignore[arg-type]
+
+
 @dataclass(frozen=True)
 class SplitIdentity:
     """The dataset view a run was trained on (``egopose train --split-method ...``)."""
@@ -119,6 +125,8 @@ class DatasetIdentity:
         split: the dataset view (``None`` in folders older than the record).
         train_sequences: ids of every sequence of the train side (evaluation warns when it
             scores one of them).
+        fold: ``(k, n)`` when the run left fold ``k`` of ``n`` out of its training pool
+            (:mod:`egopose.training.folds`); ``fold_sequences`` are the sequences it left out.
     """
 
     roots: tuple[str, ...]
@@ -131,13 +139,26 @@ class DatasetIdentity:
     head_to_camera_m: tuple[float, float, float]
     split: SplitIdentity | None = None
     train_sequences: tuple[str, ...] = ()
+    fold: tuple[int, int] | None = None
+    fold_sequences: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.head_to_camera_m) != 3:
             raise ValueError(f"DatasetIdentity.head_to_camera_m: want 3 values, got "
                              f"{self.head_to_camera_m!r}")  # fmt: skip
         object.__setattr__(self, "camera", MappingProxyType(dict(self.camera)))
-        for name in ("roots", "train_subjects", "val_subjects", "train_sequences"):
+        if self.fold is not None:
+            k, n = (int(v) for v in self.fold)  # two counts, 1 <= k <= n
+            if not 1 <= k <= n:
+                raise ValueError(f"DatasetIdentity.fold: want (k, n) with 1 <= k <= n, got {k}/{n}")
+            object.__setattr__(self, "fold", (k, n))
+        for name in (
+            "roots",
+            "train_subjects",
+            "val_subjects",
+            "train_sequences",
+            "fold_sequences",
+        ):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         object.__setattr__(self, "head_to_camera_m", tuple(float(v) for v in self.head_to_camera_m))
 
@@ -160,6 +181,9 @@ class DatasetIdentity:
         if self.split is not None:
             out["split"] = self.split.to_dict()
         out["train_sequences"] = list(self.train_sequences)
+        if self.fold is not None:
+            out["fold"] = list(self.fold)
+            out["fold_sequences"] = list(self.fold_sequences)
         return out
 
     @classmethod
@@ -183,6 +207,8 @@ class DatasetIdentity:
                 sources=None if split.get("sources") is None else tuple(split["sources"]),
             ),
             train_sequences=tuple(data.get("train_sequences", ())),
+            fold=None if data.get("fold") is None else tuple(data["fold"]),
+            fold_sequences=tuple(data.get("fold_sequences", ())),
         )
 
 
@@ -218,6 +244,8 @@ class RunConfig:
         upstream: the runs this one was trained on (stage 1: the shape run, if any; stage 2:
             the stage-1 run and its shape run).
         kp1_noise_m: stage 2: the stage-1 keypoint jitter in training.
+        fold_runs: stage 2: the stage-1 runs of the folds whose outputs it was trained on
+            (``egopose train stage2 --fold-run``; empty: the stage-1 run's own outputs).
         method: baselines: the paper's column name.
         train: the training config (set by the loop).
         code: ``egopose`` version and git commit of the code that trained it.
@@ -234,6 +262,7 @@ class RunConfig:
     loss_weights: LossWeights | None = None
     upstream: tuple[UpstreamRun, ...] = ()
     kp1_noise_m: float | None = None
+    fold_runs: tuple[UpstreamRun, ...] = ()
     method: str | None = None
     train: TrainConfig | None = None
     code: Mapping[str, Any] | None = None
@@ -257,6 +286,9 @@ class RunConfig:
             raise ValueError(f"RunConfig.mask_source={self.mask_source!r}: want one of "
                              f"{', '.join(MASK_SOURCES)} or None")  # fmt: skip
         object.__setattr__(self, "upstream", tuple(self.upstream))
+        object.__setattr__(self, "fold_runs", tuple(self.fold_runs))
+        if any(u.stage != "stage1" for u in self.fold_runs):
+            raise ValueError("RunConfig.fold_runs: stage-1 runs only")
         stages = [u.stage for u in self.upstream]
         if len(set(stages)) != len(stages):
             raise ValueError(f"RunConfig.upstream: one run per stage, got {stages}")
@@ -331,6 +363,8 @@ class RunConfig:
             out["upstream"] = {k: refs.get(k) for k in keys}
         if s == "stage2":
             out["kp1_noise_m"] = self.kp1_noise_m
+        if self.fold_runs:
+            out["fold_runs"] = [u.to_dict() for u in self.fold_runs]
         for name in ("train", "code", "result"):
             value = getattr(self, name)
             if value is not None:
@@ -366,7 +400,7 @@ class RunConfig:
             # (the shipped models, egopose.runs.pretrained, refer to each other that way).
             here = Path(source).parent
             upstream = [
-                UpstreamRun(stage, here / ref["path"], str(ref["weights_sha256"]))  # type: ignore[arg-type]
+                _upstream(stage, ref, here)
                 for stage, key in _UPSTREAM_KEY.items()
                 if (ref := (data.get("upstream") or {}).get(key)) is not None
             ]
@@ -386,6 +420,7 @@ class RunConfig:
                 upstream=tuple(upstream),
                 kp1_noise_m=None if data.get("kp1_noise_m") is None
                 else float(data["kp1_noise_m"]),
+                fold_runs=tuple(_upstream("stage1", r, here) for r in data.get("fold_runs") or ()),
                 method=data.get("method"),
                 train=None if data.get("train") is None else TrainConfig.from_dict(data["train"]),
                 code=data.get("code"),

@@ -41,6 +41,7 @@ from egopose.runs.inputs import rgb_to_tensor
 from egopose.synthesis import storage
 from egopose.synthesis.splits import make_split
 from egopose.training import augment
+from egopose.training.folds import Fold, deal_folds
 
 __all__ = [
     "FrameBatch",
@@ -396,6 +397,7 @@ def open_training_data(
     full_rate_only: bool = False,
     labels_size: int | None = None,
     attitude: bool = False,
+    fold: Fold | None = None,
 ) -> TrainingData:
     """Open the train side of ``roots``, hold out validation subjects, load both pools.
 
@@ -407,7 +409,8 @@ def open_training_data(
     several consecutive frames (``stage1_rnn`` clips, pd-egopose, HeadOnly), which a strided
     sequence does not have at the dataset's fps. (Validation never holds strided sequences: only
     train-only sources may be strided.) ``attitude``: the motion windows carry the attitude rows
-    (``ModelConfig.attitude``).
+    (``ModelConfig.attitude``). ``fold``: leave that fold's sequences out of the training pool
+    (:mod:`egopose.training.folds`; recorded in the identity, with the sequences left out).
     """
     dataset = SyntheticDataset(
         [str(r) for r in roots],
@@ -418,6 +421,12 @@ def open_training_data(
         sources=sources,
     )
     train_ids, val_ids, held_out = holdout_subjects(dataset, val_subjects, seed)
+    left_out: list[str] = []
+    if fold is not None:
+        frames = {r["id"]: int(r["frames"]) for r in dataset.records}
+        dealt = deal_folds(frames, train_ids, fold.n)
+        left_out = sorted(i for i in train_ids if dealt[i] == fold.k)
+        train_ids = [i for i in train_ids if dealt[i] != fold.k]
     if full_rate_only:
         strided = {r["id"] for r in dataset.records if int(r.get("stride", 1)) != 1}
         train_ids = [i for i in train_ids if i not in strided]
@@ -450,5 +459,7 @@ def open_training_data(
             sources=None if sources is None else tuple(sources),
         ),
         train_sequences=tuple(sorted(r["id"] for r in dataset.records)),
+        fold=None if fold is None else (fold.k, fold.n),
+        fold_sequences=tuple(left_out),
     )
     return TrainingData(train=train, val=val, info=info)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ from egopose.runs.inputs import stage1_camera, volume_input
 from egopose.runs.networks import load_networks
 from egopose.runs.tensors import CheckpointError
 from egopose.training.data import FramePool, TrainingData
+from egopose.training.fold_runs import load_fold_runs
 from egopose.training.frame_inputs import (
     FrameMemo,
     PoseBatch,
@@ -71,6 +73,7 @@ class Stage2Task:
         precompute_masks: bool = True,
         progress: bool = False,
         kp1_noise_m: float = 0.0,
+        fold_runs: Sequence[Path] = (),
     ) -> None:
         if not (math.isfinite(kp1_noise_m) and kp1_noise_m >= 0):
             raise ValueError(f"kp1_noise_m must be >= 0, got {kp1_noise_m}")
@@ -118,17 +121,23 @@ class Stage2Task:
             assert shape_ref is not None
             precompute_shape_masks(self.inputs, data, shape_ref, progress)
         self._stage1_out = FrameMemo()
-        self.model = Stage2(self.cfg)
+        # Out of fold (egopose.training.fold_runs): each training frame's stage-1 outputs come
+        # from the fold run that left it out; their motion features are not stage 1's, so this
+        # stage 2 goes without one.
+        self.folds = load_fold_runs(fold_runs, s1_config, data) if fold_runs else None
+        cfg2 = dataclasses.replace(cfg1, stage2_motion_feature=False) if self.folds else cfg1
+        self.model = Stage2(cfg2)
         self.num_train = len(data.train)
         self.val_max_frames = val_max_frames
         self.run_config = RunConfig(
             stage="stage2",
-            model=self.cfg,
+            model=cfg2,
             dataset=data.info,
             mask_source=source,
             loss_weights=self.inputs.weights,
             upstream=(stage1_ref,) if shape_ref is None else (stage1_ref, shape_ref),
             kp1_noise_m=self.kp1_noise_m,
+            fold_runs=() if self.folds is None else self.folds.refs,
         )
 
     def _batch(self, pool: FramePool, indices: np.ndarray, mirror: np.ndarray) -> _Stage2Batch:
@@ -139,17 +148,17 @@ class Stage2Task:
         assert mask is not None
         n = self.cfg.volume_size
 
-        def compute(rows: np.ndarray) -> list[tuple[Any, ...]]:
+        def run(net: torch.nn.Module, rows: np.ndarray) -> list[tuple[Any, ...]]:
             r = torch.from_numpy(rows)
             with torch.no_grad():
-                out = self.stage1(
+                out = net(
                     None if pb.mhi is None else pb.mhi[r],
                     None if pb.shape_input is None else pb.shape_input[r],
                 )
             R, p = stage1_camera(out.keypoints, out.f, out.u, self.inputs.head_to_camera_m)
             volume = volume_input(mask[r], R, p, self.inputs.mask_camera, self.cfg)
             bits = np.packbits(volume.numpy().reshape(len(rows), -1) > 0.5, axis=1)
-            mf = out.motion_feature
+            mf = out.motion_feature if self.model.uses_motion else None
             return [
                 (
                     out.keypoints[k].numpy(),
@@ -160,6 +169,15 @@ class Stage2Task:
                 )
                 for k in range(len(rows))
             ]
+
+        def compute(rows: np.ndarray) -> list[tuple[Any, ...]]:
+            if self.folds is None or pool is not self.data.train:
+                return run(self.stage1, rows)
+            outs: list[Any] = [None] * len(rows)
+            for net, at in self.folds.groups(frames.indices[rows]):
+                for k, value in zip(at, run(net, rows[at]), strict=True):
+                    outs[k] = value
+            return outs
 
         outs = self._stage1_out.get(frames, compute)
         kp1 = torch.from_numpy(np.stack([o[0] for o in outs]))
