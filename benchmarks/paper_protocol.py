@@ -264,6 +264,8 @@ def _headline(results: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for split, r in results.items():
         m = {k: v["keypoints_cm"]["mean"] for k, v in r["methods"].items()}
+        if "AllStand" not in m:  # an --only run that did not score it
+            continue
         rows: dict[str, Any] = {}
         for method in ("FullModel", ATTITUDE_ROW):
             if method not in m:
@@ -280,7 +282,7 @@ def _headline(results: dict[str, Any]) -> dict[str, Any]:
                 if base in m:
                     margin = m[base] - m[method]
                     row[f"ahead_of_{base}_cm"] = round(margin, 2)
-                    row["met"] = row["met"] and margin > need
+                    row["met"] = row["met"] and (margin >= need if need else margin > 0)
             rows[method] = row
         out[split] = rows
     return out

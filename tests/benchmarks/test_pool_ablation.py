@@ -178,3 +178,7 @@ def test_paper_protocol_headline_ratio_and_baseline_margins() -> None:
     paper = h["paper"]["FullModel"]  # 0.75 > 0.70 although ahead of xr-egopose
     assert paper["ahead_of_xr-egopose_cm"] == pytest.approx(0.5) and not paper["met"]
     assert "FullModel+attitude" not in h["paper"]
+    results["by_subject"]["methods"]["xr-egopose"]["keypoints_cm"]["mean"] = 8.5  # exactly 0.5
+    assert paper_protocol._headline(results)["by_subject"]["FullModel+attitude"]["met"]
+    del results["paper"]["methods"]["AllStand"]
+    assert "paper" not in paper_protocol._headline(results)

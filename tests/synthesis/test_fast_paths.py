@@ -330,3 +330,31 @@ def test_sphere_cull_keeps_every_tile_a_ray_of_which_hits_the_sphere() -> None:
     assert (kept & ~hits).sum() < 0.5 * (~hits).sum()
     runs = _cull(c32, r32, tiles, pieces=4).numpy()
     np.testing.assert_array_equal(runs, kept.reshape(2, 10, 4, -1).any(axis=2))
+
+
+def test_ellipsoid_cull_keeps_every_tile_a_ray_of_which_enters_the_ellipsoid() -> None:
+    """``render._cull_ellipsoids`` (two matrix products per chunk) against the exact ray-quadric
+    test of every ray of every tile, for random ellipsoids in front of and beside the camera."""
+    from egopose.geometry.transforms import axis_angle_matrix
+    from egopose.synthesis.render import _cull_ellipsoids, _ellipsoid_metric
+
+    tiles = _ray_tiles(CAM, "cpu", 8)
+    rng = np.random.default_rng(5)
+    centres = rng.normal(size=(2, 30, 3)) * 0.35 + np.array([0.0, 0.1, 0.25])
+    semi = rng.uniform(0.02, 0.12, size=(2, 30, 3))
+    axes = rng.normal(size=(2, 30, 3))
+    R = axis_angle_matrix(axes)
+    M = _ellipsoid_metric(torch.tensor(R), torch.tensor(semi)).numpy()
+    outside = np.einsum("bei,beij,bej->be", centres, M, centres) > 1.0
+    kept = _cull_ellipsoids(
+        torch.tensor(centres, dtype=torch.float32), torch.tensor(M, dtype=torch.float32), tiles
+    ).numpy()
+    rays = tiles.cast.rays.transpose(1, 2, 0).astype(np.float64)  # (T, S2, 3)
+    dMc = np.einsum("tsi,beij,bej->bets", rays, M, centres)
+    dMd = np.einsum("tsi,beij,tsj->bets", rays, M, rays)
+    cMc1 = np.einsum("bei,beij,bej->be", centres, M, centres)[..., None, None] - 1.0
+    enters = (dMc > 0) & (dMc**2 - dMd * cMc1 >= 0) & tiles.cast.real
+    hits = enters.any(axis=-1) & outside[..., None]
+    assert not (hits & ~kept).any()
+    assert hits.sum() > 100
+    assert (kept & ~hits).sum() < 0.5 * (~hits).sum()

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from egopose.cli import app
+from egopose.models import ModelConfig
 from egopose.runs import read_run_config
 from egopose.runs.networks import load_networks, load_stage1
 from egopose.runs.tensors import CheckpointError
@@ -105,21 +106,23 @@ def test_out_of_fold_stage2_trains_on_each_frame_from_the_run_that_left_it_out(
         sid: k for k in (1, 2)
         for sid in read_run_config(fold_runs / f"f{k}").require_dataset().fold_sequences
     }  # fmt: skip
-    idx = np.arange(len(pool))
-    batch = task._batch(pool, idx, np.zeros(len(idx), bool))
-    frames = pool.batch(idx, np.zeros(len(idx), bool))
-    pb = task.inputs.build(frames, 1, pool.width)
     nets = {k: load_stage1(fold_runs / f"f{k}")[0] for k in (1, 2)}
     main = load_stage1(fold_runs / "s1")[0]
-    with torch.no_grad():
-        want = {k: net(pb.mhi, pb.shape_input).keypoints for k, net in nets.items()}
-        own = main(pb.mhi, pb.shape_input).keypoints
+    rng = np.random.default_rng(0)
     fold = np.array([left_out[pool.sequence_ids[s]] for s in pool.sequence_of_frame])
-    for k in (1, 2):
-        at = torch.from_numpy(np.flatnonzero(fold == k))
-        assert len(at) > 0
-        torch.testing.assert_close(batch.kp1[at], want[k][at], atol=1e-6, rtol=0)
-        assert (batch.kp1[at] - own[at]).abs().max() > 1e-4  # not the stage-1 run's own outputs
+    first = rng.permutation(len(pool))[: len(pool) // 2]
+    for idx in (first, rng.permutation(len(pool))[: 3 * len(pool) // 4]):  # the memo, partly
+        mirror = rng.random(len(idx)) < 0.5
+        batch = task._batch(pool, idx, mirror)
+        pb = task.inputs.build(pool.batch(idx, mirror), 1, pool.width)
+        with torch.no_grad():
+            want = {k: net(pb.mhi, pb.shape_input).keypoints for k, net in nets.items()}
+            own = main(pb.mhi, pb.shape_input).keypoints
+        for k in (1, 2):
+            at = torch.from_numpy(np.flatnonzero(fold[idx] == k))
+            assert len(at) > 0
+            torch.testing.assert_close(batch.kp1[at], want[k][at], atol=1e-6, rtol=0)
+            assert (batch.kp1[at] - own[at]).abs().max() > 1e-4  # not the stage-1 run's own
     assert batch.motion_feature is None
     val = task._batch(data.val, np.arange(4), np.zeros(4, bool))  # validation: the stage-1 run
     vpb = task.inputs.build(data.val.batch(np.arange(4), np.zeros(4, bool)), 1, data.val.width)
@@ -169,3 +172,17 @@ def test_an_out_of_fold_stage2_evaluates(fold_runs: Path, tiny_dataset: Path) ->
     assert r.exit_code == 0, r.output
     cell = json.loads((out / "results.json").read_text())["methods"]["OOF"]["keypoints_cm"]
     assert np.isfinite(cell["mean"]) and cell["mean"] > 0
+
+
+def test_fold_records_are_checked_on_load() -> None:
+    from egopose.runs.config import DatasetIdentity, RunConfig, UpstreamRun
+
+    base = {"roots": ["/d"], "manifest_hash": "h", "camera": {}, "head_to_camera_m": [0.0, 0.0, 0.0]}
+    assert DatasetIdentity.from_dict({**base, "fold": [2, 3]}).fold == (2, 3)
+    for bad in ("12", [1.7, 2], [1, 1], [0, 2], [3, 2], [True, 2], [1, 2, 3]):
+        with pytest.raises(ValueError, match="DatasetIdentity.fold"):
+            DatasetIdentity.from_dict({**base, "fold": bad})
+    ref = UpstreamRun("stage1", Path("/r"), "0" * 64)
+    with pytest.raises(ValueError, match="only a stage-2 run"):
+        RunConfig(stage="stage1", model=ModelConfig(), fold_runs=(ref,))
+    assert RunConfig(stage="stage2", model=ModelConfig(), fold_runs=(ref,)).fold_runs == (ref,)

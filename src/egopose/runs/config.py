@@ -110,6 +110,19 @@ class SplitIdentity:
         }
 
 
+def _fold(value: Any) -> tuple[int, int]:
+    """A recorded fold ``[k, n]`` (``1 <= k <= n``, ``n >= 2``) as a tuple; else ValueError."""
+    fold = tuple(value) if isinstance(value, list | tuple) else ()
+    if not (
+        len(fold) == 2
+        and all(isinstance(v, int) and not isinstance(v, bool) for v in fold)
+        and 1 <= fold[0] <= fold[1]
+        and fold[1] >= 2
+    ):
+        raise ValueError(f"DatasetIdentity.fold: want [k, n], 1 <= k <= n, n >= 2; got {value!r}")
+    return fold  # type: ignore[return-value]
+
+
 @dataclass(frozen=True)
 class DatasetIdentity:
     """Which data a run was trained on.
@@ -148,10 +161,7 @@ class DatasetIdentity:
                              f"{self.head_to_camera_m!r}")  # fmt: skip
         object.__setattr__(self, "camera", MappingProxyType(dict(self.camera)))
         if self.fold is not None:
-            k, n = (int(v) for v in self.fold)  # two counts, 1 <= k <= n
-            if not 1 <= k <= n:
-                raise ValueError(f"DatasetIdentity.fold: want (k, n) with 1 <= k <= n, got {k}/{n}")
-            object.__setattr__(self, "fold", (k, n))
+            object.__setattr__(self, "fold", _fold(self.fold))
         for name in (
             "roots",
             "train_subjects",
@@ -207,7 +217,7 @@ class DatasetIdentity:
                 sources=None if split.get("sources") is None else tuple(split["sources"]),
             ),
             train_sequences=tuple(data.get("train_sequences", ())),
-            fold=None if data.get("fold") is None else tuple(data["fold"]),
+            fold=None if data.get("fold") is None else _fold(data["fold"]),
             fold_sequences=tuple(data.get("fold_sequences", ())),
         )
 
@@ -287,6 +297,10 @@ class RunConfig:
                              f"{', '.join(MASK_SOURCES)} or None")  # fmt: skip
         object.__setattr__(self, "upstream", tuple(self.upstream))
         object.__setattr__(self, "fold_runs", tuple(self.fold_runs))
+        if self.fold_runs and self.stage != "stage2":
+            raise ValueError(
+                f"RunConfig.fold_runs: only a stage-2 run has them, not a {self.stage}"
+            )
         if any(u.stage != "stage1" for u in self.fold_runs):
             raise ValueError("RunConfig.fold_runs: stage-1 runs only")
         stages = [u.stage for u in self.upstream]

@@ -63,7 +63,6 @@ __all__ = ["RenderOutput", "render_self_view"]
 _CAPSULE_CULL_SPHERES = 6
 _DEFAULT_TILE = 8
 _DEFAULT_CHUNK_FRAMES = 16
-_INSIDE_ROW = torch.tensor([0.0, 0.0, 0.0, 0.0, 1.0])
 
 
 @dataclass
@@ -202,7 +201,7 @@ def _cull(centres: Tensor, radii: Tensor, tiles: _RayTiles, pieces: int = 1) -> 
     rows = torch.cat([centres, -dist_cos_h[..., None], radii[..., None]], dim=-1)  # (B, Q, 5)
     inside = dist <= radii
     if bool(inside.any()):
-        rows = torch.where(inside[..., None], _INSIDE_ROW, rows)
+        rows = torch.where(inside[..., None], rows.new_tensor([0.0, 0.0, 0.0, 0.0, 1.0]), rows)
     gap = rows @ tiles.cull_cone  # (B, Q, T)
     if pieces > 1:
         gap = gap.unflatten(1, (-1, pieces)).amax(dim=2)

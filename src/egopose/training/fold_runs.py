@@ -90,7 +90,9 @@ def load_fold_runs(runs: Sequence[Path], stage1: RunConfig, data: TrainingData) 
             their_shape and shape and their_shape.sha256 != shape.sha256
         ):
             problems.append("another shape net than the stage-1 run")
-        if k in by_fold:
+        if seen and n != seen[0][1]:
+            problems.append(f"folds of {n}, where {by_fold[seen[0][0]][0]} is of {seen[0][1]}")
+        elif k in by_fold:
             problems.append(f"fold {k}/{n} twice (also {by_fold[k][0]})")
         if problems:
             raise CheckpointError(f"{where}: fold run {k}/{n}: {'; '.join(problems)}")
