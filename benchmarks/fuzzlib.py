@@ -3,12 +3,12 @@ cases) and ``tests/fuzz/`` (a bounded number per reader).
 
 Design. Each reader has a valid **seed** file made in code (:data:`READERS`; the seeds are in
 ``fuzz_seeds.py``), a **read** function and a **plausibility check** of what it returns. A case
-is the seed after one to three seeded mutations (``fuzz_mutations.mutate``: byte flips, deletions, insertions, truncation, line
-duplication/deletion/swaps, number tokens replaced by nan/inf/huge/negative/empty values, and,
-for JSON seeds, structure-aware mutations: a key dropped, a value of the wrong type, nested
-garbage, deep nesting, huge integers). Case ``i`` of reader ``r`` with seed ``s`` is fully
-determined by ``random.Random(f"{s}:{r}:{i}")``, so any reported case can be replayed with
-:func:`run_case`.
+is the seed after one to three seeded mutations (``fuzz_mutations.mutate``: byte flips,
+deletions, insertions, truncation, line duplication/deletion/swaps, number tokens replaced by
+nan/inf/huge/negative/empty values, and, for JSON seeds, structure-aware mutations: a key
+dropped, a value of the wrong type, nested garbage, deep nesting, huge integers). Case ``i`` of
+reader ``r`` with seed ``s`` is fully determined by ``random.Random(f"{s}:{r}:{i}")``, so any
+reported case can be replayed with :func:`run_case`.
 
 Each case ends in one of:
 

@@ -64,6 +64,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -350,9 +351,18 @@ def main() -> None:
         help=f"also {ATTITUDE_ROW} on both splits and the baselines on the by-subject split",
     )
     ap.add_argument("--only", nargs="*", default=None, help="run only these job names")
+    ap.add_argument(
+        "--lanes",
+        type=int,
+        default=2,
+        help="jobs at once, one thread each (benchmarks/protocol_jobs.py; 1: in order)",
+    )
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/paper_protocol.json"))
     args = ap.parse_args()
+    if args.lanes < 1:
+        sys.exit(f"error: --lanes must be >= 1, got {args.lanes}")
+    started = time.perf_counter()
 
     def log(text: str) -> None:
         print(text, flush=True)
@@ -365,7 +375,7 @@ def main() -> None:
     jobs = select_jobs(
         [synth_job(args.data, ds, args), *_jobs(ds, runs, eval_dir, args)], args.only
     )
-    state = run_jobs(jobs, work / "protocol_state.json", log)
+    state = run_jobs(jobs, work / "protocol_state.json", log, lanes=args.lanes)
 
     results: dict[str, Any] = {}
     for key in ("paper", "by_subject"):
@@ -381,6 +391,8 @@ def main() -> None:
         "pool": _pool(ds),
         "seconds": seconds,
         "total_minutes": round(sum(seconds.values()) / 60.0, 1),
+        "lanes": args.lanes,
+        "wall_minutes_this_run": round((time.perf_counter() - started) / 60.0, 1),
         "paper_minutes": round(sum(v for k, v in seconds.items() if k not in beyond) / 60.0, 1),
         "beyond_paper_minutes": round(sum(v for k, v in seconds.items() if k in beyond) / 60, 1),
         "paper_table_1": paper_table["methods"],

@@ -56,6 +56,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -232,9 +233,18 @@ def main() -> None:
     ap.add_argument("--max-frames-per-sequence", type=int, default=0,
                     help="smoke run: egopose synth --max-frames-per-sequence")  # fmt: skip
     ap.add_argument("--only", nargs="*", default=None, help="run only these job names")
+    ap.add_argument(
+        "--lanes",
+        type=int,
+        default=2,
+        help="jobs at once, one thread each (benchmarks/protocol_jobs.py; 1: in order)",
+    )
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/pool_ablation.json"))
     args = ap.parse_args()
+    if args.lanes < 1:
+        sys.exit(f"error: --lanes must be >= 1, got {args.lanes}")
+    started = time.perf_counter()
 
     def log(text: str) -> None:
         print(text, flush=True)
@@ -253,12 +263,12 @@ def main() -> None:
     jobs = [synth, *train_jobs(ds, runs, val_subjects, args), *eval_jobs(ds, runs, eval_dir, args)]
     jobs = select_jobs(jobs, args.only)
     state_path = work / "ablation_state.json"
-    run_jobs([j for j in jobs if j["name"] == "synth"], state_path, log)
+    run_jobs([j for j in jobs if j["name"] == "synth"], state_path, log, lanes=args.lanes)
     manifest_path = ds / "manifest.json"
     held_frames = None
     if manifest_path.is_file():  # the held-out actor must be on the test side only
         held_frames = check_held_out(json.loads(manifest_path.read_text("utf-8")), held_out)
-    run_jobs([j for j in jobs if j["name"] != "synth"], state_path, log)
+    run_jobs([j for j in jobs if j["name"] != "synth"], state_path, log, lanes=args.lanes)
     state = read_state(state_path)
 
     results: dict[str, Any] = {}
@@ -281,6 +291,8 @@ def main() -> None:
         "test_frames": {t: r.get("n_frames") for t, r in results.items()},
         "seconds": seconds,
         "total_minutes": round(sum(seconds.values()) / 60.0, 1),
+        "lanes": args.lanes,
+        "wall_minutes_this_run": round((time.perf_counter() - started) / 60.0, 1),
     }
     write_json_atomic(args.out, report)
     md = ["# Pool ablation (keypoint error, cm)", "", "```", text, "```", "",

@@ -182,3 +182,71 @@ def test_paper_protocol_headline_ratio_and_baseline_margins() -> None:
     assert paper_protocol._headline(results)["by_subject"]["FullModel+attitude"]["met"]
     del results["paper"]["methods"]["AllStand"]
     assert "paper" not in paper_protocol._headline(results)
+
+
+def test_dependencies_follow_outputs_runs_and_the_first_user_of_a_shape_run() -> None:
+    jobs = [
+        {"name": "synth", "args": ["synth", "--out", "/w/ds"]},
+        {"name": "shape", "args": ["train", "shape", "--data", "/w/ds", "--out", "/w/shape"]},
+        {"name": "xr", "args": ["train", "xr_egopose", "--data", "/w/ds", "--out", "/w/xr"]},
+        {"name": "s1", "args": ["train", "stage1", "--data", "/w/ds", "--shape-run", "/w/shape",
+                                "--out", "/w/s1"]},
+        {"name": "mo", "args": ["train", "stage1", "--data", "/w/ds", "--shape-run", "/w/shape",
+                                "--out", "/w/mo"]},
+        {"name": "s2", "args": ["train", "stage2", "--data", "/w/ds", "--stage1-run", "/w/s1",
+                                "--out", "/w/s2"]},
+        {"name": "eval", "args": ["eval", "--data", "/w/ds", "--runs", "A=/w/s2", "B=/w/xr",
+                                  "--out", "/w/eval"]},
+    ]  # fmt: skip
+    deps = protocol_jobs.dependencies(jobs)
+    assert deps["synth"] == set() and deps["shape"] == deps["xr"] == {"synth"}
+    assert deps["s1"] == {"synth", "shape"}
+    assert deps["mo"] == {"synth", "shape", "s1"}  # s1 fills the shape run's mask cache first
+    assert deps["s2"] == {"synth", "s1"} and deps["eval"] == {"synth", "s2", "xr"}
+
+
+def test_lanes_run_independent_jobs_together_and_dependents_after(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import subprocess
+
+    marks = tmp_path / "marks"
+
+    def fake_command(job: dict) -> list[str]:  # sleeps; prints its thread count; may fail
+        name, fails = job["name"], "boom" in job["args"]
+        code = "\n".join([
+            "import os, sys, time",
+            f"open({str(marks)!r}, 'a').write('start {name} %f\\n' % time.time())",
+            "time.sleep(0.6)",
+            f"print('{name} done', os.environ['OMP_NUM_THREADS'])",
+            f"open({str(marks)!r}, 'a').write('end {name} %f\\n' % time.time())",
+            f"sys.exit({3 if fails else 0})",
+        ])  # fmt: skip
+        return [sys.executable, "-c", code]
+
+    monkeypatch.setattr(protocol_jobs, "_command", fake_command)
+    jobs = [
+        {"name": "a", "args": ["train", "--out", "/w/a"]},
+        {"name": "b", "args": ["train", "--out", "/w/b"]},
+        {"name": "c", "args": ["eval", "--runs", "X=/w/a", "--out", "/w/c"]},
+    ]
+    lines: list[str] = []
+    state = protocol_jobs.run_jobs(jobs, tmp_path / "state.json", lines.append, lanes=2)
+    assert set(state) == {"a", "b", "c"} and state["c"]["threads"] == 1
+    t = {}
+    for line in marks.read_text().splitlines():
+        what, name, when = line.split()
+        t[what, name] = float(when)
+    assert t["start", "b"] < t["end", "a"] and t["start", "a"] < t["end", "b"]  # side by side
+    assert t["start", "c"] >= t["end", "a"]  # after the run it scores
+    assert any(ln.startswith("[c]") and "c done 1" in ln for ln in lines)  # its last line
+    lines.clear()
+    protocol_jobs.run_jobs(jobs, tmp_path / "state.json", lines.append, lanes=2)
+    assert lines == ["[done] a (1 s)", "[done] b (1 s)", "[done] c (1 s)"]
+    broken = [{"name": "d", "args": ["boom", "--out", "/w/d"]},
+              {"name": "e", "args": ["train", "--out", "/w/e"]},
+              {"name": "f", "args": ["eval", "--runs", "X=/w/d", "--out", "/w/f"]}]  # fmt: skip
+    with pytest.raises(subprocess.CalledProcessError, match=r"\['d'\]"):
+        protocol_jobs.run_jobs(broken, tmp_path / "s2.json", lines.append, lanes=2)
+    recorded = protocol_jobs.read_state(tmp_path / "s2.json")
+    assert set(recorded) == {"e"}  # the job beside the failure finished; its dependent never ran

@@ -177,7 +177,8 @@ def test_an_out_of_fold_stage2_evaluates(fold_runs: Path, tiny_dataset: Path) ->
 def test_fold_records_are_checked_on_load() -> None:
     from egopose.runs.config import DatasetIdentity, RunConfig, UpstreamRun
 
-    base = {"roots": ["/d"], "manifest_hash": "h", "camera": {}, "head_to_camera_m": [0.0, 0.0, 0.0]}
+    base = {"roots": ["/d"], "manifest_hash": "h", "camera": {}}
+    base["head_to_camera_m"] = [0.0, 0.0, 0.0]
     assert DatasetIdentity.from_dict({**base, "fold": [2, 3]}).fold == (2, 3)
     for bad in ("12", [1.7, 2], [1, 1], [0, 2], [3, 2], [True, 2], [1, 2, 3]):
         with pytest.raises(ValueError, match="DatasetIdentity.fold"):
