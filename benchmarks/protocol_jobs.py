@@ -8,15 +8,17 @@ benchmark continues where it stopped (an interrupted ``egopose train`` resumes f
 checkpoint, ``egopose synth`` reuses the sequences it wrote).
 
 Lanes. With ``lanes=1`` the jobs run one after another, in order, their output on this process's.
-With ``lanes=N`` up to N run at once, **each on one thread** (``OMP_NUM_THREADS=1``): on the
-2-core machine a training step on two threads is only about 1.35x faster than on one (the
-networks are small), so two one-thread jobs side by side do about 1.5x the work of one
-two-thread job. A job starts when the jobs it needs have finished (:func:`dependencies`: those
-whose ``--out`` it reads, and for a ``--shape-run``, the first job using that shape run, which
-fills its mask cache); ready jobs start in list order. Each job's output goes to
-``LOGS/NAME.log`` and its last line is printed when it ends. Jobs trained on one thread differ
-from two-thread runs in the last float bits, which training amplifies to the run-to-run spread
-(docs/paper_protocol.md). A failed job stops new starts; the running ones finish and are recorded.
+With ``lanes=N`` (threads in all) up to N run at once, **each on one thread**
+(``OMP_NUM_THREADS=1``): on the 2-core machine a training step on two threads is only about 1.35x
+faster than on one (the networks are small), so two one-thread jobs side by side do about 1.5x the
+work of one two-thread job. A job that is the only one ready when it starts takes every idle lane's
+thread (and holds them until it ends). A job starts when the jobs it needs have finished
+(:func:`dependencies`: those whose ``--out`` it reads, and for a ``--shape-run``, the first job
+using that shape run, which fills its mask cache); ready jobs start in list order. Each job's output
+goes to ``LOGS/NAME.log`` and its last line is printed when it ends. Jobs trained on one thread
+differ from two-thread runs in the last float bits, which training amplifies to the run-to-run
+spread (docs/paper_protocol.md). A failed job stops new starts; the running ones finish and are
+recorded.
 """
 
 from __future__ import annotations
@@ -96,11 +98,11 @@ def dependencies(jobs: Sequence[dict]) -> dict[str, set[str]]:
     return deps
 
 
-def _start(job: dict, logs: Path) -> tuple[subprocess.Popen, Any]:
-    """Start one job on one thread, its output to ``logs/NAME.log``."""
+def _start(job: dict, logs: Path, threads: int = 1) -> tuple[subprocess.Popen, Any]:
+    """Start one job on ``threads`` threads, its output to ``logs/NAME.log``."""
     logs.mkdir(parents=True, exist_ok=True)
     fh = open(logs / f"{job['name']}.log", "ab")  # noqa: SIM115 (closed when the job ends)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     return subprocess.Popen(_command(job), stdout=fh, stderr=subprocess.STDOUT, env=env), fh
 
 
@@ -115,26 +117,28 @@ def _last_line(path: Path) -> str:
 
 def _run_lanes(
     todo: list[dict], deps: dict[str, set[str]], lanes: int, logs: Path, log: Log,
-    record: Callable[[dict, float], None],
+    record: Callable[[dict, float, int], None],
 ) -> None:  # fmt: skip
     pending = list(todo)
     waiting_for = {j["name"] for j in todo}
-    running: dict[str, tuple[dict, subprocess.Popen, Any, float]] = {}
+    running: dict[str, tuple[dict, subprocess.Popen, Any, float, int]] = {}
     failed: list[str] = []
     while pending or running:
-        while not failed and len(running) < lanes:
-            ready = next((j for j in pending if not deps[j["name"]] & waiting_for), None)
-            if ready is None:
+        while not failed and (free := lanes - sum(r[4] for r in running.values())) > 0:
+            ready = [j for j in pending if not deps[j["name"]] & waiting_for]
+            if not ready:
                 break
-            pending.remove(ready)
-            proc, fh = _start(ready, logs)
-            running[ready["name"]] = (ready, proc, fh, time.perf_counter())
-            log(f"$ egopose {' '.join(ready['args'])}  [lane {len(running)}/{lanes}, "
-                f"log {logs / (ready['name'] + '.log')}]")  # fmt: skip
+            job = ready[0]
+            threads = free if len(ready) == 1 else 1  # the only job ready takes the idle lanes
+            pending.remove(job)
+            proc, fh = _start(job, logs, threads)
+            running[job["name"]] = (job, proc, fh, time.perf_counter(), threads)
+            log(f"$ egopose {' '.join(job['args'])}  [{threads} thread(s), "
+                f"log {logs / (job['name'] + '.log')}]")  # fmt: skip
         if not running:
             break
         time.sleep(0.2)
-        for name, (job, proc, fh, t0) in list(running.items()):
+        for name, (job, proc, fh, t0, threads) in list(running.items()):
             if proc.poll() is None:
                 continue
             fh.close()
@@ -146,7 +150,7 @@ def _run_lanes(
                 log(f"[{name}] failed (exit {proc.returncode}) after {seconds:.0f} s: {last}")
                 continue
             waiting_for.discard(name)
-            record(job, seconds)
+            record(job, seconds, threads)
             log(f"[{name}] {seconds:.0f} s: {last}")
     if failed:
         raise subprocess.CalledProcessError(1, f"jobs {failed} (logs in {logs})")
@@ -180,8 +184,9 @@ def run_jobs(
                 state = {}
             todo.append(job)
 
-        def record(job: dict, seconds: float) -> None:
-            state[job["name"]] = {"args": job["args"], "seconds": round(seconds, 1), "threads": 1}
+        def record(job: dict, seconds: float, threads: int) -> None:
+            state[job["name"]] = {"args": job["args"], "seconds": round(seconds, 1),
+                                  "threads": threads}  # fmt: skip
             write_json_atomic(state_path, state)
 
         _run_lanes(todo, dependencies(jobs), lanes, logs or state_path.parent / "logs", log, record)

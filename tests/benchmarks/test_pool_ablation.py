@@ -217,7 +217,7 @@ def test_lanes_run_independent_jobs_together_and_dependents_after(
         code = "\n".join([
             "import os, sys, time",
             f"open({str(marks)!r}, 'a').write('start {name} %f\\n' % time.time())",
-            "time.sleep(0.6)",
+            f"time.sleep({0.3 if name == 'b' else 0.6})",  # b ends well before a
             f"print('{name} done', os.environ['OMP_NUM_THREADS'])",
             f"open({str(marks)!r}, 'a').write('end {name} %f\\n' % time.time())",
             f"sys.exit({3 if fails else 0})",
@@ -232,17 +232,20 @@ def test_lanes_run_independent_jobs_together_and_dependents_after(
     ]
     lines: list[str] = []
     state = protocol_jobs.run_jobs(jobs, tmp_path / "state.json", lines.append, lanes=2)
-    assert set(state) == {"a", "b", "c"} and state["c"]["threads"] == 1
+    # a and b start together on one thread each; c, the only job left, takes both lanes
+    assert set(state) == {"a", "b", "c"} and state["a"]["threads"] == state["b"]["threads"] == 1
+    assert state["c"]["threads"] == 2
     t = {}
     for line in marks.read_text().splitlines():
         what, name, when = line.split()
         t[what, name] = float(when)
     assert t["start", "b"] < t["end", "a"] and t["start", "a"] < t["end", "b"]  # side by side
     assert t["start", "c"] >= t["end", "a"]  # after the run it scores
-    assert any(ln.startswith("[c]") and "c done 1" in ln for ln in lines)  # its last line
+    assert any(ln.startswith("[a]") and "a done 1" in ln for ln in lines)  # its last line
+    assert any(ln.startswith("[c]") and "c done 2" in ln for ln in lines)
     lines.clear()
     protocol_jobs.run_jobs(jobs, tmp_path / "state.json", lines.append, lanes=2)
-    assert lines == ["[done] a (1 s)", "[done] b (1 s)", "[done] c (1 s)"]
+    assert [ln.split(" (")[0] for ln in lines] == ["[done] a", "[done] b", "[done] c"]
     broken = [{"name": "d", "args": ["boom", "--out", "/w/d"]},
               {"name": "e", "args": ["train", "--out", "/w/e"]},
               {"name": "f", "args": ["eval", "--runs", "X=/w/d", "--out", "/w/f"]}]  # fmt: skip
