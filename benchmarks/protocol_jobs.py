@@ -172,25 +172,7 @@ def run_jobs(
     asking for another ``--work``) instead of being reported from the old data. ``lanes``: jobs
     at once (module docstring), their logs in ``logs`` (default: beside ``state_path``)."""
     state = read_state(state_path)
-    if lanes > 1:
-        todo = []
-        for job in jobs:
-            done = state.get(job["name"])
-            if done and done.get("args") == job["args"]:
-                log(f"[done] {job['name']} ({done['seconds']:.0f} s)")
-                continue
-            if job["name"] in resets and len(state) > int(done is not None):
-                log(f"[{job['name']}] runs again: the jobs recorded after it will rerun")
-                state = {}
-            todo.append(job)
-
-        def record(job: dict, seconds: float, threads: int) -> None:
-            state[job["name"]] = {"args": job["args"], "seconds": round(seconds, 1),
-                                  "threads": threads}  # fmt: skip
-            write_json_atomic(state_path, state)
-
-        _run_lanes(todo, dependencies(jobs), lanes, logs or state_path.parent / "logs", log, record)
-        return state
+    todo = []
     for job in jobs:
         done = state.get(job["name"])
         if done and done.get("args") == job["args"]:
@@ -199,8 +181,19 @@ def run_jobs(
         if job["name"] in resets and len(state) > int(done is not None):
             log(f"[{job['name']}] runs again: the jobs recorded after it will rerun")
             state = {}
-        seconds = run_job(job, log)
+        todo.append(job)
+
+    def record(job: dict, seconds: float, threads: int | None = None) -> None:
         state[job["name"]] = {"args": job["args"], "seconds": round(seconds, 1)}
+        if threads is not None:
+            state[job["name"]]["threads"] = threads
         write_json_atomic(state_path, state)
+
+    if lanes > 1:
+        _run_lanes(todo, dependencies(jobs), lanes, logs or state_path.parent / "logs", log, record)
+        return state
+    for job in todo:
+        seconds = run_job(job, log)
+        record(job, seconds)
         log(f"[{job['name']}] {seconds:.0f} s")
     return state
