@@ -144,12 +144,16 @@ def train_jobs(ds: Path, runs: Path, val_subjects: list[str], args: argparse.Nam
 
     shape = runs / "shape"
     jobs = [train("shape", "shape", shape, POOLS[-1][0])]
-    for pool, _ in POOLS:
+    for k, (pool, _) in enumerate(POOLS):
         r = runs / pool
+        # Each pool's stage 1 after the one before: it then predicts only the masks it adds
+        # (the shared shape run's cache), never the same ones as a stage 1 beside it.
+        after = {"after": [f"{POOLS[k - 1][0]}_stage1"]} if k else {}
         jobs += [
             train(f"{pool}_motion_only", "stage1", r / "motion_only", pool,
                   "--variant", "motion_only"),
-            train(f"{pool}_stage1", "stage1", r / "stage1", pool, "--shape-run", str(shape)),
+            {**train(f"{pool}_stage1", "stage1", r / "stage1", pool, "--shape-run", str(shape)),
+             **after},
             train(f"{pool}_stage2", "stage2", r / "stage2", pool,
                   "--stage1-run", str(r / "stage1")),
         ]  # fmt: skip

@@ -78,8 +78,9 @@ def run_job(job: dict, log: Log) -> float:
 
 def dependencies(jobs: Sequence[dict]) -> dict[str, set[str]]:
     """Per job, the earlier jobs it needs: those whose ``--out`` is one of its arguments (or the
-    path of a ``NAME=PATH`` argument, as ``egopose eval --runs`` takes), and for a job with
-    ``--shape-run S`` the first job with that same ``--shape-run S`` (its mask cache)."""
+    path of a ``NAME=PATH`` argument, as ``egopose eval --runs`` takes), for a job with
+    ``--shape-run S`` the first job with that same ``--shape-run S`` (its mask cache), and the
+    earlier jobs its ``"after"`` list names."""
     out_of: dict[str, str] = {}
     first_user: dict[str, str] = {}
     deps: dict[str, set[str]] = {}
@@ -92,7 +93,7 @@ def dependencies(jobs: Sequence[dict]) -> dict[str, set[str]]:
                 user = first_user.setdefault(args[k + 1], job["name"])
                 if user != job["name"]:
                     need.add(user)
-        deps[job["name"]] = need
+        deps[job["name"]] = need | (set(job.get("after", ())) & set(deps))
         if "--out" in args[:-1]:
             out_of[job["name"]] = args[args.index("--out") + 1]
     return deps

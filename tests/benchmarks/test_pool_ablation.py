@@ -203,6 +203,12 @@ def test_dependencies_follow_outputs_runs_and_the_first_user_of_a_shape_run() ->
     assert deps["s1"] == {"synth", "shape"}
     assert deps["mo"] == {"synth", "shape", "s1"}  # s1 fills the shape run's mask cache first
     assert deps["s2"] == {"synth", "s1"} and deps["eval"] == {"synth", "s2", "xr"}
+    jobs[4]["after"] = ["xr", "later"]  # named earlier jobs only
+    assert protocol_jobs.dependencies(jobs)["mo"] == {"synth", "shape", "s1", "xr"}
+    chain = protocol_jobs.dependencies(pa.train_jobs(Path("/ds"), Path("/r"), ["cmu:05"], _args()))
+    stage1 = [f"{p}_stage1" for p, _ in pa.POOLS]
+    for before, job in zip(stage1, stage1[1:], strict=False):
+        assert before in chain[job]  # each pool's stage 1 after the previous pool's
 
 
 def test_lanes_run_independent_jobs_together_and_dependents_after(
