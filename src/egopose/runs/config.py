@@ -120,7 +120,7 @@ def _fold(value: Any) -> tuple[int, int]:
         and fold[1] >= 2
     ):
         raise ValueError(f"DatasetIdentity.fold: want [k, n], 1 <= k <= n, n >= 2; got {value!r}")
-    return fold  # type: ignore[return-value]
+    return fold
 
 
 @dataclass(frozen=True)
