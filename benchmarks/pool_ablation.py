@@ -27,8 +27,11 @@ shape net's masks are cached per sequence (``<shape run>/mask_cache``), so each 
 predicts only the masks of the sequences the pool before it did not have; a shape net per pool
 would cost 4 more shape trainings and a mask pass over every pool (~31 min more, below).
 
-Expected wall time on the idle 2-core machine of docs/paper_protocol.md: **about 80 min**
-(estimated from that run's measured jobs; not measured itself yet). Synth ~14 min: CMU 24 562 +
+Expected wall time on the idle 2-core machine of docs/paper_protocol.md: **about 80 min** in
+one lane (estimated from that run's measured jobs, before the synth got about 3× faster and the
+shape net's preset grew). By default the jobs run in two lanes, one thread each
+(benchmarks/protocol_jobs.py); each pool's stage 1 runs after the previous pool's, so it predicts
+only the masks its pool adds. Synth ~14 min: CMU 24 562 +
 Bandai 1 31 912 + Bandai 2 5444 (stride 12) + HDM05 11 119 + 16 procedural sequences ~7200
 (~14 400 frames at stride 2) = ~80 200 frames at ~100 frames/s, plus ~0.1 s per sequence file.
 Training, per pool of N train-side frames (18 348, 50 260, 55 704, 63 465, 70 665; the linear
@@ -262,7 +265,7 @@ def main() -> None:
     cap = args.max_frames_per_sequence or None
     cmu_test, val_subjects = cmu_split_subjects((args.data / "cmu_mocap").resolve(), cap)
     log(f"test subjects {', '.join(cmu_test)} and {held_out}; validation {', '.join(val_subjects)}")
-    log("expected wall time: about 80 min on an idle 2-core CPU (see the module docstring)")
+    log("expected wall time: about 80 min in one lane on an idle 2-core CPU (module docstring)")
     synth = synth_job(args.data, ds, [*cmu_test, held_out], args)
     jobs = [synth, *train_jobs(ds, runs, val_subjects, args), *eval_jobs(ds, runs, eval_dir, args)]
     jobs = select_jobs(jobs, args.only)
