@@ -25,7 +25,6 @@ import numpy as np
 import torch
 
 from egopose.runs.config import CONFIG_NAME, RunConfig, UpstreamRun
-from egopose.runs.folder import upstream_ref
 from egopose.runs.networks import load_stage1
 from egopose.runs.tensors import CheckpointError
 from egopose.training.data import TrainingData
@@ -118,6 +117,10 @@ def load_fold_runs(runs: Sequence[Path], stage1: RunConfig, data: TrainingData) 
     order = sorted(by_fold)
     return FoldRuns(
         nets=tuple(by_fold[k][1] for k in order),
-        refs=tuple(upstream_ref(by_fold[k][0], "stage1") for k in order),
+        # load_stage1 verified each run's weights against its config: record that sha256
+        refs=tuple(
+            UpstreamRun("stage1", by_fold[k][0].resolve(), str(by_fold[k][2].weights_sha256))
+            for k in order
+        ),
         frame_fold=seq_fold[pool.sequence_of_frame],
     )
