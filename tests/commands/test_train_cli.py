@@ -90,6 +90,20 @@ def test_shape_then_stage1_then_stage2(ds: Path, tmp_path: Path) -> None:
     again = noisy.train_batch(idx, flip, cpu).kp1 - plain.train_batch(idx, flip, cpu).kp1
     torch.testing.assert_close(again, d)
 
+    # The crops design (beyond the paper): recorded in the model config, its own weights, and a
+    # run that loads as the networks evaluation and streaming use.
+    r = train(ds, "stage2", tmp_path / "s2c", "--stage1-run", str(tmp_path / "s1"),
+              "--stage2-design", "crops")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    s2c, weights = load_run(tmp_path / "s2c", stage="stage2")
+    assert s2c.model_config.stage2_design == "crops" and s2.model_config.stage2_design == "paper"
+    assert any(k.startswith("crops.crop_net") for k in weights)
+    assert not any(k.startswith("regressor") for k in weights)
+    from egopose.runs.networks import load_networks
+
+    nets = load_networks(tmp_path / "s2c")
+    assert nets.stage2 is not None and nets.stage2.crops is not None
+
 
 @pytest.mark.parametrize(
     "variant, extra",
@@ -115,6 +129,8 @@ def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
     assert r.exit_code == 2 and "--stage1-run" in r.output
     r = train(ds, "stage9", tmp_path / "x")
     assert r.exit_code == 2
+    r = train(ds, "stage1", tmp_path / "x", "--gt-mask", "--stage2-design", "crops")
+    assert r.exit_code == 2 and "--stage2-design is for stage 2" in r.output
     r = train(ds, "stage1", tmp_path / "x")
     assert r.exit_code == 1 and "--shape-run RUN" in r.output
     r = train(ds, "stage1", tmp_path / "x", "--gt-mask", "--val-subjects", "nobody")

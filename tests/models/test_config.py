@@ -68,6 +68,8 @@ def test_from_dict_missing_fields_take_preset_values() -> None:
         ({"use_coord_maps": 1}, "use_coord_maps"),
         ({"motion_feature_dim": True}, "motion_feature_dim"),
         ({"variant": "no_height", "mhi_rows": 12}, "mhi_rows"),
+        ({"stage2_design": "local"}, "stage2_design"),
+        ({"stage2_crop_radius": 0}, "stage2_crop_radius"),
     ],
 )
 def test_invalid_values_name_the_field(overrides: dict, field: str) -> None:

@@ -21,6 +21,13 @@ pytestmark = [
 ONNX_MAPPABLE = {
     "<built-in function getitem>",
     "aten._assert_tensor_metadata.default",
+    "aten._to_copy.default",  # Cast (stage 2's crops: voxel indices)
+    "aten.clamp.default",  # Clip
+    "aten.clone.default",  # Identity
+    "aten.constant_pad_nd.default",  # Pad
+    "aten.gather.default",  # GatherElements
+    "aten.round.default",  # Round
+    "aten.select.int",  # Gather
     "aten._native_batch_norm_legit_no_training.default",
     "aten.add.Tensor",
     "aten.addmm.default",
@@ -70,6 +77,15 @@ def _cases() -> list[tuple[str, torch.nn.Module, object]]:
                 (torch.rand(2, 1, 41, 41, 41) > 0.8).float(),
                 torch.rand(2, 512),
                 torch.randn(2, 17, 3),
+            ),
+        ),
+        (
+            "Stage2 crops",
+            Stage2(ModelConfig.preset("cpu", stage2_design="crops")),
+            lambda: (
+                (torch.rand(2, 1, 41, 41, 41) > 0.8).float(),
+                torch.rand(2, 512),
+                0.6 * torch.randn(2, 17, 3),  # some outside the 2 m cube
             ),
         ),
     ]

@@ -12,9 +12,14 @@ import pytest
 from egopose.runtime.backends import TorchNetworks
 from egopose.runtime.onnx_export import (
     EXPORT_MANIFEST,
+    OPSET,
     OnnxNetworks,
+    _export,
     compare_with_torch,
+    example_inputs,
     export_networks,
+    graph_specs,
+    open_session,
 )
 from egopose.runtime.stream_config import StreamConfig
 from egopose.runtime.streaming import StreamingEstimator
@@ -77,6 +82,26 @@ def test_streaming_onnx_backend_matches_torch(exported: tuple) -> None:
         y = np.stack([getattr(p, name) for p in b])
         np.testing.assert_allclose(y, x, atol=1e-4)
     assert [p.status for p in a] == [p.status for p in b]
+
+
+def test_the_crops_stage2_exports_and_matches_torch(tmp_path: Path) -> None:
+    """Stage 2's crops design (a gather at each keypoint's voxel) in onnxruntime, batch 3, with
+    keypoints inside the cube, on its faces and beyond it."""
+    import torch
+
+    nets = make_nets(seed=5, stage2_design="crops")
+    assert nets.stage2 is not None and nets.stage2.crops is not None
+    spec = next(s for s in graph_specs(nets) if s.name == "stage2")
+    _export(spec, tmp_path / spec.file, OPSET)
+    session = open_session(tmp_path / spec.file)
+    for seed in (1, 2):
+        inputs = example_inputs(nets, batch=3, seed=seed)["stage2"]
+        inputs["kp_stage1"] = inputs["kp_stage1"] * 3.0  # sd 1.2 m: many outside the 2 m cube
+        (got,) = session.run(None, {k: v.numpy() for k, v in inputs.items()})
+        with torch.no_grad():
+            want = nets.stage2(inputs["volume"], inputs["motion_feature"], inputs["kp_stage1"])
+        assert float((want - inputs["kp_stage1"]).abs().max()) > 1e-3  # it corrects
+        np.testing.assert_allclose(got, want.numpy(), atol=1e-4)
 
 
 def test_folder_from_other_weights_is_refused(exported: tuple) -> None:

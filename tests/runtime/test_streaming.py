@@ -33,7 +33,12 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def make_nets(
-    variant: str = "full", stage2: bool = True, seed: int = 0, *, attitude: str = "off"
+    variant: str = "full",
+    stage2: bool = True,
+    seed: int = 0,
+    *,
+    attitude: str = "off",
+    stage2_design: str = "paper",
 ) -> RunNetworks:
     """Random-weight networks of a small cpu-preset config, as a run would load them."""
     torch.manual_seed(seed)
@@ -45,11 +50,14 @@ def make_nets(
         mhi_window=WINDOW,
         volume_size=9,
         attitude=attitude,
+        stage2_design=stage2_design,
     )
     s1 = Stage1RNN(cfg) if variant == "stage1_rnn" else Stage1(cfg)
     s2 = Stage2(cfg) if stage2 else None
     if s2 is not None:  # the last layer starts at zero; make stage 2 do something
-        torch.nn.init.normal_(s2.regressor[-1].weight, std=0.05)
+        head = s2.regressor if s2.crops is None else s2.crops.head
+        assert head is not None
+        torch.nn.init.normal_(head[-1].weight, std=0.05)
     shape = ShapeNet(cfg) if (stage2 or cfg.uses_shape) else None
     for m in (shape, s1, s2):
         if m is not None:

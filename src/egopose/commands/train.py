@@ -93,6 +93,12 @@ def train_command(
         help="Stage 2: a stage-1 run of one fold (repeatable, folds 1/N..N/N): train on "
         "out-of-fold stage-1 outputs, without the motion feature.",
     ),
+    stage2_design: Literal["paper", "crops"] = typer.Option(
+        "paper",
+        "--stage2-design",
+        help="Stage 2: 'paper' (one feature of the whole pose volume) or 'crops' (beyond the "
+        "paper: each keypoint corrected from the volume around it).",
+    ),
     clip_frames: int = typer.Option(16, "--clip-frames", help="Clip length for stage1_rnn."),
     device: Device | None = typer.Option(None, "--device", help="Torch device (default: auto)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
@@ -123,6 +129,8 @@ def train_command(
         raise BadArgument("--fold is for stage 1 (the fold runs of an out-of-fold stage 2)")
     if fold_runs and stage != "stage2":
         raise BadArgument("--fold-run is for stage 2")
+    if stage2_design != "paper" and stage != "stage2":
+        raise BadArgument("--stage2-design is for stage 2")
     try:
         fold_of = None if fold is None else parse_fold(fold)
     except ValueError as exc:
@@ -225,6 +233,7 @@ def train_command(
                 progress=progress and ctx.is_main,
                 kp1_noise_m=kp1_noise_cm / 100.0,
                 fold_runs=list(fold_runs or ()),
+                design=stage2_design,
             )
         with write_failures("the last complete checkpoint is intact; free space and rerun"):
             result = train(task, cfg, out, ctx=ctx, progress=progress)

@@ -43,10 +43,12 @@ __all__ = [
     "ATTITUDES",
     "PRESETS",
     "SHAPE_DECODERS",
+    "STAGE2_DESIGNS",
     "VARIANTS",
     "Attitude",
     "ModelConfig",
     "ShapeDecoder",
+    "Stage2Design",
     "Variant",
 ]
 
@@ -55,6 +57,10 @@ Variant = Literal["full", "motion_only", "shape_only", "no_height", "stage1_rnn"
 """The ablation variants (module docstring)."""
 VARIANTS: tuple[str, ...] = get_args(Variant)
 ShapeDecoder = Literal["paper", "unet"]
+Stage2Design = Literal["paper", "crops"]
+"""Stage 2's design: the paper's (the whole volume in one feature) or ``crops`` (beyond the
+paper: the volume around each stage-1 keypoint as well, :mod:`egopose.models.keypoint_crops`)."""
+STAGE2_DESIGNS: tuple[str, ...] = get_args(Stage2Design)
 SHAPE_DECODERS: tuple[str, ...] = get_args(ShapeDecoder)
 Attitude = Literal["off", "head", "window"]
 """Where the attitude rows go (module docstring)."""
@@ -133,6 +139,11 @@ class ModelConfig:
             for a stage 2 trained on out-of-fold stage-1 outputs (``egopose train stage2
             --fold-run``): each fold run's motion feature is its own network's, not the stage-1
             run's, so that stage 2 takes the pose volume and the stage-1 keypoints only.
+        stage2_design: one of :data:`STAGE2_DESIGNS`: ``"paper"`` (a regressor on the whole
+            volume's feature) or ``"crops"`` (a correction per keypoint from the volume around
+            it, :mod:`egopose.models.keypoint_crops`; beyond the paper).
+        stage2_crop_radius: half-width in voxels of the ``crops`` design's crops (4: 9³ voxels,
+            ±20 cm at the paper's 5 cm grid).
     """
 
     if TYPE_CHECKING:
@@ -169,6 +180,8 @@ class ModelConfig:
     volume_feature_dim: int = 256
     stage2_hidden: int = 512
     stage2_motion_feature: bool = True
+    stage2_design: Stage2Design = "paper"
+    stage2_crop_radius: int = 4
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -183,6 +196,11 @@ class ModelConfig:
         for name in ("use_coord_maps", "stage2_motion_feature"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ModelConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        if self.stage2_design not in STAGE2_DESIGNS:
+            raise ValueError(
+                f"ModelConfig.stage2_design must be one of {STAGE2_DESIGNS}, "
+                f"got {self.stage2_design!r}"
+            )
         if self.attitude not in ATTITUDES:
             raise ValueError(
                 f"ModelConfig.attitude must be one of {ATTITUDES}, got {self.attitude!r}"
@@ -204,6 +222,7 @@ class ModelConfig:
             "rnn_hidden",
             "volume_feature_dim",
             "stage2_hidden",
+            "stage2_crop_radius",
         ):
             _check_positive_int(name, getattr(self, name))
         for name, length in (

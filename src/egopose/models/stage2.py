@@ -12,7 +12,12 @@ feature and the flattened stage-1 keypoints are concatenated and a ``Linear → 
 regressor (the fusion network's structure, paper 3.3) outputs the body keypoints alone; the head
 pose of stage 1 is kept.
 
-The regressor predicts a **correction** added to the stage-1 keypoints, and its last layer starts
+The ``crops`` design (``cfg.stage2_design``, beyond the paper) keeps the volume net but replaces
+the regressor with :class:`~egopose.models.keypoint_crops.KeypointCropHead`: every keypoint's
+correction comes from the volume around its stage-1 position, with the regressor's inputs (volume
+feature, motion feature, stage-1 keypoints) as a per-frame context.
+
+Either head predicts a **correction** added to the stage-1 keypoints, and its last layer starts
 at zero, so an untrained stage 2 returns the stage-1 pose exactly and training starts from the
 stage-1 error instead of from scratch. Stage 2 is trained on fixed stage-1 outputs: the caller
 passes detached keypoints and motion feature (the network does not detach them). The
@@ -28,6 +33,7 @@ from torch import Tensor, nn
 
 from egopose.models.blocks import check_shape, conv_bn_relu, mlp
 from egopose.models.config import ModelConfig
+from egopose.models.keypoint_crops import KeypointCropHead
 from egopose.skeleton.keypoints import NUM_KEYPOINTS
 
 __all__ = ["Stage2"]
@@ -57,11 +63,21 @@ class Stage2(nn.Module):
         self.uses_motion = cfg.uses_motion and cfg.stage2_motion_feature
         d_in = cfg.volume_feature_dim + NUM_KEYPOINTS * 3
         d_in += cfg.motion_feature_dim if self.uses_motion else 0
-        self.regressor = mlp(d_in, cfg.stage2_hidden, NUM_KEYPOINTS * 3)
-        last = self.regressor[-1]
-        assert isinstance(last, nn.Linear)
-        nn.init.zeros_(last.weight)
-        nn.init.zeros_(last.bias)
+        self.regressor: nn.Sequential | None = None
+        self.crops: KeypointCropHead | None = None
+        if cfg.stage2_design == "crops":
+            self.crops = KeypointCropHead(
+                d_in,
+                extent_m=cfg.volume_extent_m,
+                radius=cfg.stage2_crop_radius,
+                hidden=cfg.stage2_hidden,
+            )
+        else:
+            self.regressor = mlp(d_in, cfg.stage2_hidden, NUM_KEYPOINTS * 3)
+            last = self.regressor[-1]
+            assert isinstance(last, nn.Linear)
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
 
     def forward(
         self,
@@ -87,12 +103,17 @@ class Stage2(nn.Module):
         check_shape(volume, (None, 1, n, n, n), "Stage2 volume")
         b = volume.shape[0]
         check_shape(kp_stage1, (b, NUM_KEYPOINTS, 3), "Stage2 kp_stage1")
-        parts = [self.volume_net(volume.float())]
+        volume = volume.float()
+        parts = [self.volume_net(volume)]
         if self.uses_motion:
             if motion_feature is None:
                 raise ValueError(f"variant {self.cfg.variant!r} needs motion_feature, got None")
             check_shape(motion_feature, (b, self.cfg.motion_feature_dim), "Stage2 motion_feature")
             parts.append(motion_feature)
         parts.append(kp_stage1.flatten(1))
-        delta = self.regressor(torch.cat(parts, dim=1))
+        context = torch.cat(parts, dim=1)
+        if self.crops is not None:
+            return kp_stage1 + self.crops(volume, kp_stage1, context)
+        assert self.regressor is not None
+        delta = self.regressor(context)
         return kp_stage1 + delta.reshape(b, NUM_KEYPOINTS, 3)

@@ -23,6 +23,7 @@ import torch
 
 from egopose.losses import PosePrediction, PoseTarget, total_loss
 from egopose.models import Stage2
+from egopose.models.config import Stage2Design
 from egopose.runs.config import CONFIG_NAME, MaskSource, RunConfig
 from egopose.runs.folder import upstream_ref
 from egopose.runs.inputs import stage1_camera, volume_input
@@ -74,6 +75,7 @@ class Stage2Task:
         progress: bool = False,
         kp1_noise_m: float = 0.0,
         fold_runs: Sequence[Path] = (),
+        design: Stage2Design = "paper",
     ) -> None:
         if not (math.isfinite(kp1_noise_m) and kp1_noise_m >= 0):
             raise ValueError(f"kp1_noise_m must be >= 0, got {kp1_noise_m}")
@@ -125,7 +127,9 @@ class Stage2Task:
         # from the fold run that left it out; their motion features are not stage 1's, so this
         # stage 2 goes without one.
         self.folds = load_fold_runs(fold_runs, s1_config, data) if fold_runs else None
-        cfg2 = dataclasses.replace(cfg1, stage2_motion_feature=False) if self.folds else cfg1
+        cfg2 = dataclasses.replace(
+            cfg1, stage2_motion_feature=self.folds is None, stage2_design=design
+        )
         self.model = Stage2(cfg2)
         self.num_train = len(data.train)
         self.val_max_frames = val_max_frames
