@@ -91,6 +91,31 @@ def test_mirrored_inputs_follow_the_mirror_rules(ds: Path) -> None:
     np.testing.assert_allclose(b.inputs.numpy(), augment.mirror_mhi(a.inputs.numpy()))
 
 
+def test_a_baseline_trains_on_the_view_it_is_given(tmp_path: Path) -> None:
+    """A view whose train side holds a sequence the stored split puts in the test side (here the
+    paper split of a dataset stored by subject; in the protocol, the by-subject view of a
+    paper-split pool): the baseline's inputs are read from that view (it once reopened the
+    stored split and failed on that sequence with a KeyError)."""
+    from egopose.synthesis.config import SynthConfig
+    from egopose.synthesis.dataset import build_dataset
+
+    ds = tmp_path / "ds"
+    config = SynthConfig(image_size=32, max_frames_per_sequence=40, seed=1)
+    build_dataset(["procedural:5"], ds, config, progress=False, split="by-subject",
+                  test_subjects=["procedural:1"])  # fmt: skip
+    stored = SyntheticDataset(ds, "train", fields=()).sequence_ids
+    view = SyntheticDataset(ds, "train", fields=(), split_method="paper")
+    assert "procedural-00001" in view.sequence_ids and "procedural-00001" not in stored
+    out = tmp_path / "h"
+    args = ["train", "head_only", "--data", str(ds), "--out", str(out), "--preset", "cpu",
+            "--max-steps", "2", "--batch-size", "4", "--val-every", "2", "--val-max-frames",
+            "8", "--split-method", "paper", "--no-progress"]  # fmt: skip
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    d = load_run(out, stage="head_only")[0].require_dataset()
+    assert d.train_frames + d.val_frames == sum(int(r["frames"]) for r in view.records)
+
+
 def test_errors(ds: Path, tmp_path: Path) -> None:
     r = _train(ds, "xr_pose", tmp_path / "x")
     assert r.exit_code == 2 and "head_only" in r.output

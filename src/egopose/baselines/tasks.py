@@ -240,9 +240,9 @@ class BaselineTask:
         self.cfg = model_cfg
         self.data = data
         self.camera = data.train.camera
-        dataset = SyntheticDataset(list(data.info.roots), "train", fields=())
+        # the view the pools were read from: another split method puts other sequences there
         self.pool_arrays = {
-            pool.name: _PoolArrays(dataset, pool, spec, model_cfg)
+            pool.name: _PoolArrays(data.dataset, pool, spec, model_cfg)
             for pool in (data.train, data.val)
         }
         self.model = spec.network(model_cfg)

@@ -377,11 +377,13 @@ class FramePool:
 
 @dataclass(frozen=True, eq=False)
 class TrainingData:
-    """The training and validation pools of a dataset's train side, and their description."""
+    """The training and validation pools of a dataset's train side, and their description;
+    ``dataset`` is the view (split method, train-only and source choices) both were read from."""
 
     train: FramePool
     val: FramePool
     info: DatasetIdentity
+    dataset: SyntheticDataset
 
 
 def open_training_data(
@@ -462,4 +464,4 @@ def open_training_data(
         fold=None if fold is None else (fold.k, fold.n),
         fold_sequences=tuple(left_out),
     )
-    return TrainingData(train=train, val=val, info=info)
+    return TrainingData(train=train, val=val, info=info, dataset=dataset)
