@@ -27,9 +27,10 @@ def test_untrained_stage2_returns_stage1_pose(preset: str) -> None:
     assert torch.equal(net(volume[:, 0], feature, kp), kp)
 
 
-def test_stage2_learns_a_correction_and_gradients_flow() -> None:
+@pytest.mark.parametrize("design", ["paper", "crops"])
+def test_stage2_learns_a_correction_and_gradients_flow(design: str) -> None:
     torch.manual_seed(0)
-    net = Stage2(CPU).train()
+    net = Stage2(ModelConfig.preset("cpu", stage2_design=design)).train()
     volume, feature, kp = _inputs(4)
     target = kp + 0.1
     opt = torch.optim.SGD(net.parameters(), lr=0.05)
@@ -94,28 +95,11 @@ def test_keypoint_crops_are_the_volume_around_each_keypoint() -> None:
     torch.testing.assert_close(offset[0, -1], torch.full((3,), 8.0))
 
 
-def test_untrained_crops_stage2_returns_stage1_pose_and_learns() -> None:
-    torch.manual_seed(0)
-    net = Stage2(CROPS)
+def test_untrained_crops_stage2_returns_stage1_pose() -> None:
+    net = Stage2(CROPS).eval()
     assert net.regressor is None and net.crops is not None
     volume, feature, kp = _inputs(4)
-    assert torch.equal(net.eval()(volume, feature, kp), kp)
-    net.train()
-    target = kp + 0.1
-    opt = torch.optim.SGD(net.parameters(), lr=0.05)
-    errors = []
-    for step in range(3):
-        loss = (net(volume, feature, kp) - target).abs().mean()
-        opt.zero_grad()
-        loss.backward()
-        if step == 1:
-            for name, p in net.named_parameters():
-                assert p.grad is not None and torch.isfinite(p.grad).all(), name
-                assert float(p.grad.abs().max()) > 0.0, name
-        opt.step()
-        errors.append(float(loss.detach()))
-    assert errors[0] == pytest.approx(0.1, rel=1e-6)
-    assert errors[-1] < errors[0]
+    assert torch.equal(net(volume, feature, kp), kp)
 
 
 def test_crops_stage2_sees_the_volume_near_each_keypoint_only() -> None:

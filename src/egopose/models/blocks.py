@@ -55,9 +55,17 @@ def conv_stage(c_in: int, c_out: int, *, stride: int = 2, dims: int = 2) -> nn.S
     )
 
 
-def mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
-    """A two-layer fully connected head ``Linear → ReLU → Linear`` (linear output)."""
-    return nn.Sequential(nn.Linear(d_in, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, d_out))
+def mlp(d_in: int, hidden: int, d_out: int, *, zero_last: bool = False) -> nn.Sequential:
+    """A two-layer fully connected head ``Linear → ReLU → Linear`` (linear output).
+
+    ``zero_last``: the last layer starts at zero (a residual head that begins as the identity
+    of what it corrects)."""
+    first = nn.Linear(d_in, hidden)  # built first: the same random draws as ever
+    last = nn.Linear(hidden, d_out)
+    if zero_last:
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+    return nn.Sequential(first, nn.ReLU(inplace=True), last)
 
 
 def check_shape(x: Tensor, expected: tuple[int | SymInt | None, ...], name: str) -> None:

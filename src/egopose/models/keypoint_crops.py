@@ -110,11 +110,9 @@ class KeypointCropHead(nn.Module):
         )
         self.context = nn.Sequential(nn.Linear(context_dim, _CONTEXT_DIM), nn.ReLU(inplace=True))
         self.register_buffer("which", torch.eye(NUM_KEYPOINTS), persistent=False)
-        self.head = mlp(_CROP_FEATURE_DIM + 3 + NUM_KEYPOINTS + _CONTEXT_DIM, hidden, 3)
-        last = self.head[-1]
-        assert isinstance(last, nn.Linear)
-        nn.init.zeros_(last.weight)
-        nn.init.zeros_(last.bias)
+        self.head = mlp(
+            _CROP_FEATURE_DIM + 3 + NUM_KEYPOINTS + _CONTEXT_DIM, hidden, 3, zero_last=True
+        )
 
     def forward(
         self,

@@ -73,11 +73,7 @@ class Stage2(nn.Module):
                 hidden=cfg.stage2_hidden,
             )
         else:
-            self.regressor = mlp(d_in, cfg.stage2_hidden, NUM_KEYPOINTS * 3)
-            last = self.regressor[-1]
-            assert isinstance(last, nn.Linear)
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
+            self.regressor = mlp(d_in, cfg.stage2_hidden, NUM_KEYPOINTS * 3, zero_last=True)
 
     def forward(
         self,
