@@ -79,6 +79,26 @@ def test_gamma_and_saturation_reference_values() -> None:
     np.testing.assert_allclose(out[:, VALID], luma, atol=1e-6)
 
 
+@pytest.mark.parametrize("gamma", [0.2, 0.8, 1.25, 5.0])
+def test_gamma_floors_dark_pixels_below_one_millionth_not_at_zero(gamma: float) -> None:
+    # Zeros inside the circle would take cv2.pow's slow path: they come out as 2^-20 (0 in 8
+    # bits), while all other values are those of the plain power. (A pixel
+    # black in all three channels stays 0: no pixel here is.)
+    x = frames(2)
+    dark = np.tile(np.float32([0.0, 1e-9, 1e-4, 1.0]), x[:, VALID].size // 4)
+    x[:, VALID] *= dark.reshape(x[:, VALID].shape)
+    cfg = dataclasses.replace(OFF, gamma=(gamma, gamma))
+    out = photometric_augment(x, np.random.default_rng(0), cfg)
+    plain = np.power(x.astype(np.float64), gamma)
+    inside = out[:, VALID]
+    assert inside.min() == pytest.approx(2.0**-20, rel=1e-5)
+    assert np.all(out[:, ~VALID] == 0.0)
+    floored = plain[:, VALID] < 2.0**-20
+    assert floored.mean() > 0.2  # the zeros (and 1e-9 for γ >= 0.8) were floored
+    assert np.all(np.rint(255 * inside[floored]) == 0)  # black in 8 bits, as before
+    np.testing.assert_allclose(inside[~floored], plain[:, VALID][~floored], rtol=2e-6)
+
+
 def test_noise_std_matches_the_read_noise() -> None:
     cfg = dataclasses.replace(OFF, read_noise_std=(0.02, 0.02))
     out = photometric_augment(grey(0.5, b=4), np.random.default_rng(0), cfg)

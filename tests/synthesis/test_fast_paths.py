@@ -254,7 +254,7 @@ def reference_augment(x, rng, c=AugmentConfig()):
         field = _noise_field(n_field)[offsets[i] : offsets[i] + n_noise].reshape(h, w, 3)
         var = cv2.addWeighted(img, float(shot[i] ** 2), img, 0.0, float(read[i] ** 2))
         img = cv2.add(img, cv2.multiply(cv2.sqrt(var), field))
-        np.clip(img, 0.0, 1.0, out=img)
+        np.clip(img, np.float32(2.0 ** (-20.0 / gamma[i])), 1.0, out=img)  # x^γ >= 2^-20
         cv2.pow(img, float(gamma[i]), dst=out[i])
         out[i][black] = 0.0
     return out

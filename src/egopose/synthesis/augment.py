@@ -16,7 +16,9 @@ output. The steps follow the imaging chain:
    image's mean grey (over the non-black pixels), saturation about each pixel's grey. All four
    are affine in RGB, so they are composed into one 3×4 matrix and applied in one pass;
 4. **sensor noise**: Gaussian with variance ``read² + shot² · x`` (read + shot noise);
-5. **gamma** ``x^γ`` on the image clamped to ``[0, 1]``.
+5. **gamma** ``x^γ`` on the image clamped to ``[2^(−20/γ), 1]``, so ``x^γ ≥ 2⁻²⁰`` (about
+   ``1e-6``, 0 in 8 bits): not to 0, because ``cv2.pow`` is ~1.6x slower on SIMD vectors
+   holding a zero (and takes another path for their other values, up to 5 ulps apart).
 
 Pixels that are exactly black (0 in all three channels) in the input stay exactly 0: that is
 the region outside a fisheye's image circle (see ``composite``), which a real sensor reads as
@@ -46,6 +48,8 @@ __all__ = ["AugmentConfig", "photometric_augment"]
 
 # Luma weights (ITU-R BT.601) for the grey that saturation and contrast pivot about.
 _LUMA = (0.299, 0.587, 0.114)
+# The gamma's least output (step 5): its input is clamped to this ** (1 / γ), not to 0.
+_GAMMA_OUT_FLOOR = 2.0**-20
 
 
 def _range(name: str, value: object, lo: float, hi: float) -> tuple[float, float]:
@@ -225,7 +229,9 @@ def photometric_augment(
             cv2.multiply(tmp, field, dst=tmp)
             cv2.add(img, tmp, dst=spare)
             img, spare = spare, img
-        np.clip(img, 0.0, 1.0, out=img)
+        # Clamped to [2^(-20/γ), 1] rather than [0, 1] (step 5 of the module's docstring).
+        floor = np.float32(_GAMMA_OUT_FLOOR ** (1.0 / gamma[i]) if gamma[i] != 1.0 else 0.0)
+        np.clip(img, floor, 1.0, out=img)
         if gamma[i] != 1.0:
             cv2.pow(img, float(gamma[i]), dst=tmp)
             img, tmp = tmp, img
