@@ -14,9 +14,10 @@ def runs(tiny_dataset: Path, tiny_trainer, tmp_path_factory: pytest.TempPathFact
     tiny_trainer(tiny_dataset, "shape", root / "shape")
     tiny_trainer(tiny_dataset, "stage1", root / "s1", "--shape-run", str(root / "shape"))
     tiny_trainer(tiny_dataset, "stage2", root / "s2", "--stage1-run", str(root / "s1"))
-    # With the attitude input (beyond the paper): 16-row motion windows.
+    # With the attitude input (beyond the paper): 16-row motion windows, the head snapped to it.
     shape = ("--shape-run", str(root / "shape"))
-    tiny_trainer(tiny_dataset, "stage1", root / "s1a", *shape, "--attitude", "head")
+    attitude = ("--attitude", "head", "--attitude-snap")
+    tiny_trainer(tiny_dataset, "stage1", root / "s1a", *shape, *attitude)
     tiny_trainer(tiny_dataset, "stage2", root / "s2a", "--stage1-run", str(root / "s1a"))
     return {
         "shape": root / "shape",

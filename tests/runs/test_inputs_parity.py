@@ -67,6 +67,13 @@ def test_predictor_and_streaming_agree_frame_by_frame(
     worst = {k: float(v.max()) for k, v in diffs.items()}
     print(f"{stage}: max abs diff {worst}")
     assert max(worst.values()) <= TOL, worst
+    if "attitude" in stage:  # trained with --attitude-snap: the camera's heights are gravity's
+        assert est.cfg1.attitude_snap
+        g = gravity_in_camera(Ts)
+        f = np.stack([p.f_body for p in poses])
+        u = np.stack([p.u_body for p in poses])
+        assert float(np.abs(f[:, 1] + g[:, 2]).max()) < 1e-5
+        assert float(np.abs(u[:, 1] - g[:, 1]).max()) < 1e-5
 
 
 @pytest.mark.parametrize("run", ["stage1", "stage1_attitude"])

@@ -33,14 +33,14 @@ pytestmark = [
 
 
 # The recurrent variant without stage 2 (its hidden state is a graph input and output), with the
-# attitude rows (16-row motion windows). A full run's three graphs (13 rows) are exported and
-# compared by tests/commands/test_runtime_cli.py (export, then the streaming path in onnxruntime
-# against torch); each export takes 10-20 s.
+# attitude rows (16-row motion windows) and the head snapped to them (attitude_snap). A full
+# run's three graphs (13 rows) are exported and compared by tests/commands/test_runtime_cli.py
+# (export, then the streaming path in onnxruntime against torch); each export takes 10-20 s.
 @pytest.fixture(scope="module", params=[("stage1_rnn", False)], ids=str)
 def exported(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple:
     variant, stage2 = request.param
-    nets = make_nets(variant, stage2, seed=3, attitude="head")
-    assert nets.cfg1.mhi_rows == 16
+    nets = make_nets(variant, stage2, seed=3, attitude="head", attitude_snap=True)
+    assert nets.cfg1.mhi_rows == 16 and nets.cfg1.attitude_snap
     nets.weights_sha256 = {"shape_net": "a" * 64, "stage1": "b" * 64}
     if stage2:
         nets.weights_sha256["stage2"] = "c" * 64

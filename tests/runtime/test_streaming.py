@@ -38,6 +38,7 @@ def make_nets(
     seed: int = 0,
     *,
     attitude: str = "off",
+    attitude_snap: bool = False,
     stage2_design: str = "paper",
 ) -> RunNetworks:
     """Random-weight networks of a small cpu-preset config, as a run would load them."""
@@ -50,6 +51,7 @@ def make_nets(
         mhi_window=WINDOW,
         volume_size=9,
         attitude=attitude,
+        attitude_snap=attitude_snap,
         stage2_design=stage2_design,
     )
     s1 = Stage1RNN(cfg) if variant == "stage1_rnn" else Stage1(cfg)

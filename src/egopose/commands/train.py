@@ -68,6 +68,12 @@ def train_command(
         help="Stage 1: the head's attitude against gravity as an input (beyond the paper): "
         "'head' to the f/u heads, 'window' to the motion net; 'off' as in the paper.",
     ),
+    attitude_snap: bool = typer.Option(
+        False,
+        "--attitude-snap",
+        help="Stage 1 with --attitude: snap f and u to the head pose nearest to them whose "
+        "pitch and roll are the attitude's, so only the yaw is learnt (beyond the paper).",
+    ),
     coord_maps: bool = typer.Option(
         True, "--coord-maps/--no-coord-maps", help="Shape net with/without coordinate maps."
     ),
@@ -189,7 +195,9 @@ def train_command(
             model_cfg = SPECS[stage].config()
             task = BaselineTask(stage, model_cfg, tdata, val_max_frames=cfg.val_max_frames)
         elif stage == "stage1":
-            model_cfg = ModelConfig.preset(preset, variant=variant, attitude=attitude)
+            model_cfg = ModelConfig.preset(
+                preset, variant=variant, attitude=attitude, attitude_snap=attitude_snap
+            )
             fields = ("mask",) if gt_mask else ("rgb",) if shape_run is not None else ()
             tdata = open_training_data(
                 data,

@@ -109,6 +109,9 @@ class ModelConfig:
         attitude: whether the motion window carries the head's attitude against gravity (rows
             13-15, :mod:`egopose.features.attitude`) and where it goes, one of
             :data:`ATTITUDES` (module docstring); beyond the paper, ``"off"`` in its variants.
+        attitude_snap: stage 1's ``f`` and ``u`` are mapped to the nearest head pose whose
+            pitch and roll are the attitude's, so only the yaw is learnt
+            (:mod:`egopose.models.attitude_snap`); needs ``attitude``. Beyond the paper.
         motion_feature_dim: length of the motion feature (paper: 512).
         shape_feature_dim: length of the balanced shape feature (paper: 16).
         mask_size: side of the shape feature net's input (the mask or hand map, downsampled).
@@ -158,6 +161,7 @@ class ModelConfig:
     mhi_window: int = 30
     mhi_rows: int = 13
     attitude: Attitude = "off"
+    attitude_snap: bool = False
     motion_feature_dim: int = 512
     shape_feature_dim: int = 16
     mask_size: int = 64
@@ -260,6 +264,15 @@ class ModelConfig:
             raise ValueError(
                 "ModelConfig.attitude 'head' reads the attitude from the motion window; the "
                 f"{self.variant!r} variant has none"
+            )
+        if not isinstance(self.attitude_snap, bool):
+            raise ValueError(
+                f"ModelConfig.attitude_snap must be true or false, got {self.attitude_snap!r}"
+            )
+        if self.attitude_snap and not self.has_attitude:
+            raise ValueError(
+                "ModelConfig.attitude_snap snaps the head to the attitude input; it needs "
+                "attitude 'head' or 'window', got 'off'"
             )
         if self.has_attitude and self.mhi_rows != ATTITUDE_ROWS.stop:
             raise ValueError(

@@ -15,7 +15,10 @@ Attitude (``cfg.attitude``, beyond the paper; the window then has 16 rows, rows 
 gravity direction in the camera frame, :mod:`egopose.features.attitude`): ``"window"`` gives all
 16 rows to the motion feature net; ``"head"`` gives it the paper's 13 and appends the current
 frame's attitude (the last column of rows 13-15) to the fused feature of the ``f`` and ``u``
-heads only, so the keypoint head sees what it sees without the attitude.
+heads only, so the keypoint head sees what it sees without the attitude. With
+``cfg.attitude_snap`` the heads' ``f`` and ``u`` are then mapped to the nearest head pose whose
+pitch and roll are the current attitude's (:mod:`egopose.models.attitude_snap`): unit and
+orthogonal, only their yaw learnt.
 
 Variants: ``motion_only`` and ``shape_only`` build only one branch (the fused feature is then
 512-d or 16-d, and the absent input may be ``None``); ``shape_only`` has no motion feature, so its
@@ -38,6 +41,7 @@ from torch import Tensor, nn
 
 from egopose.features.attitude import ATTITUDE_ROWS, NUM_ATTITUDE_ROWS
 from egopose.features.motion_history import NUM_MHI_ROWS
+from egopose.models.attitude_snap import snap_head_to_gravity
 from egopose.models.blocks import check_shape, mlp
 from egopose.models.config import ModelConfig
 from egopose.models.motion_net import MotionFeatureNet
@@ -121,6 +125,7 @@ class _Heads(nn.Module):
     def __init__(self, cfg: ModelConfig, d_in: int) -> None:
         super().__init__()
         self.head_attitude = cfg.attitude == "head"
+        self.attitude_snap = cfg.attitude_snap
         d_head = d_in + (NUM_ATTITUDE_ROWS if self.head_attitude else 0)
         self.keypoints = mlp(d_in, cfg.keypoint_head_hidden, NUM_KEYPOINTS * 3)
         self.f = mlp(d_head, cfg.head_vector_hidden, 3)
@@ -134,7 +139,11 @@ class _Heads(nn.Module):
         if self.head_attitude:
             assert mhi is not None  # the head mode needs the motion branch (config check)
             xh = torch.cat((x, mhi[..., ATTITUDE_ROWS, -1]), dim=-1)
-        return kp.reshape(*kp.shape[:-1], NUM_KEYPOINTS, 3), self.f(xh), self.u(xh)
+        f, u = self.f(xh), self.u(xh)
+        if self.attitude_snap:
+            assert mhi is not None  # the attitude rows are in the motion window (config check)
+            f, u = snap_head_to_gravity(f, u, mhi[..., ATTITUDE_ROWS, -1])
+        return kp.reshape(*kp.shape[:-1], NUM_KEYPOINTS, 3), f, u
 
 
 class Stage1(nn.Module):
