@@ -22,10 +22,12 @@
    (``--split-method by-subject``: CMU subjects disjoint between train and test, the extra
    sources still train-only), against AllStand / AllSit.
 5. With ``--beyond-paper`` (issue #14, "The headline"), beyond the paper's Table 1: the recipe
-   of the shipped models, FullModel with the head's attitude (stage 1 ``--attitude head``,
-   column ``FullModel+attitude``), on both splits, and the baselines xr-egopose, pd-egopose and
-   HeadOnly on the by-subject split too. Seven more training jobs, timed apart from the
-   paper's.
+   of the shipped models, FullModel with the head's attitude (stage 1 ``--attitude head
+   --attitude-snap``, its head snapped to gravity, column ``Stage1+attitude``; stage 2 on it for
+   4000 steps, column ``FullModel+attitude``), on both splits, and the baselines xr-egopose,
+   pd-egopose and HeadOnly on the by-subject split too. Seven more training jobs, timed apart
+   from the paper's; the report's ``refinement`` is what stage 2 gains over its own stage 1
+   (issue #14 item 1: at least 0.5 cm on both splits).
 6. ``egopose eval`` on the CMU test split (and on the by-subject test side); the tables, the
    target checks of the issue, the per-job wall times, to ``benchmarks/results/paper_protocol.json``
    and ``WORK/protocol.md``.
@@ -81,8 +83,11 @@ EXTRA_SOURCES = (("bandai_namco_1", "bvh"), ("bandai_namco_2", "bvh"), ("hdm05",
 """Folders under ``--data`` used as train-only data, with their ``--source`` kinds."""
 DEFAULT_STRIDES = {"bandai_namco_2": 12, "hdm05": 3}
 """Per-source frame strides (module docstring, "Cost")."""
-ATTITUDE = ("--attitude", "head")
-"""The stage-1 option of the shipped models beyond the paper (benchmarks/train_release.py)."""
+ATTITUDE = ("--attitude", "head", "--attitude-snap")
+"""The stage-1 options of the shipped models beyond the paper (benchmarks/train_release.py)."""
+ATTITUDE_STAGE2_STEPS = 4000
+"""Stage 2's steps on the attitude stage 1 (the ``cpu`` preset's 1000 gain 0.55 / 0.22 cm on the
+two splits, 4000 gain 0.90 / 0.48: docs/training.md, "The head snapped to gravity")."""
 BEYOND_PAPER_JOBS = (
     "attitude_stage1",
     "attitude_stage2",
@@ -95,6 +100,8 @@ BEYOND_PAPER_JOBS = (
 """The training jobs of ``--beyond-paper`` (timed apart from the paper's)."""
 ATTITUDE_ROW = "FullModel+attitude"
 """The column of the shipped recipe (``--beyond-paper``), beside the paper-faithful FullModel."""
+ATTITUDE_STAGE1_ROW = "Stage1+attitude"
+"""The column of its stage 1, which stage 2 refines."""
 
 # The paper's Table 1 (synthetic data; ../shared/paper, table "tab:syn"): per method, mean and
 # std of the keypoint error (cm), head V1 (f) and head V2 (u) (degrees); None where it has "--".
@@ -169,14 +176,15 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
                "--variant", "shape_only"),
     ]  # fmt: skip
     if args.beyond_paper:  # module docstring, 5; the names are BEYOND_PAPER_JOBS
+        s2 = () if args.max_steps else ("--max-steps", str(ATTITUDE_STAGE2_STEPS))
         jobs += [
             stage1("attitude_stage1", r / "attitude" / "stage1", r / "shape", *ATTITUDE),
             train("attitude_stage2", "stage2", r / "attitude" / "stage2",
-                  "--stage1-run", str(r / "attitude" / "stage1")),
+                  "--stage1-run", str(r / "attitude" / "stage1"), *s2),
             stage1("bys_attitude_stage1", r / "bys" / "attitude" / "stage1", r / "bys" / "shape",
                    *bys, *ATTITUDE),
             train("bys_attitude_stage2", "stage2", r / "bys" / "attitude" / "stage2", *bys,
-                  "--stage1-run", str(r / "bys" / "attitude" / "stage1")),
+                  "--stage1-run", str(r / "bys" / "attitude" / "stage1"), *s2),
             train("bys_xr_egopose", "xr_egopose", r / "bys" / "xr_egopose", *bys),
             train("bys_pd_egopose", "pd_egopose", r / "bys" / "pd_egopose", *bys),
             train("bys_head_only", "head_only", r / "bys" / "head_only", *bys),
@@ -194,6 +202,7 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
         "HeadOnly": r / "head_only", "FullModel-CMUonly": r / "cmu" / "stage2",
     }  # fmt: skip
     if args.beyond_paper:
+        named[ATTITUDE_STAGE1_ROW] = r / "attitude" / "stage1"
         named[ATTITUDE_ROW] = r / "attitude" / "stage2"
     jobs.append(
         {
@@ -209,6 +218,7 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
     }
     if args.beyond_paper:
         by_subject |= {
+            ATTITUDE_STAGE1_ROW: r / "bys" / "attitude" / "stage1",
             ATTITUDE_ROW: r / "bys" / "attitude" / "stage2",
             "xr-egopose": r / "bys" / "xr_egopose",
             "pd-egopose": r / "bys" / "pd_egopose",
@@ -286,6 +296,29 @@ def _headline(results: dict[str, Any]) -> dict[str, Any]:
                     row["met"] = row["met"] and (margin >= need if need else margin > 0)
             rows[method] = row
         out[split] = rows
+    return out
+
+
+REFINEMENT_CM = 0.5
+"""Issue #14 item 1: what stage 2 gains over its own stage 1, at least, on each split."""
+
+
+def _refinement(results: dict[str, Any]) -> dict[str, Any]:
+    """Per split, what each stage 2 gains over the stage 1 it refines (keypoint error, cm):
+    FullModel over Stage1 (the paper's), and FullModel+attitude over Stage1+attitude."""
+    out: dict[str, Any] = {}
+    for split, r in results.items():
+        m = {k: v["keypoints_cm"]["mean"] for k, v in r["methods"].items()}
+        rows = {}
+        for full, first in (("FullModel", "Stage1"), (ATTITUDE_ROW, ATTITUDE_STAGE1_ROW)):
+            if full in m and first in m:
+                gain = m[first] - m[full]
+                rows[full] = {
+                    full: round(m[full], 2), first: round(m[first], 2), "gain_cm": round(gain, 2),
+                    "target": f">= {REFINEMENT_CM}", "met": gain >= REFINEMENT_CM,
+                }  # fmt: skip
+        if rows:
+            out[split] = rows
     return out
 
 
@@ -402,6 +435,7 @@ def main() -> None:
         report["targets"] = _targets(results["paper"])
     if results:
         report["headline"] = _headline(results)
+        report["refinement"] = _refinement(results)
     write_json_atomic(args.out, report)
 
     lines = ["# Paper protocol", ""]
@@ -423,6 +457,9 @@ def main() -> None:
     if "headline" in report:
         lines += ["## Headline (issue #14)", "", "```", json.dumps(report["headline"], indent=2),
                   "```", ""]  # fmt: skip
+    if report.get("refinement"):
+        lines += ["## Stage 2 over its stage 1 (issue #14 item 1)", "", "```",
+                  json.dumps(report["refinement"], indent=2), "```", ""]  # fmt: skip
     lines += ["## Wall time per job (s)", "", "```"]
     lines += [f"{k:18s} {v:8.1f}" for k, v in seconds.items()]
     lines += [f"{'total':18s} {sum(seconds.values()):8.1f}"]

@@ -9,14 +9,16 @@ One resumable command, every step an ``egopose`` command a user could type (prin
    Bandai Namco 2 at a frame stride of 12 (its 400 clips are much alike).
 2. ``pretrained`` (the default model): the shape net, stage 1 and stage 2 on the train side,
    validated on the whole CMU subject 06 (held out of training), longer than the ``cpu``
-   preset: shape 6000 steps × 16 (preset 2000), stage 1 4000 × 64 (2000), stage 2 1000 × 32.
-   Stage 1 takes the head's attitude against gravity (``--attitude head``, beyond the paper:
-   :mod:`egopose.features.attitude`, the f and u heads only). The run folders name the
-   recipe: ``shape-6000``, ``stage1-attitude-head-shape-6000`` and
-   ``stage2-attitude-head-shape-6000``, so earlier recipes' runs (the 3000-step ``shape`` with
-   ``stage1``/``stage2`` without the attitude, ``stage1-attitude``/``stage2-attitude`` with the
-   ``window`` attitude, ``stage1-attitude-head``/``stage2-attitude-head``) stay beside them as
-   the comparison (docs/model_card.md).
+   preset: shape 6000 steps × 16 (preset 2000), stage 1 4000 × 64 (2000), stage 2 4000 × 32
+   (1000). Stage 1 takes the head's attitude against gravity (``--attitude head``, beyond the
+   paper: :mod:`egopose.features.attitude`, the f and u heads only) and snaps its head to it
+   (``--attitude-snap``: :mod:`egopose.models.attitude_snap`). The run folders name the
+   recipe: ``shape-6000``, ``stage1-attitude-head-snap-shape-6000`` and
+   ``stage2-attitude-head-snap-shape-6000``, so earlier recipes' runs (the 3000-step ``shape``
+   with ``stage1``/``stage2`` without the attitude, ``stage1-attitude``/``stage2-attitude``
+   with the ``window`` attitude, ``stage1-attitude-head``/``stage2-attitude-head``, and
+   ``*-attitude-head-shape-6000`` without the snap and with a 1000-step stage 2) stay beside
+   them as the comparison (docs/model_card.md).
 3. ``pretrained-permissive``: the same on CMU and procedural motion only (``--sources``), for
    users who may not use weights made from CC BY-NC or CC BY-SA data (docs/model_card.md).
 4. ``egopose eval`` of both on the held-out test side (whole subjects neither model saw), with
@@ -34,7 +36,9 @@ Run (resumable: finished jobs are recorded in ``WORK/release_state.json``; an in
 
     .venv/bin/python benchmarks/train_release.py --data ../shared/data --work out/release
 
-Then ``--package-only`` rewrites ``src/egopose/pretrained`` from the finished runs.
+``--lanes 2`` (the default) runs two jobs at once, one thread each (benchmarks/protocol_jobs.py);
+``--lanes 1`` runs them in order on every thread. Then ``--package-only`` rewrites
+``src/egopose/pretrained`` from the finished runs.
 ``--ablation`` also trains ``pretrained``'s MotionOnly and ShapeOnly stage 1 (its recipe with one
 branch removed) and scores them beside FullModel and Stage1 in ``WORK/eval/ablation``
 (docs/model_card.md, "What each branch gives").
@@ -67,14 +71,18 @@ TRAIN_ONLY = ("bandai_namco_1", "bandai_namco_2")
 STRIDES = {"bandai_namco_2": 12}
 TEST_SUBJECTS = ("cmu:07", "cmu:08", "acclaim:dg", "procedural:0", "procedural:1")
 VAL_SUBJECTS = ("cmu:06",)
-STEPS = {"shape": 6000, "stage1": 4000, "stage2": 1000}
+STEPS = {"shape": 6000, "stage1": 4000, "stage2": 4000}
 ATTITUDE = "head"
 """Where stage 1 of the shipped models takes the attitude (``egopose train stage1 --attitude``;
 ``"off"`` for the paper's input)."""
+SNAP = True
+"""Whether stage 1 snaps its head to the attitude's gravity (``--attitude-snap``)."""
 
 
-ATTITUDE_ARGS = ["--attitude", ATTITUDE] if ATTITUDE != "off" else []
-ATTITUDE_SUFFIX = f"-attitude-{ATTITUDE}" if ATTITUDE != "off" else ""
+ATTITUDE_ARGS = (
+    ["--attitude", ATTITUDE, *(["--attitude-snap"] if SNAP else [])] if ATTITUDE != "off" else []
+)
+ATTITUDE_SUFFIX = f"-attitude-{ATTITUDE}{'-snap' if SNAP else ''}" if ATTITUDE != "off" else ""
 """The stage-1 arguments and the run-folder suffix of :data:`ATTITUDE`."""
 SHAPE_SUFFIX = f"-shape-{STEPS['shape']}"
 """The run-folder suffix of the shape net's recipe (its steps), on every run trained on it."""
@@ -292,8 +300,16 @@ def main() -> None:
     ap.add_argument("--max-frames", type=int, help="Score at most N test frames.")
     ap.add_argument("--procedural", type=int, default=PROCEDURAL, help="Procedural sequences.")
     ap.add_argument("--ablation", action="store_true", help="Also MotionOnly and ShapeOnly.")
+    ap.add_argument(
+        "--lanes",
+        type=int,
+        default=2,
+        help="jobs at once, one thread each (benchmarks/protocol_jobs.py; 1: in order)",
+    )
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     args = ap.parse_args()
+    if args.lanes < 1:
+        sys.exit(f"error: --lanes must be >= 1, got {args.lanes}")
 
     def log(msg: str) -> None:
         print(msg, flush=True)
@@ -304,7 +320,7 @@ def main() -> None:
         if args.ablation:
             every += ablation_jobs(args.work, args)
         todo = select_jobs(every, args.only)
-        state = run_jobs(todo, args.work / "release_state.json", log)
+        state = run_jobs(todo, args.work / "release_state.json", log, lanes=args.lanes)
         write_json_atomic(args.work / "release_times.json", state)
     if not args.no_package and not args.only:
         entries = package(args.work, args.package_to, log)

@@ -147,7 +147,13 @@ def test_paper_protocol_jobs_share_the_pool_shape_net_and_add_the_beyond_paper_r
     }
     assert set(more) - set(jobs) == set(paper_protocol.BEYOND_PAPER_JOBS)
     for name in ("attitude_stage1", "bys_attitude_stage1"):
-        assert _values(more[name], "--attitude") == ["head"]
+        assert _values(more[name], "--attitude") == ["head"] and "--attitude-snap" in more[name]
+    for name in ("attitude_stage2", "bys_attitude_stage2"):  # stage 2 longer than the preset's
+        assert _values(more[name], "--max-steps") == [str(paper_protocol.ATTITUDE_STAGE2_STEPS)]
+    smoke = paper_protocol._jobs(ds, runs, ev, _args(beyond_paper=True, max_steps=2))
+    assert [_values(j["args"], "--max-steps") for j in smoke if j["name"] == "attitude_stage2"] == [
+        ["2"]
+    ]  # a smoke run's steps are the only ones
     assert _values(more["bys_attitude_stage1"], "--shape-run") == [str(runs / "bys" / "shape")]
     for name in ("bys_attitude_stage1", "bys_attitude_stage2", "bys_xr_egopose", "bys_head_only"):
         assert _values(more[name], "--split-method") == ["by-subject"]
@@ -158,7 +164,27 @@ def test_paper_protocol_jobs_share_the_pool_shape_net_and_add_the_beyond_paper_r
     scored = runs_of(more["eval_by_subject"])
     assert f"{paper_protocol.ATTITUDE_ROW}={runs / 'bys' / 'attitude' / 'stage2'}" in scored
     assert {r.split("=")[0] for r in scored} >= {"xr-egopose", "pd-egopose", "HeadOnly"}
-    assert len(runs_of(more["eval_paper"])) == len(runs_of(jobs["eval_paper"])) + 1
+    assert f"{paper_protocol.ATTITUDE_STAGE1_ROW}={runs / 'bys' / 'attitude' / 'stage1'}" in scored
+    assert len(runs_of(more["eval_paper"])) == len(runs_of(jobs["eval_paper"])) + 2
+
+
+def test_paper_protocol_refinement_is_stage_2_over_its_own_stage_1() -> None:
+    def cells(**cm: float) -> dict:
+        return {"methods": {k: {"keypoints_cm": {"mean": v}} for k, v in cm.items()}}
+
+    results = {
+        "by_subject": cells(**{"FullModel": 11.9, "Stage1": 12.0, "FullModel+attitude": 11.6,
+                               "Stage1+attitude": 12.1}),
+        "paper": cells(**{"FullModel+attitude": 16.0, "Stage1+attitude": 16.49}),
+    }  # fmt: skip
+    r = paper_protocol._refinement(results)
+    assert r["by_subject"]["FullModel"]["gain_cm"] == pytest.approx(0.1)
+    assert not r["by_subject"]["FullModel"]["met"]
+    assert r["by_subject"]["FullModel+attitude"]["gain_cm"] == pytest.approx(0.5)
+    assert r["by_subject"]["FullModel+attitude"]["met"]
+    assert "FullModel" not in r["paper"]  # no Stage1 row: nothing to compare
+    assert r["paper"]["FullModel+attitude"]["gain_cm"] == pytest.approx(0.49)
+    assert not r["paper"]["FullModel+attitude"]["met"]
 
 
 def test_paper_protocol_headline_ratio_and_baseline_margins() -> None:
