@@ -85,6 +85,9 @@ DEFAULT_STRIDES = {"bandai_namco_2": 12, "hdm05": 3}
 """Per-source frame strides (module docstring, "Cost")."""
 ATTITUDE = ("--attitude", "head", "--attitude-snap")
 """The stage-1 options of the shipped models beyond the paper (benchmarks/train_release.py)."""
+ATTITUDE_RUNS = "attitude-snap"
+"""The folder of their runs under ``WORK/runs`` (and ``WORK/runs/bys``), named by the recipe so
+that the runs of an earlier one (``attitude``: without the snap, a 1000-step stage 2) stay."""
 ATTITUDE_STAGE2_STEPS = 4000
 """Stage 2's steps on the attitude stage 1 (the ``cpu`` preset's 1000 gain 0.55 / 0.22 cm on the
 two splits, 4000 gain 0.90 / 0.48: docs/training.md, "The head snapped to gravity")."""
@@ -178,13 +181,13 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
     if args.beyond_paper:  # module docstring, 5; the names are BEYOND_PAPER_JOBS
         s2 = () if args.max_steps else ("--max-steps", str(ATTITUDE_STAGE2_STEPS))
         jobs += [
-            stage1("attitude_stage1", r / "attitude" / "stage1", r / "shape", *ATTITUDE),
-            train("attitude_stage2", "stage2", r / "attitude" / "stage2",
-                  "--stage1-run", str(r / "attitude" / "stage1"), *s2),
-            stage1("bys_attitude_stage1", r / "bys" / "attitude" / "stage1", r / "bys" / "shape",
+            stage1("attitude_stage1", r / ATTITUDE_RUNS / "stage1", r / "shape", *ATTITUDE),
+            train("attitude_stage2", "stage2", r / ATTITUDE_RUNS / "stage2",
+                  "--stage1-run", str(r / ATTITUDE_RUNS / "stage1"), *s2),
+            stage1("bys_attitude_stage1", r / "bys" / ATTITUDE_RUNS / "stage1", r / "bys" / "shape",
                    *bys, *ATTITUDE),
-            train("bys_attitude_stage2", "stage2", r / "bys" / "attitude" / "stage2", *bys,
-                  "--stage1-run", str(r / "bys" / "attitude" / "stage1"), *s2),
+            train("bys_attitude_stage2", "stage2", r / "bys" / ATTITUDE_RUNS / "stage2", *bys,
+                  "--stage1-run", str(r / "bys" / ATTITUDE_RUNS / "stage1"), *s2),
             train("bys_xr_egopose", "xr_egopose", r / "bys" / "xr_egopose", *bys),
             train("bys_pd_egopose", "pd_egopose", r / "bys" / "pd_egopose", *bys),
             train("bys_head_only", "head_only", r / "bys" / "head_only", *bys),
@@ -202,8 +205,8 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
         "HeadOnly": r / "head_only", "FullModel-CMUonly": r / "cmu" / "stage2",
     }  # fmt: skip
     if args.beyond_paper:
-        named[ATTITUDE_STAGE1_ROW] = r / "attitude" / "stage1"
-        named[ATTITUDE_ROW] = r / "attitude" / "stage2"
+        named[ATTITUDE_STAGE1_ROW] = r / ATTITUDE_RUNS / "stage1"
+        named[ATTITUDE_ROW] = r / ATTITUDE_RUNS / "stage2"
     jobs.append(
         {
             "name": "eval_paper",
@@ -218,8 +221,8 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
     }
     if args.beyond_paper:
         by_subject |= {
-            ATTITUDE_STAGE1_ROW: r / "bys" / "attitude" / "stage1",
-            ATTITUDE_ROW: r / "bys" / "attitude" / "stage2",
+            ATTITUDE_STAGE1_ROW: r / "bys" / ATTITUDE_RUNS / "stage1",
+            ATTITUDE_ROW: r / "bys" / ATTITUDE_RUNS / "stage2",
             "xr-egopose": r / "bys" / "xr_egopose",
             "pd-egopose": r / "bys" / "pd_egopose",
             "HeadOnly": r / "bys" / "head_only",

@@ -162,9 +162,10 @@ def test_paper_protocol_jobs_share_the_pool_shape_net_and_add_the_beyond_paper_r
         return args[args.index("--runs") + 1 :]
 
     scored = runs_of(more["eval_by_subject"])
-    assert f"{paper_protocol.ATTITUDE_ROW}={runs / 'bys' / 'attitude' / 'stage2'}" in scored
+    att = runs / "bys" / paper_protocol.ATTITUDE_RUNS
+    assert f"{paper_protocol.ATTITUDE_ROW}={att / 'stage2'}" in scored
     assert {r.split("=")[0] for r in scored} >= {"xr-egopose", "pd-egopose", "HeadOnly"}
-    assert f"{paper_protocol.ATTITUDE_STAGE1_ROW}={runs / 'bys' / 'attitude' / 'stage1'}" in scored
+    assert f"{paper_protocol.ATTITUDE_STAGE1_ROW}={att / 'stage1'}" in scored
     assert len(runs_of(more["eval_paper"])) == len(runs_of(jobs["eval_paper"])) + 2
 
 
