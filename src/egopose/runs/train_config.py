@@ -139,7 +139,7 @@ class TrainConfig:
 # (docs/training.md, "Presets"); the paper preset is for one GPU.
 _PRESET_VALUES: dict[str, dict[str, dict[str, Any]]] = {
     "cpu": {
-        "shape": {"max_steps": 2000, "batch_size": 16, "lr": 3e-3, "warmup_steps": 100,
+        "shape": {"max_steps": 5000, "batch_size": 16, "lr": 3e-3, "warmup_steps": 100,
                   "val_every": 500, "val_max_frames": 512, "shape_augment": SHAPE_AUGMENTS},
         "stage1": {"max_steps": 2000, "batch_size": 64, "lr": 1e-3, "warmup_steps": 100,
                    "val_every": 250, "val_max_frames": 1024},
