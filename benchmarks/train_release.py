@@ -9,7 +9,7 @@ One resumable command, every step an ``egopose`` command a user could type (prin
    Bandai Namco 2 at a frame stride of 12 (its 400 clips are much alike).
 2. ``pretrained`` (the default model): the shape net, stage 1 and stage 2 on the train side,
    validated on the whole CMU subject 06 (held out of training), longer than the ``cpu``
-   preset: shape 6000 steps × 16 (preset 2000), stage 1 4000 × 64 (2000), stage 2 4000 × 32
+   preset: shape 6000 steps × 16 (preset 5000), stage 1 4000 × 64 (2000), stage 2 4000 × 32
    (1000). Stage 1 takes the head's attitude against gravity (``--attitude head``, beyond the
    paper: :mod:`egopose.features.attitude`, the f and u heads only) and snaps its head to it
    (``--attitude-snap``: :mod:`egopose.models.attitude_snap`). The run folders name the
