@@ -75,7 +75,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from egopose.atomic import atomic_open, write_json_atomic  # noqa: E402
 from egopose.evaluation.table import PAPER_ROWS, format_subject_table, format_table  # noqa: E402
 from egopose.synthesis.strides import parse_source_strides  # noqa: E402
-from protocol_jobs import run_jobs, select_jobs, train_common  # noqa: E402
+from protocol_jobs import add_lanes_option, run_jobs, select_jobs, train_common  # noqa: E402
 
 TEST_SOURCE = ("cmu_mocap", "bvh")
 """The source the test split is made of."""
@@ -387,17 +387,10 @@ def main() -> None:
         help=f"also {ATTITUDE_ROW} on both splits and the baselines on the by-subject split",
     )
     ap.add_argument("--only", nargs="*", default=None, help="run only these job names")
-    ap.add_argument(
-        "--lanes",
-        type=int,
-        default=2,
-        help="jobs at once, one thread each (benchmarks/protocol_jobs.py; 1: in order)",
-    )
+    add_lanes_option(ap)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/paper_protocol.json"))
     args = ap.parse_args()
-    if args.lanes < 1:
-        sys.exit(f"error: --lanes must be >= 1, got {args.lanes}")
     started = time.perf_counter()
 
     def log(text: str) -> None:

@@ -69,7 +69,7 @@ from egopose.atomic import atomic_open, write_json_atomic  # noqa: E402
 from egopose.synthesis.sources import discover_sources, parse_source_spec  # noqa: E402
 from egopose.synthesis.splits import make_split  # noqa: E402
 from egopose.synthesis.strides import stored_frames  # noqa: E402
-from protocol_jobs import read_state, run_jobs, select_jobs, train_common  # noqa: E402
+from protocol_jobs import add_lanes_option, read_state, run_jobs, select_jobs, train_common  # noqa: E402
 
 MOCAP = (("cmu_mocap", "bvh"), ("bandai_namco_1", "bvh"), ("bandai_namco_2", "bvh"),
          ("hdm05", "amc"))  # fmt: skip
@@ -240,17 +240,10 @@ def main() -> None:
     ap.add_argument("--max-frames-per-sequence", type=int, default=0,
                     help="smoke run: egopose synth --max-frames-per-sequence")  # fmt: skip
     ap.add_argument("--only", nargs="*", default=None, help="run only these job names")
-    ap.add_argument(
-        "--lanes",
-        type=int,
-        default=2,
-        help="jobs at once, one thread each (benchmarks/protocol_jobs.py; 1: in order)",
-    )
+    add_lanes_option(ap)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/pool_ablation.json"))
     args = ap.parse_args()
-    if args.lanes < 1:
-        sys.exit(f"error: --lanes must be >= 1, got {args.lanes}")
     started = time.perf_counter()
 
     def log(text: str) -> None:

@@ -35,9 +35,34 @@ from typing import Any
 
 from egopose.atomic import write_json_atomic
 
-__all__ = ["dependencies", "read_state", "run_job", "run_jobs", "select_jobs", "train_common"]
+__all__ = [
+    "add_lanes_option",
+    "dependencies",
+    "read_state",
+    "run_job",
+    "run_jobs",
+    "select_jobs",
+    "train_common",
+]
 
 Log = Callable[[str], None]
+
+
+def _lanes(text: str) -> int:
+    lanes = int(text)
+    if lanes < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {lanes}")
+    return lanes
+
+
+def add_lanes_option(ap: argparse.ArgumentParser) -> None:
+    """The ``--lanes N`` option of the scripts that run jobs (module docstring, "Lanes")."""
+    ap.add_argument(
+        "--lanes",
+        type=_lanes,
+        default=2,
+        help="jobs at once, one thread each (benchmarks/protocol_jobs.py; 1: in order)",
+    )
 
 
 def train_common(ds: Path, args: argparse.Namespace) -> list[str]:

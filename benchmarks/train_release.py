@@ -58,7 +58,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from egopose.atomic import write_json_atomic  # noqa: E402
-from protocol_jobs import run_jobs, select_jobs  # noqa: E402
+from protocol_jobs import add_lanes_option, run_jobs, select_jobs  # noqa: E402
 
 SOURCES = (
     ("cmu_mocap", "bvh"),
@@ -300,16 +300,9 @@ def main() -> None:
     ap.add_argument("--max-frames", type=int, help="Score at most N test frames.")
     ap.add_argument("--procedural", type=int, default=PROCEDURAL, help="Procedural sequences.")
     ap.add_argument("--ablation", action="store_true", help="Also MotionOnly and ShapeOnly.")
-    ap.add_argument(
-        "--lanes",
-        type=int,
-        default=2,
-        help="jobs at once, one thread each (benchmarks/protocol_jobs.py; 1: in order)",
-    )
+    add_lanes_option(ap)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     args = ap.parse_args()
-    if args.lanes < 1:
-        sys.exit(f"error: --lanes must be >= 1, got {args.lanes}")
 
     def log(msg: str) -> None:
         print(msg, flush=True)

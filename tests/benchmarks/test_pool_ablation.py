@@ -286,3 +286,12 @@ def test_lanes_run_independent_jobs_together_and_dependents_after(
         protocol_jobs.run_jobs(broken, tmp_path / "s2.json", lines.append, lanes=2)
     recorded = protocol_jobs.read_state(tmp_path / "s2.json")
     assert set(recorded) == {"e"}  # the job beside the failure finished; its dependent never ran
+
+
+def test_lanes_option_refuses_fewer_than_one(capsys: pytest.CaptureFixture[str]) -> None:
+    ap = argparse.ArgumentParser()
+    protocol_jobs.add_lanes_option(ap)
+    assert ap.parse_args([]).lanes == 2 and ap.parse_args(["--lanes", "1"]).lanes == 1
+    with pytest.raises(SystemExit):
+        ap.parse_args(["--lanes", "0"])
+    assert "--lanes: must be >= 1, got 0" in capsys.readouterr().err

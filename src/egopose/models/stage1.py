@@ -136,13 +136,14 @@ class _Heads(nn.Module):
     ) -> tuple[Float[Tensor, "*b 17 3"], Float[Tensor, "*b 3"], Float[Tensor, "*b 3"]]:
         kp = self.keypoints(x)
         xh = x
-        if self.head_attitude:
-            assert mhi is not None  # the head mode needs the motion branch (config check)
-            xh = torch.cat((x, mhi[..., ATTITUDE_ROWS, -1]), dim=-1)
+        if self.head_attitude or self.attitude_snap:
+            assert mhi is not None  # the attitude rows are in the motion window (config check)
+            gravity = mhi[..., ATTITUDE_ROWS, -1]  # the current frame's attitude
+            if self.head_attitude:
+                xh = torch.cat((x, gravity), dim=-1)
         f, u = self.f(xh), self.u(xh)
         if self.attitude_snap:
-            assert mhi is not None  # the attitude rows are in the motion window (config check)
-            f, u = snap_head_to_gravity(f, u, mhi[..., ATTITUDE_ROWS, -1])
+            f, u = snap_head_to_gravity(f, u, gravity)
         return kp.reshape(*kp.shape[:-1], NUM_KEYPOINTS, 3), f, u
 
 
