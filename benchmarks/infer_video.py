@@ -71,9 +71,8 @@ def main() -> None:
     # AllSit poses of a shipped model's training data when --run names one.
     shipped = str(args.run) in pretrained_names()
     results = score_video(
-        pr,
+        {"FullModel": pr},
         gt,
-        method="FullModel",
         part_names=PART_NAMES,
         constants=pretrained_constants(str(args.run)) if shipped else None,
         info={"roots": [str(bundle)], "run": str(args.run)},

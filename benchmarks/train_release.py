@@ -41,7 +41,8 @@ Run (resumable: finished jobs are recorded in ``WORK/release_state.json``; an in
 ``src/egopose/pretrained`` from the finished runs.
 ``--ablation`` also trains ``pretrained``'s MotionOnly and ShapeOnly stage 1 (its recipe with one
 branch removed) and scores them beside FullModel and Stage1 in ``WORK/eval/ablation``
-(docs/model_card.md, "What each branch gives").
+(docs/model_card.md, "What each branch gives"); packaging ships them beside ``pretrained``
+(``--run pretrained:motion_only``, ``pretrained:shape_only``; ``egopose demo`` scores them).
 """
 
 from __future__ import annotations
@@ -144,6 +145,14 @@ def synth_args(data: Path, ds: Path, progress: bool, procedural: int = PROCEDURA
     return args if progress else [*args, "--no-progress"]
 
 
+def ablation_folders(runs: Path) -> dict[str, Path]:
+    """``pretrained``'s ablation run folders by variant (``--ablation``)."""
+    return {
+        "motion_only": runs / f"motion_only{ATTITUDE_SUFFIX}",
+        "shape_only": runs / f"shape_only{SHAPE_SUFFIX}",  # no motion window, so no attitude
+    }
+
+
 def ablation_jobs(work: Path, args: argparse.Namespace) -> list[dict]:
     """``pretrained``'s MotionOnly and ShapeOnly stage 1 and one evaluation of the branches."""
     ds, runs = work / "dataset", work / "runs" / "pretrained"
@@ -153,8 +162,7 @@ def ablation_jobs(work: Path, args: argparse.Namespace) -> list[dict]:
         common += ["--val-subjects", s]
     if not args.progress:
         common.append("--no-progress")
-    motion_only = runs / f"motion_only{ATTITUDE_SUFFIX}"
-    shape_only = runs / f"shape_only{SHAPE_SUFFIX}"  # no motion window, so no attitude
+    motion_only, shape_only = ablation_folders(runs).values()
     score = ["eval", "--data", str(ds)]
     for method, run in (
         ("FullModel", folders["stage2"]),
@@ -254,6 +262,18 @@ def measured(results: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def ablation_runs(work: Path, name: str) -> dict[str, Path]:
+    """``pretrained``'s trained ablation runs (``--ablation``) by variant, ``{}`` when it has
+    none or for another model."""
+    if name != "pretrained":
+        return {}
+    found = ablation_folders(work / "runs" / name)
+    done = {v: run for v, run in found.items() if (run / "model.safetensors").is_file()}
+    if done and len(done) != len(found):
+        raise SystemExit(f"{work}: only {sorted(done)} of the ablations are trained; rerun them")
+    return done
+
+
 def package(work: Path, root: Path, log: Any) -> dict[str, Any]:
     """Write both models into ``root`` with their constants and held-out numbers."""
     from egopose.data import SyntheticDataset
@@ -280,9 +300,13 @@ def package(work: Path, root: Path, log: Any) -> dict[str, Any]:
         info["validation_subjects"] = list(VAL_SUBJECTS)
         info["steps"] = dict(STEPS)
         info["measured"] = measured(results)
+        ablations = ablation_runs(work, name)
+        if ablations:  # shipped beside the model, scored by `egopose eval` in eval/ablation
+            branches = json.loads((work / "eval" / "ablation" / "results.json").read_text())
+            info["measured_branches"] = measured(branches)
         entries[name] = write_bundle(
             root, name, runs, constants=consts, info=info,
-            dataset_names={str(ds.resolve()): "out/release/dataset"},
+            dataset_names={str(ds.resolve()): "out/release/dataset"}, ablations=ablations,
         )  # fmt: skip
         log(f"packaged {name}: {sum(1 for _ in entries[name]['files'])} files")
     return entries

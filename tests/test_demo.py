@@ -92,7 +92,8 @@ def test_quick_demo_scores_the_shipped_model_on_an_unseen_video(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """``egopose demo``: render-video through a 200-degree lens, infer with the shipped model
-    (no --run: the default), and a results.json where it beats standing and sitting still."""
+    (no --run: the default) and its two shipped ablations, and a results.json where the full
+    model beats each ablation and standing and sitting still."""
     commands: list[list[str]] = []
 
     def in_process(args: list[str], log) -> None:
@@ -101,16 +102,26 @@ def test_quick_demo_scores_the_shipped_model_on_an_unseen_video(
 
     monkeypatch.setattr(egopose.demo.cli_runner, "run_egopose", in_process)
     summary = run_pretrained_demo(tmp_path, PretrainedDemoConfig(frames=150), log=lambda _: None)
-    assert [c[0] for c in commands] == ["render-video", "infer"]
+    assert [c[0] for c in commands] == ["render-video", "infer", "infer", "infer"]
     assert "--run" not in commands[1]  # the shipped model is infer's default
+    for args, variant in zip(commands[2:], ("motion_only", "shape_only"), strict=True):
+        assert args[args.index("--run") + 1] == f"pretrained:{variant}"
+        assert "--no-overlay" in args
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results) == {"dataset", "split", "n_frames", "methods"}
-    assert list(results["methods"]) == ["FullModel", "AllStand", "AllSit"]
+    methods = ["FullModel", "MotionOnly", "ShapeOnly", "AllStand", "AllSit"]
+    assert list(results["methods"]) == methods
     # 150 ticks, the first 29 warming up the 30-frame motion window.
     assert results["n_frames"] == 121 and results["dataset"]["ticks"] == 150
     kp = {m: e["keypoints_cm"]["mean"] for m, e in results["methods"].items()}
     assert kp["FullModel"] <= 0.6 * kp["AllStand"], kp
     assert kp["FullModel"] < kp["AllSit"], kp
+    # The wearer's body in view pays on this unseen video, and so does the head's motion
+    # (150 frames: FullModel 3.39, MotionOnly 6.13, ShapeOnly 5.05 cm).
+    assert kp["FullModel"] + 1.0 < min(kp["MotionOnly"], kp["ShapeOnly"]), kp
+    assert summary["fullmodel_gain_cm"] == pytest.approx(
+        {m: kp[m] - kp["FullModel"] for m in ("MotionOnly", "ShapeOnly")}, abs=1e-3
+    )
     assert summary["fullmodel_over_allstand"] == pytest.approx(
         kp["FullModel"] / kp["AllStand"], abs=1e-3
     )

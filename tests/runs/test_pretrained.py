@@ -10,10 +10,12 @@ import pytest
 from typer.testing import CliRunner
 
 from egopose.cli import app
-from egopose.runs import load_networks
+from egopose.runs import CheckpointError, load_networks, read_run_config
+from egopose.runs.bundle import write_bundle
 from egopose.runs.pretrained import (
     PRETRAINED,
     PretrainedError,
+    pretrained_ablations,
     pretrained_constants,
     pretrained_info,
     pretrained_names,
@@ -47,6 +49,52 @@ def test_the_package_ships_both_models_within_30_mb() -> None:
         assert kp["FullModel"]["keypoints_cm"]["mean"] < kp["AllStand"]["keypoints_cm"]["mean"]
     assert "CC BY-NC" in json.dumps(pretrained_info()["licences"])
     assert "CC BY" not in json.dumps(pretrained_info("pretrained-permissive")["licences"])
+
+
+def test_the_default_model_ships_its_branch_ablations() -> None:
+    """``pretrained:motion_only`` and ``pretrained:shape_only``: stage 1 without one branch,
+    the second on the model's own shape net, with the held-out numbers the model card quotes."""
+    assert pretrained_ablations() == ("motion_only", "shape_only")
+    assert pretrained_ablations("pretrained-permissive") == ()
+    shape_sha = read_run_config(pretrained_root() / "pretrained" / "shape").weights_sha256
+    for variant in pretrained_ablations():
+        folder = resolve_run(f"pretrained:{variant}")
+        assert folder == pretrained_root() / "pretrained" / variant
+        nets = load_networks(folder)
+        assert nets.stage == "stage1" and nets.cfg1.variant == variant
+        assert (nets.shape_net is not None) == (variant == "shape_only")
+        ref = read_run_config(folder).upstream_run("shape")
+        assert (ref is not None and ref.sha256 == shape_sha) == (variant == "shape_only")
+    branches = pretrained_info()["measured_branches"]["methods"]
+    kp = {m: branches[m]["keypoints_cm"]["mean"] for m in ("FullModel", "MotionOnly", "ShapeOnly")}
+    assert kp["FullModel"] < kp["MotionOnly"] < kp["ShapeOnly"], kp
+    with pytest.raises(PretrainedError, match="ships: pretrained:motion_only, pretrained:shape"):
+        resolve_run("pretrained:hand_map")
+    with pytest.raises(PretrainedError, match="'pretrained-permissive' has no ablation .* none"):
+        resolve_run("pretrained-permissive:motion_only")
+
+
+def test_write_bundle_copies_the_ablations_and_refuses_a_wrong_one(tmp_path: Path) -> None:
+    src = pretrained_root() / "pretrained"
+    runs = {s: src / s for s in ("shape", "stage1", "stage2")}
+    ablations = {v: src / v for v in ("motion_only", "shape_only")}
+    consts = pretrained_constants()
+    entry = write_bundle(tmp_path, "copy", runs, constants=consts, info={}, ablations=ablations)
+    assert entry["ablations"] == {"motion_only": "motion_only", "shape_only": "shape_only"}
+    shipped = pretrained_info()["files"]
+    weights = [rel for rel in entry["files"] if rel.endswith(".safetensors")]
+    assert len(weights) == 5  # three stages and two ablations, byte for byte
+    for rel in weights:
+        assert shipped["pretrained/" + rel.removeprefix("copy/")] == entry["files"][rel], rel
+    copied = pretrained_run("copy", root=tmp_path, ablation="shape_only")
+    assert copied == tmp_path / "copy" / "shape_only"
+    with pytest.raises(CheckpointError, match="a 'shape_only' run, not the 'motion_only' ablation"):
+        write_bundle(tmp_path, "bad", runs, constants=consts, info={},
+                     ablations={"motion_only": ablations["shape_only"]})  # fmt: skip
+    with pytest.raises(ValueError, match="ablation 'full': want one of"):
+        write_bundle(tmp_path, "bad", runs, constants=consts, info={},
+                     ablations={"full": runs["stage1"]})  # fmt: skip
+    assert not (tmp_path / "bad").exists()
 
 
 def _copy(tmp_path: Path) -> Path:

@@ -2,8 +2,9 @@
 
 ``--run pretrained`` (the default of ``egopose infer``) and the other names of
 :func:`egopose.runs.pretrained.pretrained_names` are the models inside the package, checked file
-by file against their registry before use; anything else is a run folder (``./pretrained`` for
-a folder of that name). docs/cli.md ("--run").
+by file against their registry before use, and ``NAME:VARIANT`` the ablations a model ships
+(``pretrained:motion_only``); anything else is a run folder (``./pretrained`` for a folder of
+that name). docs/cli.md ("--run").
 """
 
 from __future__ import annotations
@@ -14,7 +15,10 @@ from egopose.commands.errors import BadArgument, BadData
 
 __all__ = ["RUN_HELP", "run_folder"]
 
-RUN_HELP = "a shipped model's name (pretrained, pretrained-permissive) or a run folder"
+RUN_HELP = (
+    "a shipped model's name (pretrained, pretrained-permissive), a shipped ablation "
+    "(pretrained:motion_only, pretrained:shape_only) or a run folder"
+)
 
 
 def run_folder(value: str | Path, *, option: str = "--run") -> Path:

@@ -7,11 +7,16 @@ truth; ``egopose infer --run pretrained`` remaps every frame into the training c
 estimates the poses with the model shipped in the package (smoothing on, as by default); then
 the poses are scored against the truth next to the AllStand and AllSit poses of the model's own
 training data (:func:`egopose.evaluation.video_score.score_video`), in ``egopose eval``'s
-``results.json`` schema, with the paper's table and the temporal table printed.
+``results.json`` schema, with the paper's table and the temporal table printed. When the model
+ships its branch ablations (``pretrained:motion_only``, ``pretrained:shape_only``;
+:mod:`egopose.runs.bundle`), each runs through ``egopose infer`` on the same video too (no
+overlay) and is scored on the same ticks, so the table shows what the wearer's body in view adds
+to the head's motion (MotionOnly) and the other way round (ShapeOnly).
 
 Written to ``out_dir``: ``video/`` (the bundle), ``infer/`` (``overlay.mp4``,
 ``trajectory.png``, ``poses.jsonl``, ``poses.npz``, ``preview/``, ``summary.json``),
-``results.json`` + ``results.md`` and ``summary.json``. Takes about a minute on a 2-core CPU;
+``results.json`` + ``results.md`` and ``summary.json``, and ``ablations/<variant>/`` (the
+ablations' ``poses.npz``, ``summary.json``). Takes about two minutes on a 2-core CPU;
 ``egopose demo --train`` is the train-everything demo (:mod:`egopose.demo.training`).
 """
 
@@ -44,6 +49,7 @@ class PretrainedDemoConfig:
         image_size: the video's side in pixels (the training camera is 256).
         fov_deg: the video lens' field of view (equidistant; the training camera's is 180).
         backend: where the networks run (``torch`` or ``onnx``).
+        ablations: also run and score the branch ablations the model ships (module docstring).
     """
 
     model: str = "pretrained"
@@ -53,6 +59,7 @@ class PretrainedDemoConfig:
     image_size: int = 384
     fov_deg: float = 200.0
     backend: str = "torch"
+    ablations: bool = True
 
     def __post_init__(self) -> None:
         if self.frames < 60:
@@ -72,9 +79,17 @@ def run_pretrained_demo(
     log: Callable[[str], Any] = print,
 ) -> dict[str, Any]:
     """Run the quick demo into ``out_dir``; returns the summary it also writes."""
+    from egopose.evaluation.run_predictor import method_name
     from egopose.evaluation.table import format_table, format_temporal_table, write_results
     from egopose.evaluation.video_score import score_video
-    from egopose.runs.pretrained import PRETRAINED, pretrained_constants, pretrained_info
+    from egopose.runs.folder import read_run_config
+    from egopose.runs.pretrained import (
+        PRETRAINED,
+        pretrained_ablations,
+        pretrained_constants,
+        pretrained_info,
+        pretrained_run,
+    )
     from egopose.synthesis.primitives import PART_NAMES
 
     out_dir = Path(out_dir)
@@ -94,21 +109,30 @@ def run_pretrained_demo(
     render_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     infer_dir = out_dir / "infer"
-    cli_runner.run_egopose(
-        ["infer", "--video", str(bundle / "video.mkv"), "--trajectory",
-         str(bundle / "trajectory.txt"), "--metric", "--up-axis", "y",
-         "--camera", str(bundle / "camera.json"), "--time-offset-s", "1000",
-         *([] if config.model == PRETRAINED else ["--run", config.model]),
-         "--backend", config.backend, "--out", str(infer_dir), "--no-progress"],
-        log,
-    )  # fmt: skip
+    infer = ["infer", "--video", str(bundle / "video.mkv"), "--trajectory",
+             str(bundle / "trajectory.txt"), "--metric", "--up-axis", "y",
+             "--camera", str(bundle / "camera.json"), "--time-offset-s", "1000",
+             "--backend", config.backend, "--no-progress"]  # fmt: skip
+    model_run = [] if config.model == PRETRAINED else ["--run", config.model]
+    cli_runner.run_egopose([*infer, *model_run, "--out", str(infer_dir)], log)
     infer_s = time.perf_counter() - t0
-    with np.load(infer_dir / "poses.npz") as p, np.load(bundle / "ground_truth.npz") as g:
-        poses, truth = dict(p), dict(g)
+    runs = {"FullModel": infer_dir}
+    t0 = time.perf_counter()
+    for variant in pretrained_ablations(config.model) if config.ablations else ():
+        name = method_name(read_run_config(pretrained_run(config.model, ablation=variant)))
+        runs[name] = out_dir / "ablations" / variant
+        run = ["--run", f"{config.model}:{variant}", "--no-overlay"]
+        cli_runner.run_egopose([*infer, *run, "--out", str(runs[name])], log)
+    ablations_s = time.perf_counter() - t0
+    poses = {}
+    for name, folder in runs.items():
+        with np.load(folder / "poses.npz") as p:
+            poses[name] = dict(p)
+    with np.load(bundle / "ground_truth.npz") as g:
+        truth = dict(g)
     results = score_video(
         poses,
         truth,
-        method="FullModel",
         part_names=PART_NAMES,
         constants=pretrained_constants(config.model),  # AllStand, AllSit
         info={
@@ -127,16 +151,24 @@ def run_pretrained_demo(
     )
     log(format_table(results))
     log(format_temporal_table(results))
-    full, stand = (results["methods"][m]["keypoints_cm"]["mean"] for m in ("FullModel", "AllStand"))
+    kp = {name: m["keypoints_cm"]["mean"] for name, m in results["methods"].items()}
+    full, stand = kp["FullModel"], kp["AllStand"]
+    # What the full model gains over each ablation (cm; positive: the full model is better).
+    gains = {name: round(kp[name] - full, 3) for name in runs if name != "FullModel"}
     summary = {
         "egopose": __version__,
         "config": asdict(config),
-        "seconds": {"render_video": round(render_s, 1), "infer": round(infer_s, 1)},
+        "seconds": {
+            "render_video": round(render_s, 1),
+            "infer": round(infer_s, 1),
+            "ablations": round(ablations_s, 1),
+        },
         "results": {
             name: {k: m[k]["mean"] for k in ("keypoints_cm", "head_f_deg", "head_u_deg")}
             for name, m in results["methods"].items()
         },
         "fullmodel_over_allstand": round(full / stand, 3),
+        "fullmodel_gain_cm": gains,
         "outputs": [
             "results.json",
             "results.md",
@@ -148,7 +180,8 @@ def run_pretrained_demo(
         ],
     }
     write_json_atomic(out_dir / "summary.json", summary)
-    log(f"FullModel / AllStand = {full / stand:.2f}; wrote {out_dir}:")
+    ahead = "".join(f"; FullModel {g:.2f} cm ahead of {name}" for name, g in gains.items())
+    log(f"FullModel / AllStand = {full / stand:.2f}{ahead}; wrote {out_dir}:")
     for name in summary["outputs"]:
         log(f"  {out_dir / name}")
     return summary

@@ -3,8 +3,10 @@
 Design. ``egopose infer`` writes ``poses.npz`` (one row per tick, ``video_frame`` naming the
 frame it used, ``valid`` the ticks with a pose); a self-rendered video bundle
 (``egopose render-video``) has ``ground_truth.npz`` per video frame. :func:`score_video` pairs
-them by video frame, scores the estimates of the valid ticks and any constant poses (AllStand /
-AllSit of a shipped model's training data) on those same frames, and returns the document
+them by video frame, scores the estimates of the ticks valid in every run (one ``poses.npz``
+per method: the model and, for ``egopose demo``, its shipped ablations, all of the same video)
+and any constant poses (AllStand / AllSit of a shipped model's training data) on those same
+frames, and returns the document
 ``egopose eval`` writes (docs/evaluation.md: ``dataset``, ``split``, ``n_frames``, ``methods``,
 each method with the metrics, per-keypoint and per-visibility tables and the temporal errors
 over the runs of consecutive ticks), so the tables and figures of ``egopose eval`` read it.
@@ -30,10 +32,9 @@ __all__ = ["score_video"]
 
 
 def score_video(
-    poses: Mapping[str, np.ndarray],
+    poses: Mapping[str, Mapping[str, np.ndarray]],
     truth: Mapping[str, np.ndarray],
     *,
-    method: str,
     part_names: Sequence[str],
     constants: Mapping[str, Mapping[str, Any]] | None = None,
     info: Mapping[str, Any] | None = None,
@@ -41,11 +42,11 @@ def score_video(
     """``results.json`` of the estimates ``poses`` (and ``constants``) against ``truth``.
 
     Args:
-        poses: ``poses.npz`` of ``egopose infer`` (``video_frame``, ``valid``,
-            ``keypoints_body_m``, ``f_body``, ``u_body``).
+        poses: per method (the column's name: ``FullModel``, ``MotionOnly`` ...) the
+            ``poses.npz`` of ``egopose infer`` on the video (``video_frame``, ``valid``,
+            ``keypoints_body_m``, ``f_body``, ``u_body``), every one of the same ticks.
         truth: ``ground_truth.npz`` of the bundle (per video frame ``keypoints_body_m``,
             ``f_body``, ``u_body``, ``visible``: per body part).
-        method: the estimates' column name (``FullModel``).
         part_names: the names of ``truth["visible"]``'s columns (the body model's labels).
         constants: ``{name: {"keypoints_m", "f", "u"}}`` constant poses scored on the same
             frames (body-local frame).
@@ -53,10 +54,18 @@ def score_video(
             folder, is what ``results.md`` names), with the frame counts.
 
     Raises:
-        ValueError: no valid tick, or a tick that names a frame the truth does not have.
+        ValueError: no method, runs of other ticks, no tick valid in all, or a tick that names
+            a frame the truth does not have.
     """
-    frame = np.asarray(poses["video_frame"], np.int64)
-    valid = np.asarray(poses["valid"], bool) & (frame >= 0)
+    if not poses:
+        raise ValueError("score_video: no poses to score")
+    first = next(iter(poses))
+    frame = np.asarray(poses[first]["video_frame"], np.int64)
+    valid = frame >= 0
+    for name, p in poses.items():
+        if not np.array_equal(np.asarray(p["video_frame"], np.int64), frame):
+            raise ValueError(f"the poses of {name} are of other ticks than those of {first}")
+        valid &= np.asarray(p["valid"], bool)
     n_truth = int(np.asarray(truth["keypoints_body_m"]).shape[0])
     if not valid.any():
         raise ValueError("no tick has a pose to score")
@@ -73,11 +82,12 @@ def score_video(
     # Runs of consecutive ticks (one "sequence": the video), for the temporal errors.
     runs = consecutive_runs(np.zeros(len(rows), np.int64), rows)
     estimates = {
-        method: (
-            np.asarray(poses["keypoints_body_m"], np.float64)[rows],
-            np.asarray(poses["f_body"], np.float64)[rows],
-            np.asarray(poses["u_body"], np.float64)[rows],
+        name: (
+            np.asarray(p["keypoints_body_m"], np.float64)[rows],
+            np.asarray(p["f_body"], np.float64)[rows],
+            np.asarray(p["u_body"], np.float64)[rows],
         )
+        for name, p in poses.items()
     }
     for name, c in (constants or {}).items():
         n = len(rows)
@@ -90,7 +100,7 @@ def score_video(
     for name, (kp, f, u) in estimates.items():
         entry = summarize(frame_errors(kp, f, u, gt_kp, gt_f, gt_u), vis)
         entry.update(temporal_summary(temporal_errors(kp, gt_kp, runs)))
-        entry["source"] = {"kind": "video" if name == method else "constant"}
+        entry["source"] = {"kind": "video" if name in poses else "constant"}
         methods[name] = entry
     truth_t = temporal_errors(gt_kp, gt_kp, runs)
     dataset = {

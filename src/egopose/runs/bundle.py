@@ -8,6 +8,12 @@ they were given, so the folder loads wherever the package is installed; the weig
 recorded sha256 are untouched, so every upstream check still holds. The model's folder is built
 beside its final place and renamed into it, then the registry entry (every file's sha256) is
 written atomically; the new folder is loaded once before the registry names it.
+
+Ablations. A model may ship the stage-1 runs of the paper's branch ablations beside it
+(:data:`ABLATION_VARIANTS`: ``motion_only``, ``shape_only``), trained on the same data and, for
+``shape_only``, on the same shape net, so a user (and ``egopose demo``) can see what each branch
+gives on their own video: ``--run pretrained:motion_only``. They are copied as the stages are,
+into ``<model>/<variant>/``, and named in the registry entry's ``ablations``.
 """
 
 from __future__ import annotations
@@ -25,10 +31,12 @@ from egopose.runs.networks import load_networks
 from egopose.runs.pretrained import REGISTRY_FORMAT, REGISTRY_NAME
 from egopose.runs.tensors import CheckpointError, sha256_file
 
-__all__ = ["BUNDLE_STAGES", "write_bundle"]
+__all__ = ["ABLATION_VARIANTS", "BUNDLE_STAGES", "write_bundle"]
 
 BUNDLE_STAGES = ("shape", "stage1", "stage2")
 """The run folders of a shipped model, upstream first."""
+ABLATION_VARIANTS = ("motion_only", "shape_only")
+"""The stage-1 variants a shipped model may carry beside it (module docstring)."""
 _UPSTREAM_FOLDER = {"shape_run": "shape", "stage1_run": "stage1"}
 
 
@@ -51,6 +59,7 @@ def write_bundle(
     constants: Mapping[str, Any],
     info: Mapping[str, Any],
     dataset_names: Mapping[str, str] | None = None,
+    ablations: Mapping[str, Path] | None = None,
 ) -> dict[str, Any]:
     """Copy the trained ``runs`` (``{"shape", "stage1", "stage2": folder}``) into
     ``root/<name>/`` and register them as the shipped model ``name``.
@@ -63,6 +72,8 @@ def write_bundle(
         constants: ``constants.json``'s ``methods`` (AllStand / AllSit poses).
         info: registry fields: ``description``, ``licences``, ``measured`` ...
         dataset_names: resolved dataset root → the name to record (default: its folder name).
+        ablations: ``{variant: stage-1 run}`` for variants of :data:`ABLATION_VARIANTS`; each
+            run must be of that variant, and one that reads masks must record ``runs["shape"]``.
 
     Returns:
         The registry entry written.
@@ -83,6 +94,9 @@ def write_bundle(
             )
         if ref.sha256 != configs[up].weights_sha256:
             raise CheckpointError(f"{runs[stage]}: trained on other {up} weights (sha256)")
+    extra = dict(ablations or {})
+    for variant, run in extra.items():
+        _check_ablation(variant, Path(run), runs["shape"], configs["shape"].weights_sha256)
     root = Path(root)
     folder = name.replace("/", "_")
     final = root / folder
@@ -93,8 +107,15 @@ def write_bundle(
             raw = json.loads((src / CONFIG_NAME).read_text(encoding="utf-8"))
             write_json_atomic(dst / CONFIG_NAME, _portable_config(raw, dataset_names or {}))
             shutil.copyfile(src / MODEL_NAME, dst / MODEL_NAME)
+        for variant, run in extra.items():
+            dst = tmp / variant
+            dst.mkdir(mode=0o755)
+            raw = json.loads((Path(run) / CONFIG_NAME).read_text(encoding="utf-8"))
+            write_json_atomic(dst / CONFIG_NAME, _portable_config(raw, dataset_names or {}))
+            shutil.copyfile(Path(run) / MODEL_NAME, dst / MODEL_NAME)
         write_json_atomic(tmp / "constants.json", {"methods": dict(constants)})
-        load_networks(tmp / "stage2")  # the copy loads, upstream hashes included
+        for loaded in ("stage2", *extra):
+            load_networks(tmp / loaded)  # the copy loads, upstream hashes included
     files = {
         p.relative_to(root).as_posix(): sha256_file(p)
         for p in sorted(final.rglob("*"))
@@ -105,6 +126,24 @@ def write_bundle(
     if registry_path.is_file():
         registry = json.loads(registry_path.read_text(encoding="utf-8"))
     entry = {"folder": folder, "run": "stage2", **dict(info), "files": files}
+    if extra:
+        entry["ablations"] = {variant: variant for variant in extra}
     registry["models"][name] = entry
     write_json_atomic(registry_path, registry)
     return entry
+
+
+def _check_ablation(variant: str, run: Path, shape_run: Path, shape_sha256: str | None) -> None:
+    """An ablation run is a stage-1 run of ``variant`` on the bundle's own shape net."""
+    if variant not in ABLATION_VARIANTS:
+        raise ValueError(f"write_bundle: ablation {variant!r}: want one of {ABLATION_VARIANTS}")
+    config = read_run_config(run, stage="stage1")
+    if config.model_config.variant != variant:
+        raise CheckpointError(
+            f"{run}: a {config.model_config.variant!r} run, not the {variant!r} ablation"
+        )
+    ref = config.upstream_run("shape")
+    if ref is not None and (
+        Path(ref.path).resolve() != shape_run.resolve() or ref.sha256 != shape_sha256
+    ):
+        raise CheckpointError(f"{run}: its shape run is {ref.path}, not {shape_run}")

@@ -12,6 +12,8 @@ altered copy is refused with the file named; the weights are then loaded as any 
 Names. ``pretrained`` is the default model; the registry lists the others
 (:func:`pretrained_names`). :func:`resolve_run` is the one place a ``--run`` value becomes a
 folder: a shipped model's name, or else a path (``./pretrained`` for a folder of that name).
+``NAME:VARIANT`` names an ablation a model ships beside it (``pretrained:motion_only``, the
+stage-1 run without the image branch; :func:`pretrained_ablations`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ __all__ = [
     "PRETRAINED",
     "REGISTRY_FORMAT",
     "PretrainedError",
+    "pretrained_ablations",
     "pretrained_constants",
     "pretrained_info",
     "pretrained_names",
@@ -109,18 +112,35 @@ def _verified_folder(name: str, root: Path | None) -> tuple[Path, dict[str, Any]
     return folder, info
 
 
-def pretrained_run(name: str = PRETRAINED, *, root: Path | None = None) -> Path:
+def pretrained_ablations(name: str = PRETRAINED, *, root: Path | None = None) -> tuple[str, ...]:
+    """The ablation variants a shipped model carries (``("motion_only", "shape_only")``, or
+    ``()``), in the registry's order."""
+    return tuple(pretrained_info(name, root=root).get("ablations") or {})
+
+
+def pretrained_run(
+    name: str = PRETRAINED, *, root: Path | None = None, ablation: str | None = None
+) -> Path:
     """The run folder of a shipped model, after checking every one of its files' sha256.
 
     Args:
         name: a name of :func:`pretrained_names`.
         root: the models' folder (default: the package's, :func:`pretrained_root`).
+        ablation: one of :func:`pretrained_ablations` for that stage-1 run instead of the model.
 
     Raises:
-        PretrainedError: unknown name, a missing file, or a file whose hash differs.
+        PretrainedError: unknown name or ablation, a missing file, or a file whose hash differs.
     """
     folder, info = _verified_folder(name, root)
-    return folder / str(info["run"])
+    if ablation is None:
+        return folder / str(info["run"])
+    ablations = info.get("ablations") or {}
+    if ablation not in ablations:
+        known = ", ".join(f"{name}:{v}" for v in ablations) or "none"
+        raise PretrainedError(
+            f"the shipped model {name!r} has no ablation {ablation!r}; it ships: {known}"
+        )
+    return folder / str(ablations[ablation])
 
 
 def pretrained_constants(name: str = PRETRAINED, *, root: Path | None = None) -> dict[str, Any]:
@@ -135,9 +155,12 @@ def pretrained_constants(name: str = PRETRAINED, *, root: Path | None = None) ->
 
 
 def resolve_run(value: str | Path) -> Path:
-    """A ``--run`` value as a run folder: a shipped model's name (verified by
-    :func:`pretrained_run`), else the path itself."""
+    """A ``--run`` value as a run folder: a shipped model's name or ``NAME:VARIANT`` (verified
+    by :func:`pretrained_run`), else the path itself."""
     text = str(value)
     if text in pretrained_names() or (text == PRETRAINED and not Path(text).exists()):
         return pretrained_run(text)  # a package without its models says so here
+    name, sep, ablation = text.partition(":")
+    if sep and name in pretrained_names() and not Path(text).exists():
+        return pretrained_run(name, ablation=ablation)
     return Path(value)
