@@ -25,9 +25,12 @@
    of the shipped models, FullModel with the head's attitude (stage 1 ``--attitude head
    --attitude-snap``, its head snapped to gravity, column ``Stage1+attitude``; stage 2 on it for
    4000 steps, column ``FullModel+attitude``), on both splits, and the baselines xr-egopose,
-   pd-egopose and HeadOnly on the by-subject split too. Seven more training jobs, timed apart
-   from the paper's; the report's ``refinement`` is what stage 2 gains over its own stage 1
-   (issue #14 item 1: at least 0.5 cm on both splits).
+   pd-egopose and HeadOnly on the by-subject split too; and Stage1 trained and scored on the
+   rendered masks (``--gt-mask``, column ``Stage1-gtmask``) on both splits, which measures what
+   the shape net's masks cost stage 1. Nine more training jobs, timed apart from the paper's;
+   the report's ``refinement`` is what stage 2 gains over its own stage 1 (issue #14 item 1: at
+   least 0.5 cm on both splits), its ``image_branch`` issue #13 item 4's three targets
+   (ShapeOnly over AllStand, Stage1 against Stage1-gtmask, FullModel ahead of MotionOnly).
 6. ``egopose eval`` on the CMU test split (and on the by-subject test side); the tables, the
    target checks of the issue, the per-job wall times, to ``benchmarks/results/paper_protocol.json``
    and ``WORK/protocol.md``.
@@ -99,8 +102,12 @@ BEYOND_PAPER_JOBS = (
     "bys_xr_egopose",
     "bys_pd_egopose",
     "bys_head_only",
+    "stage1_gtmask",
+    "bys_stage1_gtmask",
 )
 """The training jobs of ``--beyond-paper`` (timed apart from the paper's)."""
+GTMASK_ROW = "Stage1-gtmask"
+"""Stage 1 on the rendered masks (``--beyond-paper``): what the shape net's masks cost."""
 ATTITUDE_ROW = "FullModel+attitude"
 """The column of the shipped recipe (``--beyond-paper``), beside the paper-faithful FullModel."""
 ATTITUDE_STAGE1_ROW = "Stage1+attitude"
@@ -191,6 +198,8 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
             train("bys_xr_egopose", "xr_egopose", r / "bys" / "xr_egopose", *bys),
             train("bys_pd_egopose", "pd_egopose", r / "bys" / "pd_egopose", *bys),
             train("bys_head_only", "head_only", r / "bys" / "head_only", *bys),
+            train("stage1_gtmask", "stage1", r / "stage1_gtmask", "--gt-mask"),
+            train("bys_stage1_gtmask", "stage1", r / "bys" / "stage1_gtmask", *bys, "--gt-mask"),
         ]  # fmt: skip
     ev = ["--data", str(ds), "--figure-frames", "6"]
     if args.max_frames:
@@ -207,6 +216,7 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
     if args.beyond_paper:
         named[ATTITUDE_STAGE1_ROW] = r / ATTITUDE_RUNS / "stage1"
         named[ATTITUDE_ROW] = r / ATTITUDE_RUNS / "stage2"
+        named[GTMASK_ROW] = r / "stage1_gtmask"
     jobs.append(
         {
             "name": "eval_paper",
@@ -216,6 +226,7 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
     )  # fmt: skip
     by_subject = {
         "FullModel": r / "bys" / "stage2",
+        "Stage1": r / "bys" / "stage1",
         "MotionOnly": r / "bys" / "motion_only",
         "ShapeOnly": r / "bys" / "shape_only",
     }
@@ -226,6 +237,7 @@ def _jobs(ds: Path, runs: Path, eval_dir: Path, args: argparse.Namespace) -> lis
             "xr-egopose": r / "bys" / "xr_egopose",
             "pd-egopose": r / "bys" / "pd_egopose",
             "HeadOnly": r / "bys" / "head_only",
+            GTMASK_ROW: r / "bys" / "stage1_gtmask",
         }
     jobs.append(
         {
@@ -320,6 +332,47 @@ def _refinement(results: dict[str, Any]) -> dict[str, Any]:
                     full: round(m[full], 2), first: round(m[first], 2), "gain_cm": round(gain, 2),
                     "target": f">= {REFINEMENT_CM}", "met": gain >= REFINEMENT_CM,
                 }  # fmt: skip
+        if rows:
+            out[split] = rows
+    return out
+
+
+IMAGE_BRANCH = {
+    "shape_only_over_allstand": 0.75,
+    "mask_gap_cm": 0.5,
+    "ahead_of_motion_only_cm": {"paper": 1.0, "by_subject": 0.5},
+}
+"""Issue #13 item 4, per split: ShapeOnly / AllStand at most, Stage1 on the shape net's masks
+within this of Stage1 on the rendered masks, FullModel ahead of MotionOnly by at least this."""
+
+
+def _image_branch(results: dict[str, Any]) -> dict[str, Any]:
+    """Per split, issue #13 item 4's three targets with the numbers each compares (those whose
+    methods the split's evaluation scored)."""
+    out: dict[str, Any] = {}
+    for split, r in results.items():
+        m = {k: v["keypoints_cm"]["mean"] for k, v in r["methods"].items()}
+        rows: dict[str, Any] = {}
+        if "ShapeOnly" in m and "AllStand" in m:
+            ratio = m["ShapeOnly"] / m["AllStand"]
+            limit = IMAGE_BRANCH["shape_only_over_allstand"]
+            rows["shape_only_over_allstand"] = {
+                "value": round(ratio, 3), "target": f"<= {limit}", "met": ratio <= limit,
+            }  # fmt: skip
+        if "Stage1" in m and GTMASK_ROW in m:
+            gap = m["Stage1"] - m[GTMASK_ROW]
+            limit = IMAGE_BRANCH["mask_gap_cm"]
+            rows["mask_gap_cm"] = {
+                "Stage1": round(m["Stage1"], 2), GTMASK_ROW: round(m[GTMASK_ROW], 2),
+                "value": round(gap, 2), "target": f"<= {limit}", "met": gap <= limit,
+            }  # fmt: skip
+        if "FullModel" in m and "MotionOnly" in m:
+            ahead = m["MotionOnly"] - m["FullModel"]
+            need = IMAGE_BRANCH["ahead_of_motion_only_cm"][split]  # type: ignore[index]
+            rows["ahead_of_motion_only_cm"] = {
+                "FullModel": round(m["FullModel"], 2), "MotionOnly": round(m["MotionOnly"], 2),
+                "value": round(ahead, 2), "target": f">= {need}", "met": ahead >= need,
+            }  # fmt: skip
         if rows:
             out[split] = rows
     return out
@@ -432,6 +485,7 @@ def main() -> None:
     if results:
         report["headline"] = _headline(results)
         report["refinement"] = _refinement(results)
+        report["image_branch"] = _image_branch(results)
     write_json_atomic(args.out, report)
 
     lines = ["# Paper protocol", ""]
@@ -456,6 +510,9 @@ def main() -> None:
     if report.get("refinement"):
         lines += ["## Stage 2 over its stage 1 (issue #14 item 1)", "", "```",
                   json.dumps(report["refinement"], indent=2), "```", ""]  # fmt: skip
+    if report.get("image_branch"):
+        lines += ["## The image branch (issue #13 item 4)", "", "```",
+                  json.dumps(report["image_branch"], indent=2), "```", ""]  # fmt: skip
     lines += ["## Wall time per job (s)", "", "```"]
     lines += [f"{k:18s} {v:8.1f}" for k, v in seconds.items()]
     lines += [f"{'total':18s} {sum(seconds.values()):8.1f}"]

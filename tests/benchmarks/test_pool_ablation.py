@@ -166,7 +166,38 @@ def test_paper_protocol_jobs_share_the_pool_shape_net_and_add_the_beyond_paper_r
     assert f"{paper_protocol.ATTITUDE_ROW}={att / 'stage2'}" in scored
     assert {r.split("=")[0] for r in scored} >= {"xr-egopose", "pd-egopose", "HeadOnly"}
     assert f"{paper_protocol.ATTITUDE_STAGE1_ROW}={att / 'stage1'}" in scored
-    assert len(runs_of(more["eval_paper"])) == len(runs_of(jobs["eval_paper"])) + 2
+    assert f"Stage1={runs / 'bys' / 'stage1'}" in runs_of(jobs["eval_by_subject"])
+    assert len(runs_of(more["eval_paper"])) == len(runs_of(jobs["eval_paper"])) + 3
+    # Stage 1 on the rendered masks, on each split (issue #13 item 4), reads no shape run.
+    gt = paper_protocol.GTMASK_ROW
+    assert f"{gt}={runs / 'stage1_gtmask'}" in runs_of(more["eval_paper"])
+    assert f"{gt}={runs / 'bys' / 'stage1_gtmask'}" in scored
+    for name in ("stage1_gtmask", "bys_stage1_gtmask"):
+        assert "--gt-mask" in more[name] and "--shape-run" not in more[name]
+    assert _values(more["bys_stage1_gtmask"], "--split-method") == ["by-subject"]
+
+
+def test_paper_protocol_image_branch_targets_of_issue_13() -> None:
+    def cells(**cm: float) -> dict:
+        return {"methods": {k: {"keypoints_cm": {"mean": v}} for k, v in cm.items()}}
+
+    results = {
+        "paper": cells(**{"FullModel": 16.0, "MotionOnly": 16.9, "ShapeOnly": 15.0,
+                          "AllStand": 20.0, "Stage1": 16.5, "Stage1-gtmask": 16.0}),
+        "by_subject": cells(**{"FullModel": 11.5, "MotionOnly": 12.0, "ShapeOnly": 14.0,
+                               "AllStand": 16.0}),
+    }  # fmt: skip
+    b = paper_protocol._image_branch(results)
+    paper, bys = b["paper"], b["by_subject"]
+    assert paper["shape_only_over_allstand"]["value"] == 0.75
+    assert paper["shape_only_over_allstand"]["met"]  # at the line
+    assert paper["mask_gap_cm"]["value"] == pytest.approx(0.5) and paper["mask_gap_cm"]["met"]
+    assert paper["ahead_of_motion_only_cm"]["value"] == pytest.approx(0.9)
+    assert not paper["ahead_of_motion_only_cm"]["met"]  # the paper split asks 1 cm
+    assert bys["ahead_of_motion_only_cm"]["met"]  # 0.5 cm by subject
+    assert bys["shape_only_over_allstand"]["value"] == 0.875
+    assert not bys["shape_only_over_allstand"]["met"]
+    assert "mask_gap_cm" not in bys  # no Stage1-gtmask scored there
 
 
 def test_paper_protocol_refinement_is_stage_2_over_its_own_stage_1() -> None:
