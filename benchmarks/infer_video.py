@@ -28,9 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from egopose.atomic import write_json_atomic
+from egopose.evaluation.run_predictor import method_name
 from egopose.evaluation.table import format_table, format_temporal_table
 from egopose.evaluation.video_score import score_video
-from egopose.runs.pretrained import pretrained_constants, pretrained_names
+from egopose.runs.folder import read_run_config
+from egopose.runs.pretrained import pretrained_constants, pretrained_names, resolve_run
 from egopose.synthesis.primitives import PART_NAMES
 
 
@@ -69,12 +71,13 @@ def main() -> None:
         gt, pr = dict(g), dict(p)
     # The body-local metrics as egopose eval scores them (and egopose demo), with the AllStand /
     # AllSit poses of a shipped model's training data when --run names one.
-    shipped = str(args.run) in pretrained_names()
+    model = str(args.run).partition(":")[0]  # a shipped ablation scores against its model's
+    shipped = model in pretrained_names()
     results = score_video(
-        {"FullModel": pr},
+        {method_name(read_run_config(resolve_run(args.run))): pr},
         gt,
         part_names=PART_NAMES,
-        constants=pretrained_constants(str(args.run)) if shipped else None,
+        constants=pretrained_constants(model) if shipped else None,
         info={"roots": [str(bundle)], "run": str(args.run)},
     )
     k, ok = pr["video_frame"], pr["valid"]

@@ -274,6 +274,25 @@ def ablation_runs(work: Path, name: str) -> dict[str, Path]:
     return done
 
 
+def branch_results(work: Path, runs: dict[str, Path], ablations: dict[str, Path]) -> dict:
+    """``WORK/eval/ablation/results.json``, checked to score these very runs (weights sha256)."""
+    from egopose.runs.folder import read_run_config
+
+    path = work / "eval" / "ablation" / "results.json"
+    if not path.is_file():
+        raise SystemExit(f"{path}: missing; rerun the ablation:eval job (--ablation)")
+    results = json.loads(path.read_text(encoding="utf-8"))
+    scored = {
+        "FullModel": runs["stage2"], "Stage1": runs["stage1"],
+        "MotionOnly": ablations["motion_only"], "ShapeOnly": ablations["shape_only"],
+    }  # fmt: skip
+    for method, run in scored.items():
+        got = (results["methods"].get(method) or {}).get("source", {}).get("weights_sha256")
+        if got != read_run_config(run).weights_sha256:
+            raise SystemExit(f"{path}: its {method} is not {run}; rerun the ablation:eval job")
+    return results
+
+
 def package(work: Path, root: Path, log: Any) -> dict[str, Any]:
     """Write both models into ``root`` with their constants and held-out numbers."""
     from egopose.data import SyntheticDataset
@@ -302,8 +321,7 @@ def package(work: Path, root: Path, log: Any) -> dict[str, Any]:
         info["measured"] = measured(results)
         ablations = ablation_runs(work, name)
         if ablations:  # shipped beside the model, scored by `egopose eval` in eval/ablation
-            branches = json.loads((work / "eval" / "ablation" / "results.json").read_text())
-            info["measured_branches"] = measured(branches)
+            info["measured_branches"] = measured(branch_results(work, runs, ablations))
         entries[name] = write_bundle(
             root, name, runs, constants=consts, info=info,
             dataset_names={str(ds.resolve()): "out/release/dataset"}, ablations=ablations,

@@ -15,6 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 import paper_protocol  # noqa: E402
 import pool_ablation as pa  # noqa: E402
 import protocol_jobs  # noqa: E402
+import protocol_report  # noqa: E402
 from egopose.motion import generate_sequence  # noqa: E402
 from egopose.motion.folder import write_motion_folder  # noqa: E402
 
@@ -187,7 +188,7 @@ def test_paper_protocol_image_branch_targets_of_issue_13() -> None:
         "by_subject": cells(**{"FullModel": 11.5, "MotionOnly": 12.0, "ShapeOnly": 14.0,
                                "AllStand": 16.0}),
     }  # fmt: skip
-    b = paper_protocol._image_branch(results)
+    b = protocol_report.image_branch(results)
     paper, bys = b["paper"], b["by_subject"]
     assert paper["shape_only_over_allstand"]["value"] == 0.75
     assert paper["shape_only_over_allstand"]["met"]  # at the line
@@ -209,7 +210,7 @@ def test_paper_protocol_refinement_is_stage_2_over_its_own_stage_1() -> None:
                                "Stage1+attitude": 12.1}),
         "paper": cells(**{"FullModel+attitude": 16.0, "Stage1+attitude": 16.49}),
     }  # fmt: skip
-    r = paper_protocol._refinement(results)
+    r = protocol_report.refinement(results)
     assert r["by_subject"]["FullModel"]["gain_cm"] == pytest.approx(0.1)
     assert not r["by_subject"]["FullModel"]["met"]
     assert r["by_subject"]["FullModel+attitude"]["gain_cm"] == pytest.approx(0.5)
@@ -228,7 +229,7 @@ def test_paper_protocol_headline_ratio_and_baseline_margins() -> None:
                                "xr-egopose": 8.6, "pd-egopose": 10.0, "HeadOnly": 12.0}),
         "paper": cells(FullModel=9.0, AllStand=12.0, **{"xr-egopose": 9.5}),
     }  # fmt: skip
-    h = paper_protocol._headline(results)
+    h = protocol_report.headline(results)
     full, att = h["by_subject"]["FullModel"], h["by_subject"]["FullModel+attitude"]
     assert full["over_allstand"] == pytest.approx(9 / 14, abs=1e-3) and not full["met"]
     assert att["over_allstand"] == pytest.approx(8 / 14, abs=1e-3)
@@ -237,9 +238,9 @@ def test_paper_protocol_headline_ratio_and_baseline_margins() -> None:
     assert paper["ahead_of_xr-egopose_cm"] == pytest.approx(0.5) and not paper["met"]
     assert "FullModel+attitude" not in h["paper"]
     results["by_subject"]["methods"]["xr-egopose"]["keypoints_cm"]["mean"] = 8.5  # exactly 0.5
-    assert paper_protocol._headline(results)["by_subject"]["FullModel+attitude"]["met"]
+    assert protocol_report.headline(results)["by_subject"]["FullModel+attitude"]["met"]
     del results["paper"]["methods"]["AllStand"]
-    assert "paper" not in paper_protocol._headline(results)
+    assert "paper" not in protocol_report.headline(results)
 
 
 def test_dependencies_follow_outputs_runs_and_the_first_user_of_a_shape_run() -> None:

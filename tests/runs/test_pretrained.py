@@ -74,6 +74,14 @@ def test_the_default_model_ships_its_branch_ablations() -> None:
         resolve_run("pretrained-permissive:motion_only")
 
 
+def test_a_shipped_ablation_wins_over_a_folder_of_its_name(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "pretrained:motion_only").mkdir()
+    assert resolve_run("pretrained:motion_only") == pretrained_root() / "pretrained/motion_only"
+    assert resolve_run("./pretrained:motion_only") == Path("./pretrained:motion_only")
+    assert resolve_run("my:run") == Path("my:run")  # not a shipped model's name
+
+
 def test_write_bundle_copies_the_ablations_and_refuses_a_wrong_one(tmp_path: Path) -> None:
     src = pretrained_root() / "pretrained"
     runs = {s: src / s for s in ("shape", "stage1", "stage2")}
@@ -94,7 +102,17 @@ def test_write_bundle_copies_the_ablations_and_refuses_a_wrong_one(tmp_path: Pat
     with pytest.raises(ValueError, match="ablation 'full': want one of"):
         write_bundle(tmp_path, "bad", runs, constants=consts, info={},
                      ablations={"full": runs["stage1"]})  # fmt: skip
-    assert not (tmp_path / "bad").exists()
+    # A ShapeOnly trained on another shape net (its recorded sha256 differs) is refused too.
+    other = _copy(tmp_path / "other") / "pretrained"
+    config = json.loads((other / "shape_only" / "config.json").read_text())
+    for ref in config["upstream"].values():
+        ref["weights_sha256"] = "0" * 64
+    (other / "shape_only" / "config.json").write_text(json.dumps(config))
+    mine = {s: other / s for s in ("shape", "stage1", "stage2")}
+    with pytest.raises(CheckpointError, match="shape_only: trained on other shape weights"):
+        write_bundle(tmp_path, "bad", mine, constants=consts, info={},
+                     ablations={"shape_only": other / "shape_only"})  # fmt: skip
+    assert pretrained_names(tmp_path) == ("copy",)  # the registry never named them
 
 
 def _copy(tmp_path: Path) -> Path:

@@ -33,6 +33,12 @@ def demo_command(
         "pretrained", "--run", help="The shipped model the quick demo runs (not with --train)."
     ),
     frames: int = typer.Option(450, "--frames", help="Video frames of the quick demo (30 fps)."),
+    ablations: bool = typer.Option(
+        True,
+        "--ablations/--no-ablations",
+        help="The quick demo also runs and scores the ablations the model ships "
+        "(MotionOnly, ShapeOnly).",
+    ),
     sequences: int = typer.Option(8, "--sequences", help="--train: procedural sequences."),
     duration_s: float = typer.Option(30.0, "--duration-s", help="--train: seconds each."),
     seed: int = typer.Option(0, "--seed", help="--train: seed of the first sequence."),
@@ -54,7 +60,7 @@ def demo_command(
         raise typer.BadParameter(f"--out {out}: is a file, want a folder")
     try:
         if not train:
-            quick = PretrainedDemoConfig(model=run, frames=frames)
+            quick = PretrainedDemoConfig(model=run, frames=frames, ablations=ablations)
         else:
             config = DemoConfig(
                 sequences=sequences,

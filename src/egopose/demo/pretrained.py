@@ -16,7 +16,7 @@ to the head's motion (MotionOnly) and the other way round (ShapeOnly).
 Written to ``out_dir``: ``video/`` (the bundle), ``infer/`` (``overlay.mp4``,
 ``trajectory.png``, ``poses.jsonl``, ``poses.npz``, ``preview/``, ``summary.json``),
 ``results.json`` + ``results.md`` and ``summary.json``, and ``ablations/<variant>/`` (the
-ablations' ``poses.npz``, ``summary.json``). Takes about two minutes on a 2-core CPU;
+ablations' ``poses.npz``, ``summary.json``). Takes about a minute on a 2-core CPU;
 ``egopose demo --train`` is the train-everything demo (:mod:`egopose.demo.training`).
 """
 
@@ -88,7 +88,7 @@ def run_pretrained_demo(
         pretrained_ablations,
         pretrained_constants,
         pretrained_info,
-        pretrained_run,
+        pretrained_root,
     )
     from egopose.synthesis.primitives import PART_NAMES
 
@@ -119,7 +119,9 @@ def run_pretrained_demo(
     runs = {"FullModel": infer_dir}
     t0 = time.perf_counter()
     for variant in pretrained_ablations(config.model) if config.ablations else ():
-        name = method_name(read_run_config(pretrained_run(config.model, ablation=variant)))
+        # (infer verifies every file of the model; its config only names the column here)
+        folder = pretrained_root() / str(info["folder"]) / str(info["ablations"][variant])
+        name = method_name(read_run_config(folder))
         runs[name] = out_dir / "ablations" / variant
         run = ["--run", f"{config.model}:{variant}", "--no-overlay"]
         cli_runner.run_egopose([*infer, *run, "--out", str(runs[name])], log)
@@ -177,8 +179,10 @@ def run_pretrained_demo(
             "infer/poses.jsonl",
             "infer/poses.npz",
             "video/video.mkv",
+            *(f"ablations/{v}/poses.npz" for v in pretrained_ablations(config.model)
+              if config.ablations),
         ],
-    }
+    }  # fmt: skip
     write_json_atomic(out_dir / "summary.json", summary)
     ahead = "".join(f"; FullModel {g:.2f} cm ahead of {name}" for name, g in gains.items())
     log(f"FullModel / AllStand = {full / stand:.2f}{ahead}; wrote {out_dir}:")

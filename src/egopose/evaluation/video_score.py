@@ -54,11 +54,14 @@ def score_video(
             folder, is what ``results.md`` names), with the frame counts.
 
     Raises:
-        ValueError: no method, runs of other ticks, no tick valid in all, or a tick that names
-            a frame the truth does not have.
+        ValueError: no method, runs of other ticks, no tick valid in all, a method named as a
+            constant, or a tick that names a frame the truth does not have.
     """
     if not poses:
         raise ValueError("score_video: no poses to score")
+    clash = sorted(set(poses) & set(constants or {}))
+    if clash:
+        raise ValueError(f"score_video: {clash} name both a video method and a constant")
     first = next(iter(poses))
     frame = np.asarray(poses[first]["video_frame"], np.int64)
     valid = frame >= 0

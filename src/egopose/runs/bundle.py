@@ -143,7 +143,9 @@ def _check_ablation(variant: str, run: Path, shape_run: Path, shape_sha256: str 
             f"{run}: a {config.model_config.variant!r} run, not the {variant!r} ablation"
         )
     ref = config.upstream_run("shape")
-    if ref is not None and (
-        Path(ref.path).resolve() != shape_run.resolve() or ref.sha256 != shape_sha256
-    ):
+    if config.model_config.uses_shape and ref is None:
+        raise CheckpointError(f"{run}: a {variant!r} run without a shape run (--gt-mask?)")
+    if ref is not None and Path(ref.path).resolve() != shape_run.resolve():
         raise CheckpointError(f"{run}: its shape run is {ref.path}, not {shape_run}")
+    if ref is not None and ref.sha256 != shape_sha256:
+        raise CheckpointError(f"{run}: trained on other shape weights (sha256)")

@@ -156,11 +156,12 @@ def pretrained_constants(name: str = PRETRAINED, *, root: Path | None = None) ->
 
 def resolve_run(value: str | Path) -> Path:
     """A ``--run`` value as a run folder: a shipped model's name or ``NAME:VARIANT`` (verified
-    by :func:`pretrained_run`), else the path itself."""
+    by :func:`pretrained_run`; the shipped model wins over a folder of that name, which
+    ``./NAME`` names), else the path itself."""
     text = str(value)
+    name, sep, ablation = text.partition(":")
     if text in pretrained_names() or (text == PRETRAINED and not Path(text).exists()):
         return pretrained_run(text)  # a package without its models says so here
-    name, sep, ablation = text.partition(":")
-    if sep and name in pretrained_names() and not Path(text).exists():
+    if sep and (name in pretrained_names() or name == PRETRAINED):
         return pretrained_run(name, ablation=ablation)
     return Path(value)
