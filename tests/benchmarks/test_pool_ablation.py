@@ -178,14 +178,16 @@ def test_paper_protocol_jobs_share_the_pool_shape_net_and_add_the_beyond_paper_r
     assert _values(more["bys_stage1_gtmask"], "--split-method") == ["by-subject"]
 
 
-def test_paper_protocol_image_branch_targets_of_issue_13() -> None:
-    def cells(**cm: float) -> dict:
-        return {"methods": {k: {"keypoints_cm": {"mean": v}} for k, v in cm.items()}}
+def _cells(**cm: float) -> dict:
+    """A results.json of these keypoint errors (cm) only."""
+    return {"methods": {k: {"keypoints_cm": {"mean": v}} for k, v in cm.items()}}
 
+
+def test_paper_protocol_image_branch_targets_of_issue_13() -> None:
     results = {
-        "paper": cells(**{"FullModel": 16.0, "MotionOnly": 16.9, "ShapeOnly": 15.0,
+        "paper": _cells(**{"FullModel": 16.0, "MotionOnly": 16.9, "ShapeOnly": 15.0,
                           "AllStand": 20.0, "Stage1": 16.5, "Stage1-gtmask": 16.0}),
-        "by_subject": cells(**{"FullModel": 11.5, "MotionOnly": 12.0, "ShapeOnly": 14.0,
+        "by_subject": _cells(**{"FullModel": 11.5, "MotionOnly": 12.0, "ShapeOnly": 14.0,
                                "AllStand": 16.0}),
     }  # fmt: skip
     b = protocol_report.image_branch(results)
@@ -202,13 +204,10 @@ def test_paper_protocol_image_branch_targets_of_issue_13() -> None:
 
 
 def test_paper_protocol_refinement_is_stage_2_over_its_own_stage_1() -> None:
-    def cells(**cm: float) -> dict:
-        return {"methods": {k: {"keypoints_cm": {"mean": v}} for k, v in cm.items()}}
-
     results = {
-        "by_subject": cells(**{"FullModel": 11.9, "Stage1": 12.0, "FullModel+attitude": 11.6,
+        "by_subject": _cells(**{"FullModel": 11.9, "Stage1": 12.0, "FullModel+attitude": 11.6,
                                "Stage1+attitude": 12.1}),
-        "paper": cells(**{"FullModel+attitude": 16.0, "Stage1+attitude": 16.49}),
+        "paper": _cells(**{"FullModel+attitude": 16.0, "Stage1+attitude": 16.49}),
     }  # fmt: skip
     r = protocol_report.refinement(results)
     assert r["by_subject"]["FullModel"]["gain_cm"] == pytest.approx(0.1)
@@ -221,13 +220,10 @@ def test_paper_protocol_refinement_is_stage_2_over_its_own_stage_1() -> None:
 
 
 def test_paper_protocol_headline_ratio_and_baseline_margins() -> None:
-    def cells(**cm: float) -> dict:
-        return {"methods": {k: {"keypoints_cm": {"mean": v}} for k, v in cm.items()}}
-
     results = {
-        "by_subject": cells(**{"FullModel": 9.0, "FullModel+attitude": 8.0, "AllStand": 14.0,
+        "by_subject": _cells(**{"FullModel": 9.0, "FullModel+attitude": 8.0, "AllStand": 14.0,
                                "xr-egopose": 8.6, "pd-egopose": 10.0, "HeadOnly": 12.0}),
-        "paper": cells(FullModel=9.0, AllStand=12.0, **{"xr-egopose": 9.5}),
+        "paper": _cells(FullModel=9.0, AllStand=12.0, **{"xr-egopose": 9.5}),
     }  # fmt: skip
     h = protocol_report.headline(results)
     full, att = h["by_subject"]["FullModel"], h["by_subject"]["FullModel+attitude"]
