@@ -185,3 +185,6 @@ def test_killed_run_resumes_to_the_uninterrupted_weights(ds: Path, tmp_path: Pat
     assert "resumed at step" in rerun.output
     a, b = load_run(tmp_path / "ref")[1], load_run(tmp_path / "run")[1]
     assert all(torch.equal(a[k], b[k]) for k in a)
+    again = runner.invoke(app, command(tmp_path / "run"))  # a finished run: nothing to train
+    assert again.exit_code == 0, again.output
+    assert "already trained, nothing left to do" in again.output and "nan" not in again.output

@@ -250,9 +250,14 @@ def train_command(
     if ctx.is_main:
         val = ", ".join(f"{k} {v:.4g}" for k, v in result.val.items())
         resumed = f" (resumed at step {result.resumed_from})" if result.resumed_from else ""
+        pace = (
+            f"{result.step_time_s * 1000:.0f} ms/step median"
+            if result.step != result.resumed_from
+            else "already trained, nothing left to do"
+        )
         typer.echo(
             f"{stage}: {result.step} steps{resumed} in {result.seconds:.1f} s "
-            f"({result.step_time_s * 1000:.0f} ms/step median); train loss "
+            f"({pace}); train loss "
             f"{result.train_loss:.4g}; held-out subjects {', '.join(tdata.info.val_subjects)}: "
             f"{val}; run {out}"
         )
