@@ -30,9 +30,14 @@ GTMASK_ROW = "Stage1-gtmask"
 """Stage 1 on the rendered masks (``--beyond-paper``): what the shape net's masks cost."""
 
 
+def _keypoints_cm(results: dict[str, Any]) -> dict[str, float]:
+    """Each method's mean keypoint error (cm) in one split's ``results.json``."""
+    return {k: v["keypoints_cm"]["mean"] for k, v in results["methods"].items()}
+
+
 def targets(paper: dict[str, Any]) -> dict[str, Any]:
     """The issue's targets on the paper-split run, each with the numbers it compares."""
-    m = {k: v["keypoints_cm"]["mean"] for k, v in paper["methods"].items()}
+    m = _keypoints_cm(paper)
     full = m["FullModel"]
     head = paper["methods"]["FullModel"]
     out: dict[str, Any] = {
@@ -70,7 +75,7 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
     xr-egopose on the paper split)."""
     out: dict[str, Any] = {}
     for split, r in results.items():
-        m = {k: v["keypoints_cm"]["mean"] for k, v in r["methods"].items()}
+        m = _keypoints_cm(r)
         if "AllStand" not in m:  # an --only run that did not score it
             continue
         rows: dict[str, Any] = {}
@@ -104,7 +109,7 @@ def refinement(results: dict[str, Any]) -> dict[str, Any]:
     FullModel over Stage1 (the paper's), and FullModel+attitude over Stage1+attitude."""
     out: dict[str, Any] = {}
     for split, r in results.items():
-        m = {k: v["keypoints_cm"]["mean"] for k, v in r["methods"].items()}
+        m = _keypoints_cm(r)
         rows = {}
         for full, first in (("FullModel", "Stage1"), (ATTITUDE_ROW, ATTITUDE_STAGE1_ROW)):
             if full in m and first in m:
@@ -132,7 +137,7 @@ def image_branch(results: dict[str, Any]) -> dict[str, Any]:
     methods the split's evaluation scored)."""
     out: dict[str, Any] = {}
     for split, r in results.items():
-        m = {k: v["keypoints_cm"]["mean"] for k, v in r["methods"].items()}
+        m = _keypoints_cm(r)
         rows: dict[str, Any] = {}
         if "ShapeOnly" in m and "AllStand" in m:
             ratio = m["ShapeOnly"] / m["AllStand"]

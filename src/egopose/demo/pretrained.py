@@ -179,10 +179,9 @@ def run_pretrained_demo(
             "infer/poses.jsonl",
             "infer/poses.npz",
             "video/video.mkv",
-            *(f"ablations/{v}/poses.npz" for v in pretrained_ablations(config.model)
-              if config.ablations),
+            *(f"ablations/{runs[m].name}/poses.npz" for m in gains),
         ],
-    }  # fmt: skip
+    }
     write_json_atomic(out_dir / "summary.json", summary)
     ahead = "".join(f"; FullModel {g:.2f} cm ahead of {name}" for name, g in gains.items())
     log(f"FullModel / AllStand = {full / stand:.2f}{ahead}; wrote {out_dir}:")

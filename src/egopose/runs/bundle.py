@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from egopose.atomic import staged_dir, write_json_atomic
-from egopose.runs.config import CONFIG_NAME, MODEL_NAME
+from egopose.runs.config import CONFIG_NAME, MODEL_NAME, RunConfig
 from egopose.runs.folder import read_run_config
 from egopose.runs.networks import load_networks
 from egopose.runs.pretrained import REGISTRY_FORMAT, REGISTRY_NAME
@@ -86,33 +86,21 @@ def write_bundle(
         raise ValueError(f"write_bundle: no run for {missing}")
     configs = {s: read_run_config(runs[s], stage=s) for s in BUNDLE_STAGES}
     for stage, up in (("stage1", "shape"), ("stage2", "stage1"), ("stage2", "shape")):
-        ref = configs[stage].upstream_run(up)  # type: ignore[arg-type]
-        if ref is None or Path(ref.path).resolve() != Path(runs[up]).resolve():
-            raise CheckpointError(
-                f"{runs[stage]}: its {up} run is {None if ref is None else ref.path}, "
-                f"not {runs[up]}"
-            )
-        if ref.sha256 != configs[up].weights_sha256:
-            raise CheckpointError(f"{runs[stage]}: trained on other {up} weights (sha256)")
+        _check_upstream(Path(runs[stage]), configs[stage], up, Path(runs[up]), configs[up])
     extra = dict(ablations or {})
     for variant, run in extra.items():
-        _check_ablation(variant, Path(run), runs["shape"], configs["shape"].weights_sha256)
+        _check_ablation(variant, Path(run), Path(runs["shape"]), configs["shape"])
+    copied = {**{stage: Path(runs[stage]) for stage in BUNDLE_STAGES}, **extra}
     root = Path(root)
     folder = name.replace("/", "_")
     final = root / folder
     with staged_dir(final) as tmp:
-        for stage in BUNDLE_STAGES:
-            src, dst = Path(runs[stage]), tmp / stage
+        for folder_name, src in copied.items():  # the stages, then the ablations
+            dst = tmp / folder_name
             dst.mkdir(mode=0o755)
-            raw = json.loads((src / CONFIG_NAME).read_text(encoding="utf-8"))
+            raw = json.loads((Path(src) / CONFIG_NAME).read_text(encoding="utf-8"))
             write_json_atomic(dst / CONFIG_NAME, _portable_config(raw, dataset_names or {}))
-            shutil.copyfile(src / MODEL_NAME, dst / MODEL_NAME)
-        for variant, run in extra.items():
-            dst = tmp / variant
-            dst.mkdir(mode=0o755)
-            raw = json.loads((Path(run) / CONFIG_NAME).read_text(encoding="utf-8"))
-            write_json_atomic(dst / CONFIG_NAME, _portable_config(raw, dataset_names or {}))
-            shutil.copyfile(Path(run) / MODEL_NAME, dst / MODEL_NAME)
+            shutil.copyfile(Path(src) / MODEL_NAME, dst / MODEL_NAME)
         write_json_atomic(tmp / "constants.json", {"methods": dict(constants)})
         for loaded in ("stage2", *extra):
             load_networks(tmp / loaded)  # the copy loads, upstream hashes included
@@ -133,8 +121,22 @@ def write_bundle(
     return entry
 
 
-def _check_ablation(variant: str, run: Path, shape_run: Path, shape_sha256: str | None) -> None:
-    """An ablation run is a stage-1 run of ``variant`` on the bundle's own shape net."""
+def _check_upstream(
+    run: Path, config: RunConfig, up: str, up_run: Path, up_config: RunConfig
+) -> None:
+    """``run`` recorded ``up_run`` as its ``up`` run, with those very weights."""
+    ref = config.upstream_run(up)  # type: ignore[arg-type]
+    if ref is None or Path(ref.path).resolve() != up_run.resolve():
+        raise CheckpointError(
+            f"{run}: its {up} run is {None if ref is None else ref.path}, not {up_run}"
+        )
+    if ref.sha256 != up_config.weights_sha256:
+        raise CheckpointError(f"{run}: trained on other {up} weights (sha256)")
+
+
+def _check_ablation(variant: str, run: Path, shape_run: Path, shape_config: RunConfig) -> None:
+    """An ablation run is a stage-1 run of ``variant``; one that reads masks, on the bundle's
+    own shape net."""
     if variant not in ABLATION_VARIANTS:
         raise ValueError(f"write_bundle: ablation {variant!r}: want one of {ABLATION_VARIANTS}")
     config = read_run_config(run, stage="stage1")
@@ -142,10 +144,5 @@ def _check_ablation(variant: str, run: Path, shape_run: Path, shape_sha256: str 
         raise CheckpointError(
             f"{run}: a {config.model_config.variant!r} run, not the {variant!r} ablation"
         )
-    ref = config.upstream_run("shape")
-    if config.model_config.uses_shape and ref is None:
-        raise CheckpointError(f"{run}: a {variant!r} run without a shape run (--gt-mask?)")
-    if ref is not None and Path(ref.path).resolve() != shape_run.resolve():
-        raise CheckpointError(f"{run}: its shape run is {ref.path}, not {shape_run}")
-    if ref is not None and ref.sha256 != shape_sha256:
-        raise CheckpointError(f"{run}: trained on other shape weights (sha256)")
+    if config.model_config.uses_shape:
+        _check_upstream(run, config, "shape", shape_run, shape_config)
