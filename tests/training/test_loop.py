@@ -4,6 +4,7 @@ checkpoints with clear errors, the metrics log and plot, and DDP on 2 gloo proce
 from __future__ import annotations
 
 import json
+import shutil
 import socket
 import sys
 from pathlib import Path
@@ -99,6 +100,42 @@ def test_interrupted_and_resumed_run_ends_with_identical_weights(tmp_path: Path)
     assert again.resumed_from == 12 and again.val == resumed.val
     cfg = json.loads((tmp_path / "run" / "config.json").read_text())
     assert cfg["step"] == 12 and cfg["train"]["seed"] == 5 and cfg["model"] == {"hidden": 8}
+
+
+def test_a_kill_between_a_checkpoint_and_the_root_refresh_is_mended_by_the_rerun(
+    tmp_path: Path,
+) -> None:
+    """Killed after the last checkpoint's rename, before the root's weights and config were
+    replaced (root still at step 8), or during the first checkpoint (no root files at all): the
+    rerun republishes the latest checkpoint, so the root is the uninterrupted run's."""
+    ref = tmp_path / "ref"
+    train(TinyTask(), tiny_config(), ref, progress=False)
+    steps = [s for s, _ in checkpoint_dirs(ref)]
+    assert steps == [8, 12]
+    run = tmp_path / "run"
+    shutil.copytree(ref, run)
+    for name in ("model.safetensors", "config.json"):
+        shutil.copyfile(run / "checkpoints" / "step-00000008" / name, run / name)
+    assert json.loads((run / "config.json").read_text())["step"] == 8
+    again = train(TinyTask(), tiny_config(), run, progress=False)
+    assert again.resumed_from == 12
+    for name in ("model.safetensors", "config.json"):
+        assert (run / name).read_bytes() == (ref / name).read_bytes(), name
+    a, b = weights(ref), weights(run)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+    # A log line torn by the kill is dropped when the rerun rewinds the log.
+    with open(run / "metrics.jsonl", "a", encoding="utf-8") as fh:
+        fh.write('{"step": 13, "spl')
+    assert read_metrics(run) == read_metrics(ref)
+
+    first = tmp_path / "first"
+    train(TinyTask(), tiny_config(max_steps=2), first, progress=False)
+    for name in ("model.safetensors", "config.json"):
+        (first / name).unlink()
+    resumed = train(TinyTask(), tiny_config(max_steps=2), first, progress=False)
+    assert resumed.resumed_from == 2
+    assert json.loads((first / "config.json").read_text())["step"] == 2
 
 
 def test_resume_refuses_a_different_run(tmp_path: Path) -> None:

@@ -9,13 +9,16 @@ Layout (docs/training.md)::
         model.safetensors          # weights; metadata: step
         optimizer.safetensors      # AdamW moments per parameter index; metadata: step
         state.json                 # step, optimizer hyper-parameters, sha256 of both files
+        config.json                # the root config this checkpoint publishes
 
 Atomicity. A checkpoint is written into a temporary folder and renamed into place only when all
-three files are complete (``os.replace`` of a fresh folder name is atomic), so a process killed
+files are complete (``os.replace`` of a fresh folder name is atomic), so a process killed
 mid-write leaves the previous checkpoint intact and the leftover temporary folder is ignored
-(and removed by the next save). The root ``model.safetensors`` and ``config.json`` are replaced
-atomically one after the other; the root config records the sha256 of the weights it describes, so
-a reader notices a pair from different steps.
+(and removed by the next save). The root ``model.safetensors`` and ``config.json`` are then
+replaced atomically one after the other from the checkpoint (:func:`publish_checkpoint`); the root
+config records the sha256 of the weights it describes, so a reader notices a pair from different
+steps, and a resumed run publishes its latest checkpoint again before it goes on, so a process
+killed between the rename and the root's refresh leaves nothing stale once rerun.
 """
 
 from __future__ import annotations
@@ -160,14 +163,26 @@ def save_checkpoint(
             "optimizer": opt_meta,
             "sha256": sha256,
         }
+        config = dataclasses.replace(run_config, step=step, weights_sha256=sha256[MODEL_NAME])
+        write_json_atomic(tmp / CONFIG_NAME, config.to_dict())
         write_json_atomic(tmp / STATE_NAME, state)
-    shutil.copyfile(final / MODEL_NAME, run_dir / f".{MODEL_NAME}.tmp")
-    os.replace(run_dir / f".{MODEL_NAME}.tmp", run_dir / MODEL_NAME)
-    config = dataclasses.replace(run_config, step=step, weights_sha256=sha256[MODEL_NAME])
-    write_json_atomic(run_dir / CONFIG_NAME, config.to_dict())
+    publish_checkpoint(run_dir, final)
     for _, old in checkpoint_dirs(run_dir)[:-keep] if keep > 0 else []:
         shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+def publish_checkpoint(run_dir: Path, checkpoint_dir: Path) -> bool:
+    """Make a complete checkpoint's weights and config the run's root ``model.safetensors`` and
+    ``config.json`` (each replaced atomically, the weights first). Returns ``False`` and changes
+    nothing for a checkpoint that holds no config (written before checkpoints carried one)."""
+    run_dir, checkpoint_dir = Path(run_dir), Path(checkpoint_dir)
+    if not (checkpoint_dir / CONFIG_NAME).is_file():
+        return False
+    for name in (MODEL_NAME, CONFIG_NAME):
+        shutil.copyfile(checkpoint_dir / name, run_dir / f".{name}.tmp")
+        os.replace(run_dir / f".{name}.tmp", run_dir / name)
+    return True
 
 
 def load_checkpoint(

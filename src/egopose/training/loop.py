@@ -48,7 +48,12 @@ import numpy as np
 import torch
 
 from egopose.atomic import atomic_open, json_dumps
-from egopose.runs.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from egopose.runs.checkpoint import (
+    latest_checkpoint,
+    load_checkpoint,
+    publish_checkpoint,
+    save_checkpoint,
+)
 from egopose.runs.config import RunConfig, TrainOutcome
 from egopose.runs.folder import check_resumable, read_run_config
 from egopose.runs.train_config import TrainConfig
@@ -191,11 +196,14 @@ class TrainResult:
 
 
 def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
-    """The lines of ``RUN/metrics.jsonl``."""
+    """The lines of ``RUN/metrics.jsonl`` (a last line without its newline, torn by a kill
+    while it was appended, is left out)."""
     path = Path(run_dir) / METRICS_NAME
     if not path.is_file():
         return []
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
+    text = path.read_text(encoding="utf-8")
+    whole = text if text.endswith("\n") else text[: text.rfind("\n") + 1]
+    return [json.loads(line) for line in whole.splitlines() if line]
 
 
 def _truncate_metrics(run_dir: Path, step: int) -> None:
@@ -332,6 +340,9 @@ def train(
     start = 0
     ckpt = latest_checkpoint(run_dir)
     if ckpt is not None:
+        if ctx.is_main:
+            publish_checkpoint(run_dir, ckpt)  # a kill after its rename left the root stale
+        _barrier(ctx)
         check_resumable(run_dir, run_config)
         start = load_checkpoint(ckpt, model, optimizer)
     if ctx.is_main:
