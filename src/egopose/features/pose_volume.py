@@ -56,6 +56,7 @@ from egopose.skeleton.keypoints import HEAD
 
 __all__ = [
     "HEAD_TO_CAMERA_M",
+    "camera_axes_from_head",
     "camera_pose_from_head",
     "head_to_camera_offsets_m",
     "pose_volume",
@@ -85,6 +86,19 @@ def _check_vectors(name: str, v: Tensor, batch: int | None = None) -> None:
     if v.ndim != 2 or v.shape[-1] != 3 or (batch is not None and v.shape[0] != batch):
         want = "(B, 3)" if batch is None else f"({batch}, 3)"
         raise ValueError(f"{name} must have shape {want}, got {tuple(v.shape)}")
+
+
+def camera_axes_from_head(
+    f: Float[Tensor, "*b 3"], u: Float[Tensor, "*b 3"]
+) -> Float[Tensor, "*b 3 3"]:
+    """The camera's axes as the columns of a rotation, from head vectors in any frame:
+    ``z_cam = f/‖f‖``, ``y_cam = −u⊥/‖u⊥‖`` with ``u⊥ = u − (u·z_cam) z_cam`` (Gram–Schmidt,
+    ``f`` kept), ``x_cam = y_cam × z_cam``. Differentiable; ``f`` and ``u`` need not be unit or
+    orthogonal, only not parallel. The one place this frame is built (stage 2's pose volume and
+    stage 1's attitude snap use it)."""
+    z = _unit(f)
+    y = -_unit(u - (u * z).sum(dim=-1, keepdim=True) * z)
+    return torch.stack([torch.linalg.cross(y, z, dim=-1), y, z], dim=-1)
 
 
 def camera_pose_from_head(
@@ -126,11 +140,9 @@ def camera_pose_from_head(
         raise ValueError(
             f"head_to_camera_m must have shape (3,) or ({batch}, 3), got {tuple(offset.shape)}"
         )
-    f = _unit(f_body)
-    u = _unit(u_body - (u_body * f).sum(dim=-1, keepdim=True) * f)
-    left = torch.linalg.cross(u, f, dim=-1)
-    x_cam = torch.linalg.cross(f, u, dim=-1)
-    R_body_cam = torch.stack([x_cam, -u, f], dim=-1)
+    R_body_cam = camera_axes_from_head(f_body, u_body)
+    f, u = R_body_cam[..., 2], -R_body_cam[..., 1]
+    left = -R_body_cam[..., 0]  # u x f
     offset = offset.expand(batch, 3)
     p_body_cam = head_kp_body + offset[:, 0:1] * left + offset[:, 1:2] * u + offset[:, 2:3] * f
     return R_body_cam, p_body_cam

@@ -26,6 +26,8 @@ from jaxtyping import Float
 from torch import Tensor
 from torch.nn.functional import normalize
 
+from egopose.features.pose_volume import camera_axes_from_head
+
 __all__ = ["snap_head_to_gravity"]
 
 _EPS = 1e-8
@@ -63,11 +65,7 @@ def snap_head_to_gravity(
         pose kept (module docstring). A prediction that already satisfies that comes back as
         it was (normalised).
     """
-    z = normalize(f, dim=-1, eps=_EPS)
-    y = -u
-    y = normalize(y - (y * z).sum(-1, keepdim=True) * z, dim=-1, eps=_EPS)
-    x = torch.linalg.cross(y, z)
-    R_hat = torch.stack((x, y, z), dim=-1)  # columns: the camera's axes in the body frame
+    R_hat = camera_axes_from_head(f, u)  # columns: the camera's axes in the body frame
     R0 = _level_basis(normalize(gravity_cam, dim=-1, eps=_EPS))
     M = R0 @ R_hat.transpose(-1, -2)
     cs = normalize(
