@@ -85,6 +85,9 @@ ATTITUDE_ARGS = (
 )
 ATTITUDE_SUFFIX = f"-attitude-{ATTITUDE}{'-snap' if SNAP else ''}" if ATTITUDE != "off" else ""
 """The stage-1 arguments and the run-folder suffix of :data:`ATTITUDE`."""
+SHAPE_ARGS = ("--coord-maps",)
+"""The shipped shape nets were trained with the coordinate maps, before the ``cpu`` preset left
+them out (docs/training.md, "Coordinate maps"); pinned so this script still makes what ships."""
 SHAPE_SUFFIX = f"-shape-{STEPS['shape']}"
 """The run-folder suffix of the shape net's recipe (its steps), on every run trained on it."""
 
@@ -212,7 +215,7 @@ def jobs(data: Path, work: Path, args: argparse.Namespace) -> list[dict]:
             return {"name": f"{name}:{stage}", "args": [*cmd, *extra]}
 
         out += [
-            train("shape"),
+            train("shape", *SHAPE_ARGS),
             train("stage1", "--shape-run", str(folders["shape"]), *ATTITUDE_ARGS),
             train("stage2", "--stage1-run", str(folders["stage1"])),
         ]

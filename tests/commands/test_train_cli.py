@@ -34,6 +34,12 @@ def train(ds: Path, stage: str, out: Path, *extra: str, steps: int = 3) -> objec
     return runner.invoke(app, [*args, "--no-progress", *extra])
 
 
+def weights_in_channels(run: Path) -> int:
+    """Input channels of a shape run's first convolution."""
+    _, weights = load_run(run, stage="shape")
+    return int(weights["stages.0.0.0.weight"].shape[1])
+
+
 def test_shape_then_stage1_then_stage2(ds: Path, tmp_path: Path) -> None:
     r = train(ds, "shape", tmp_path / "shape")
     assert r.exit_code == 0, r.output
@@ -58,6 +64,12 @@ def test_shape_then_stage1_then_stage2(ds: Path, tmp_path: Path) -> None:
         assert d.train_frames + d.val_frames == manifest["split"]["frames"]["train"]
     assert s1.mask_source == "shape_net"
     assert s1.upstream_run("shape").sha256 == shape_cfg.weights_sha256
+    assert not shape_cfg.model_config.use_coord_maps  # the cpu preset's default
+    assert weights_in_channels(tmp_path / "shape") == 3
+    r = train(ds, "shape", tmp_path / "shape-coords", "--coord-maps", steps=1)
+    assert r.exit_code == 0, r.output
+    assert load_run(tmp_path / "shape-coords", stage="shape")[0].model_config.use_coord_maps
+    assert weights_in_channels(tmp_path / "shape-coords") == 5
     assert s2.upstream_run("stage1").sha256 == s1.weights_sha256
     # q = 20 px at 256 px, scaled to the 128-pixel masks of the cpu shape net.
     assert s1.loss_weights.truncation_px == pytest.approx(10.0)

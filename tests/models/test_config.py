@@ -94,5 +94,6 @@ def test_variant_properties() -> None:
 
     assert not cfg("shape_only").uses_motion and cfg("shape_only").uses_shape
     assert cfg("motion_only").uses_motion and not cfg("motion_only").uses_shape
-    assert cfg("full").shape_net_in_channels == 5
-    assert ModelConfig.preset("cpu", use_coord_maps=False).shape_net_in_channels == 3
+    assert cfg("full").shape_net_in_channels == 3  # the cpu preset: no coordinate maps
+    assert ModelConfig.preset("cpu", use_coord_maps=True).shape_net_in_channels == 5
+    assert ModelConfig.preset("paper").shape_net_in_channels == 5

@@ -40,7 +40,7 @@ def test_coordinate_maps_are_resolution_independent() -> None:
 
 @pytest.mark.parametrize("preset", ["cpu", "paper"])
 def test_shape_net_appends_coordinate_maps(preset: str) -> None:
-    cfg = ModelConfig.preset(preset)
+    cfg = ModelConfig.preset(preset, use_coord_maps=True)
     net = ShapeNet(cfg).eval()
     seen: list[torch.Tensor] = []
     net.stages[0].register_forward_hook(lambda m, inputs, out: seen.append(inputs[0]))
@@ -56,7 +56,8 @@ def test_shape_net_appends_coordinate_maps(preset: str) -> None:
 
 
 def test_shape_net_without_coordinate_maps_takes_rgb_only() -> None:
-    cfg = ModelConfig.preset("cpu", use_coord_maps=False)
+    cfg = ModelConfig.preset("cpu")
+    assert not cfg.use_coord_maps and ModelConfig.preset("paper").use_coord_maps
     net = ShapeNet(cfg).eval()
     assert net.stages[0][0][0].in_channels == 3
     assert net(torch.rand(1, 3, 128, 128)).shape == (1, 1, 128, 128)

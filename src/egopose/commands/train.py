@@ -74,8 +74,12 @@ def train_command(
         help="Stage 1 with --attitude: snap f and u to the head pose nearest to them whose "
         "pitch and roll are the attitude's, so only the yaw is learnt (beyond the paper).",
     ),
-    coord_maps: bool = typer.Option(
-        True, "--coord-maps/--no-coord-maps", help="Shape net with/without coordinate maps."
+    coord_maps: bool | None = typer.Option(
+        None,
+        "--coord-maps/--no-coord-maps",
+        help="Shape net with/without the coordinate maps (default: the preset's; the paper "
+        "preset has them, the cpu preset not, docs/training.md).",
+        show_default=False,
     ),
     mirror: bool = typer.Option(True, "--mirror/--no-mirror", help="Left/right mirroring."),
     shape_augment: str | None = typer.Option(
@@ -167,7 +171,8 @@ def train_command(
         view = dataset_view(split_method, train_only, sources)
         task: TrainTask
         if stage == "shape":
-            model_cfg = ModelConfig.preset(preset, use_coord_maps=coord_maps)
+            coords = {} if coord_maps is None else {"use_coord_maps": coord_maps}
+            model_cfg = ModelConfig.preset(preset, **coords)
             augment = ShapeAugment(enabled=cfg.shape_augment)
             needs_labels = augment.on("recolour") or augment.on("prints")
             tdata = open_training_data(

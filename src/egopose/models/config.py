@@ -7,9 +7,9 @@ feature sizes (a 512-d motion feature, a 16-d balanced shape feature, a 41³ pos
 * ``"paper"``: the paper's input sizes (shape net on 256×256 images, paper 3.2.2) with modest
   widths (the paper's own widths are in its lost figures);
 * ``"cpu"``: the same feature sizes and volume, a 128×128 shape-net input (the caller resizes the
-  fisheye image; the coordinate maps are resolution independent, see
-  :func:`egopose.models.shape_net.coordinate_maps`) and narrower layers, sized for the ≤ 20 ms per
-  frame CPU target of the whole pipeline (measured by ``benchmarks/models.py``).
+  fisheye image) without the coordinate maps (the paper's 3.2.2 has them; without them the shape
+  net's held-out IoU is higher, docs/training.md "Coordinate maps") and narrower layers, sized for
+  the ≤ 20 ms per frame CPU target of the whole pipeline (measured by ``benchmarks/models.py``).
 
 ``ModelConfig.preset(name, **overrides)`` builds a preset with some fields replaced; the plain
 constructor takes every value as given (its defaults are the paper preset's), which is what
@@ -385,6 +385,7 @@ _PRESET_VALUES: dict[str, dict[str, Any]] = {
     "paper": {},
     "cpu": {
         "image_size": 128,
+        "use_coord_maps": False,
         "shape_net_widths": (16, 32, 48, 64),
         "shape_net_decoder": "unet",
         "shape_net_decoder_widths": (32, 24, 16),
