@@ -26,7 +26,7 @@ trains N steps each (a smoke run).
 
 Run (prints, writes ``benchmarks/results/shape_iou.json``, or ``shape_ablation.json``)::
 
-    python benchmarks/shape_iou.py --data DATASET --run runs/shape --run runs/shape-nocoord
+    python benchmarks/shape_iou.py --data DATASET --run runs/shape --run runs/shape-coords
     python benchmarks/shape_iou.py --data DATASET --run runs/shape --split-method by-subject
     python benchmarks/shape_iou.py --ablation --data DATASET --work out/shape_ablation
 """
@@ -55,6 +55,7 @@ from egopose.evaluation.mask_metrics import (  # noqa: E402
     mask_counts,
     mask_scores,
 )
+from egopose.models import ModelConfig  # noqa: E402
 from egopose.runs import CheckpointError, TrainConfig, read_run_config  # noqa: E402
 from egopose.runs.inputs import mask_from_logits, resize_mask, resize_rgb, rgb_to_tensor  # noqa: E402
 from egopose.runs.networks import load_shape_net  # noqa: E402
@@ -230,7 +231,8 @@ def ablation_jobs(args: argparse.Namespace) -> list[dict[str, Any]]:
 
 
 def finished_run(run: Path, steps: tuple[str, ...], max_steps: int) -> bool:
-    """Whether ``run`` holds a finished shape run of these steps and ``max_steps``."""
+    """Whether ``run`` holds a finished shape run of these steps and ``max_steps``, with the
+    ``cpu`` preset's coordinate maps (a run from before the preset left them out is not one)."""
     try:
         cfg = read_run_config(run, stage="shape")
     except CheckpointError:
@@ -240,6 +242,7 @@ def finished_run(run: Path, steps: tuple[str, ...], max_steps: int) -> bool:
         and cfg.train is not None
         and tuple(cfg.train.shape_augment) == tuple(steps)
         and cfg.train.max_steps == max_steps
+        and cfg.model_config.use_coord_maps == ModelConfig.preset("cpu").use_coord_maps
     )
 
 

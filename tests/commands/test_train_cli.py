@@ -70,6 +70,14 @@ def test_shape_then_stage1_then_stage2(ds: Path, tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert load_run(tmp_path / "shape-coords", stage="shape")[0].model_config.use_coord_maps
     assert weights_in_channels(tmp_path / "shape-coords") == 5
+    # Stage 1 records its shape run's coordinate maps, not the preset's.
+    assert not s1.model_config.use_coord_maps
+    r = train(ds, "stage1", tmp_path / "s1-coords", "--shape-run", str(tmp_path / "shape-coords"),
+              steps=1)  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert load_run(tmp_path / "s1-coords", stage="stage1")[0].model_config.use_coord_maps
+    r = train(ds, "stage1", tmp_path / "s1-bad", "--gt-mask", "--coord-maps", steps=1)
+    assert r.exit_code != 0 and "--coord-maps/--no-coord-maps is for the shape net" in r.output
     assert s2.upstream_run("stage1").sha256 == s1.weights_sha256
     # q = 20 px at 256 px, scaled to the 128-pixel masks of the cpu shape net.
     assert s1.loss_weights.truncation_px == pytest.approx(10.0)
@@ -150,6 +158,19 @@ def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
     assert train(ds, "stage1", tmp_path / "run", "--gt-mask", steps=2).exit_code == 0
     r = train(ds, "stage1", tmp_path / "run", "--gt-mask", "--lr", "0.5", steps=2)
     assert r.exit_code == 1 and "train.{lr}" in r.output
+    # A stage-1 run that recorded the preset's former coordinate maps (a shape-net field) still
+    # resumes; a shape run does not, as its network differs.
+    run_configs = [tmp_path / "run" / "config.json"]
+    run_configs += sorted((tmp_path / "run" / "checkpoints").glob("step-*/config.json"))
+    for path in run_configs:
+        d = json.loads(path.read_text())
+        d["model"]["use_coord_maps"] = True
+        path.write_text(json.dumps(d))
+    r = train(ds, "stage1", tmp_path / "run", "--gt-mask", steps=2)
+    assert r.exit_code == 0 and "already trained" in r.output, r.output
+    assert train(ds, "shape", tmp_path / "shape", steps=1).exit_code == 0
+    r = train(ds, "shape", tmp_path / "shape", "--coord-maps", steps=1)
+    assert r.exit_code == 1 and "model.{use_coord_maps}" in r.output, r.output
     r = train(ds, "stage1", tmp_path / "rnn", "--gt-mask", "--variant", "stage1_rnn", steps=1)
     assert r.exit_code == 0, r.output
     r = train(ds, "stage2", tmp_path / "s2", "--stage1-run", str(tmp_path / "rnn"))

@@ -124,7 +124,7 @@ def test_a_kill_between_a_checkpoint_and_the_root_refresh_is_mended_by_the_rerun
     a, b = weights(ref), weights(run)
     assert all(torch.equal(a[k], b[k]) for k in a)
 
-    # A log line torn by the kill is dropped when the rerun rewinds the log.
+    # A log line torn by a kill is not read (the rerun's rewind rewrites the log from what is).
     with open(run / "metrics.jsonl", "a", encoding="utf-8") as fh:
         fh.write('{"step": 13, "spl')
     assert read_metrics(run) == read_metrics(ref)

@@ -141,6 +141,10 @@ def train_command(
         raise BadArgument("--fold-run is for stage 2")
     if stage2_design != "paper" and stage != "stage2":
         raise BadArgument("--stage2-design is for stage 2")
+    if coord_maps is not None and stage != "shape":
+        raise BadArgument(
+            "--coord-maps/--no-coord-maps is for the shape net (stage 1 takes its shape run's)"
+        )
     try:
         fold_of = None if fold is None else parse_fold(fold)
     except ValueError as exc:
@@ -200,8 +204,14 @@ def train_command(
             model_cfg = SPECS[stage].config()
             task = BaselineTask(stage, model_cfg, tdata, val_max_frames=cfg.val_max_frames)
         elif stage == "stage1":
+            # The config describes the shape net it reads: its coordinate maps are the shape
+            # run's, not the preset's (the preset's default changed, docs/training.md).
+            shape_net = {}
+            if shape_run is not None:
+                shape_cfg = read_run_config(shape_run, stage="shape").model_config
+                shape_net = {"use_coord_maps": shape_cfg.use_coord_maps}
             model_cfg = ModelConfig.preset(
-                preset, variant=variant, attitude=attitude, attitude_snap=attitude_snap
+                preset, variant=variant, attitude=attitude, attitude_snap=attitude_snap, **shape_net
             )
             fields = ("mask",) if gt_mask else ("rgb",) if shape_run is not None else ()
             tdata = open_training_data(

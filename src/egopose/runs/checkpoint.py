@@ -46,7 +46,13 @@ from egopose.runs.tensors import (
     sha256_file,
 )
 
-__all__ = ["checkpoint_dirs", "latest_checkpoint", "load_checkpoint", "save_checkpoint"]
+__all__ = [
+    "checkpoint_dirs",
+    "latest_checkpoint",
+    "load_checkpoint",
+    "publish_checkpoint",
+    "save_checkpoint",
+]
 
 OPTIMIZER_NAME = "optimizer.safetensors"
 STATE_NAME = "state.json"

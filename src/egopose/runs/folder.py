@@ -89,6 +89,13 @@ def verify_upstream(ref: UpstreamRun | None, downstream: Path, stage: str) -> Ru
     return config
 
 
+def _without_model_key(config: Mapping[str, Any], key: str) -> dict[str, Any]:
+    out = dict(config)
+    if isinstance(out.get("model"), dict):
+        out["model"] = {k: v for k, v in out["model"].items() if k != key}
+    return out
+
+
 def check_resumable(run_dir: Path, config: RunConfig) -> None:
     """Refuse to resume ``run_dir`` with a run config that differs from the stored one (other
     than in code version, step, checksum and result).
@@ -98,6 +105,10 @@ def check_resumable(run_dir: Path, config: RunConfig) -> None:
     """
     stored = _read_json(run_dir)
     new: Mapping[str, Any] = json.loads(json_dumps(config.to_dict()))
+    if new.get("stage") != "shape":
+        # A shape-net field that runs of other stages recorded from the preset until the cpu
+        # preset dropped the coordinate maps: it does not change their networks.
+        stored, new = (_without_model_key(d, "use_coord_maps") for d in (stored, new))
     diffs = [
         key
         for key in sorted((set(stored) | set(new)) - _VOLATILE_KEYS)

@@ -339,10 +339,10 @@ def train(
 
     start = 0
     ckpt = latest_checkpoint(run_dir)
+    if ckpt is not None and ctx.is_main:
+        publish_checkpoint(run_dir, ckpt)  # a kill after its rename left the root stale
+    _barrier(ctx)
     if ckpt is not None:
-        if ctx.is_main:
-            publish_checkpoint(run_dir, ckpt)  # a kill after its rename left the root stale
-        _barrier(ctx)
         check_resumable(run_dir, run_config)
         start = load_checkpoint(ckpt, model, optimizer)
     if ctx.is_main:
