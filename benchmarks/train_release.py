@@ -12,11 +12,9 @@ One resumable command, every step an ``egopose`` command a user could type (prin
    preset: shape 6000 steps × 16 (preset 5000), stage 1 4000 × 64 (2000), stage 2 4000 × 32
    (1000). Stage 1 takes the head's attitude against gravity (``--attitude head``, beyond the
    paper: :mod:`egopose.features.attitude`, the f and u heads only) and snaps its head to it
-   (``--attitude-snap``: :mod:`egopose.models.attitude_snap`); the shape net without the
-   coordinate maps, as the ``cpu`` preset (:data:`COORD_MAPS`). The run folders name the
-   recipe: ``shape-6000-nocoord``, ``stage1-attitude-head-snap-shape-6000-nocoord`` and
-   ``stage2-attitude-head-snap-shape-6000-nocoord``, so earlier recipes' runs (the same with
-   the maps, without ``-nocoord``; the 3000-step ``shape``
+   (``--attitude-snap``: :mod:`egopose.models.attitude_snap`). The run folders name the
+   recipe: ``shape-6000``, ``stage1-attitude-head-snap-shape-6000`` and
+   ``stage2-attitude-head-snap-shape-6000``, so earlier recipes' runs (the 3000-step ``shape``
    with ``stage1``/``stage2`` without the attitude, ``stage1-attitude``/``stage2-attitude``
    with the ``window`` attitude, ``stage1-attitude-head``/``stage2-attitude-head``, and
    ``*-attitude-head-shape-6000`` without the snap and with a 1000-step stage 2) stay beside
@@ -87,21 +85,21 @@ ATTITUDE_ARGS = (
 )
 ATTITUDE_SUFFIX = f"-attitude-{ATTITUDE}{'-snap' if SNAP else ''}" if ATTITUDE != "off" else ""
 """The stage-1 arguments and the run-folder suffix of :data:`ATTITUDE`."""
-COORD_MAPS = False
-"""Whether the shape nets take the coordinate maps (``egopose train shape --coord-maps``). The
-``cpu`` preset leaves them out (docs/training.md, "Coordinate maps"); the releases before
-2026-12-24 took them, in the run folders without ``-nocoord``."""
-SHAPE_ARGS = ("--coord-maps",) if COORD_MAPS else ("--no-coord-maps",)
-SHAPE_SUFFIX = f"-shape-{STEPS['shape']}{'' if COORD_MAPS else '-nocoord'}"
-"""The run-folder suffix of the shape net's recipe (its steps, its maps), on every run trained
-on it."""
+SHAPE_ARGS = ("--coord-maps",)
+"""The shipped shape nets take the coordinate maps, which the ``cpu`` preset leaves out
+(docs/training.md, "Coordinate maps"). A release without them (2026-12-24, its runs in
+``*-nocoord`` folders beside these) scored better on the held-out mocap but not on videos
+through an unseen lens, so it was not shipped (docs/model_card.md, "Without the coordinate
+maps")."""
+SHAPE_SUFFIX = f"-shape-{STEPS['shape']}"
+"""The run-folder suffix of the shape net's recipe (its steps), on every run trained on it."""
 
 
 def run_folders(runs: Path) -> dict[str, Path]:
     """The run folder of each stage of a model, named by its recipe (attitude, shape steps)."""
     suffix = ATTITUDE_SUFFIX + SHAPE_SUFFIX
     return {
-        "shape": runs / SHAPE_SUFFIX[1:],
+        "shape": runs / f"shape-{STEPS['shape']}",
         "stage1": runs / f"stage1{suffix}",
         "stage2": runs / f"stage2{suffix}",
     }
