@@ -80,6 +80,24 @@ def _infer(b: dict[str, Path], out: Path, *extra: str) -> object:
     return runner.invoke(app, args)
 
 
+def test_the_bundle_truth_holds_the_wearers_mask_in_the_videos_pixels(
+    bundle: dict[str, Path],
+) -> None:
+    """ground_truth.npz's mask_bits: one packed (H, W) mask per frame, in the video's lens."""
+    from egopose.synthesis.storage import unpack_masks
+
+    camera = FisheyeCamera.from_dict(json.loads(bundle["camera"].read_text()))
+    gt = np.load(bundle["gt"])
+    assert gt["mask_bits"].shape == (45, (160 * 160 + 7) // 8)
+    masks = unpack_masks(gt["mask_bits"], camera.height, camera.width)
+    assert not (masks & ~camera.valid_mask()).any()  # only inside the image circle
+    fg = masks.mean(axis=(1, 2))
+    assert 0.01 < fg.mean() < 0.6, fg.mean()
+    # The wearer's body is below the eyes: most of it in the lower half of the frame.
+    lower = masks[:, camera.height // 2 :].sum()
+    assert lower > 3 * masks[:, : camera.height // 2].sum()
+
+
 def test_infer_end_to_end_on_a_self_rendered_video(bundle: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "out"
     traj = ["--trajectory", str(bundle["trajectory"]), "--metric", "--up-axis", "y"]

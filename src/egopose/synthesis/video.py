@@ -14,7 +14,10 @@ own (``image_size``, ``fov_deg``: a different lens from the 256-px 180° trainin
   frames), with times ``time_offset_s + k / fps`` (a device clock that does not start at 0);
 * ``ground_truth.npz``: per video frame ``timestamps_s`` (trajectory clock),
   ``keypoints_body_m``, ``keypoints_world_m``, ``f_body``, ``u_body``, ``Ts_world_cam``,
-  ``Ts_world_body``, ``visible``.
+  ``Ts_world_body``, ``visible``, and ``mask_bits``: the wearer's rendered foreground in the
+  video's pixels, ``(N, ceil(H·W/8))`` uint8, one frame per row as ``numpy.packbits`` of the
+  row-major ``(H, W)`` mask (:func:`egopose.synthesis.storage.unpack_masks`), for scoring a
+  shape net through this lens (``benchmarks/video_iou.py``).
 """
 
 from __future__ import annotations
@@ -153,6 +156,7 @@ def render_self_video(
         "Ts_world_cam": Ts,
         "Ts_world_body": Ts_body,
         "visible": np.asarray(arrays["visible"], bool),
+        "mask_bits": np.asarray(arrays["mask_bits"], np.uint8),
     }
     gt_path = out / "ground_truth.npz"
     with atomic_open(gt_path, "wb") as fh:

@@ -1,0 +1,132 @@
+"""Foreground IoU of shape nets on self-rendered videos through another lens (issue #13).
+
+``benchmarks/shape_iou.py`` scores a shape net on a dataset's frames, which are rendered through
+the training camera itself. A user's frames come through their own lens and are remapped into
+the training camera first (``egopose infer``, ``egopose show mask``), which resamples them. This
+scores that path: ``egopose render-video`` bundles (a procedural wearer under seeds no training
+set uses, by default the demo's 384-px 200° equidistant lens), every ``--stride``-th frame
+remapped into each run's training camera (:func:`egopose.runtime.frame_mask.frame_mask`, as
+``show mask`` does), and compared with the bundle's rendered mask (``ground_truth.npz``'s
+``mask_bits``) remapped the same way (bilinear, then > 1/2) and reduced to the net's input size
+(:func:`egopose.runs.inputs.resize_mask`, as ``shape_iou.py``). IoU is pooled over the frames of a
+video (intersection over union of all its pixels) and over all videos.
+
+Run (prints a table, writes ``benchmarks/results/video_iou.json``)::
+
+    python benchmarks/video_iou.py --run pretrained --run out/release/runs/pretrained/shape-6000
+    python benchmarks/video_iou.py --run RUN --seeds 2026 2027 --fov-deg 190 --image-size 512
+
+A bundle already in ``--work`` with the same settings is reused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from egopose.atomic import write_json_atomic
+from egopose.camera import FisheyeCamera
+from egopose.device.lens import LensRemap
+from egopose.device.video import iter_video
+from egopose.runs import load_run_shape_net
+from egopose.runs.inputs import resize_mask
+from egopose.runs.pretrained import resolve_run
+from egopose.runtime.frame_mask import frame_mask
+from egopose.synthesis import storage
+from egopose.synthesis.video import render_self_video
+
+DEFAULT_SEEDS = (2026, 2027, 2028, 2029, 2030, 2031, 2032)
+
+
+def bundle(work: Path, seed: int, frames: int, image_size: int, fov_deg: float) -> Path:
+    """The ``render-video`` bundle of ``seed`` in ``work`` (rendered when missing)."""
+    out = work / f"seed{seed}-{image_size}px-{fov_deg:g}deg-{frames}f"
+    if not (out / "ground_truth.npz").is_file():
+        render_self_video(out, seed=seed, max_frames=frames, image_size=image_size, fov_deg=fov_deg)
+    return out
+
+
+def score_video(run: str, video: Path, stride: int) -> dict[str, Any]:
+    """Pooled IoU (and the no-body frames' marked fraction) of ``run``'s shape net on every
+    ``stride``-th frame of the bundle ``video``."""
+    shape = load_run_shape_net(resolve_run(run))
+    camera = FisheyeCamera.from_dict(json.loads((video / "camera.json").read_text()))
+    with np.load(video / "ground_truth.npz") as g:
+        truth_bits = g["mask_bits"]
+    remap = LensRemap.between(camera, shape.camera)
+    inter = union = frames = 0
+    none_marked, none_frames = 0.0, 0
+    for k, _t, rgb in iter_video(video / "video.mkv"):
+        if k % stride:
+            continue
+        pred = frame_mask(rgb, camera, shape).mask
+        full = storage.unpack_masks(truth_bits[k], camera.height, camera.width)
+        remapped = remap(full[..., None].astype(np.uint8) * 255)[..., 0] > 127
+        truth = resize_mask(torch.from_numpy(remapped[None]), pred.shape[0])[0].numpy()
+        inter += int((pred & truth).sum())
+        union += int((pred | truth).sum())
+        frames += 1
+        if not truth.any():
+            none_marked += float(pred.mean())
+            none_frames += 1
+    return {
+        "frames": frames,
+        "iou": inter / union if union else None,
+        "no_body_frames": none_frames,
+        "none_fg_percent": 100.0 * none_marked / none_frames if none_frames else None,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--run",
+        action="append",
+        required=True,
+        help="a shipped model's name or a run folder (repeatable)",
+    )
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(DEFAULT_SEEDS))
+    ap.add_argument("--frames", type=int, default=300, help="frames per video")
+    ap.add_argument("--stride", type=int, default=5, help="score every k-th frame")
+    ap.add_argument("--image-size", type=int, default=384)
+    ap.add_argument("--fov-deg", type=float, default=200.0)
+    ap.add_argument("--work", type=Path, default=Path("out/video_iou"))
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/video_iou.json"))
+    args = ap.parse_args()  # fmt: skip
+    if args.stride < 1 or args.frames < 1:
+        sys.exit("error: --stride and --frames must be >= 1")
+    t0 = time.perf_counter()
+    videos = {
+        s: bundle(args.work, s, args.frames, args.image_size, args.fov_deg) for s in args.seeds
+    }
+    runs: dict[str, Any] = {}
+    for run in args.run:
+        per = {str(s): score_video(run, v, args.stride) for s, v in videos.items()}
+        ious = [p["iou"] for p in per.values() if p["iou"] is not None]
+        runs[run] = {"videos": per, "mean_iou": float(np.mean(ious)) if ious else None}
+    seeds = [str(s) for s in args.seeds]
+    lens = f"{args.image_size}-px {args.fov_deg:g}° lens"
+    print(f"IoU on {len(seeds)} videos through a {lens}, every {args.stride}th of "
+          f"{args.frames} frames, remapped into the training camera")  # fmt: skip
+    print(f"{'run':60s} " + " ".join(f"{s:>6s}" for s in seeds) + "   mean")
+    for run, r in runs.items():
+        cells = " ".join(f"{r['videos'][s]['iou']:6.3f}" for s in seeds)
+        print(f"{run[-60:]:60s} {cells} {r['mean_iou']:6.3f}")
+    write_json_atomic(args.out, {
+        "command": "python benchmarks/video_iou.py " + " ".join(sys.argv[1:]),
+        "lens": {"image_size": args.image_size, "fov_deg": args.fov_deg},
+        "frames": args.frames, "stride": args.stride, "seeds": args.seeds,
+        "runs": runs, "seconds": round(time.perf_counter() - t0, 1),
+    })  # fmt: skip
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
