@@ -35,7 +35,7 @@ from egopose.atomic import write_json_atomic
 from egopose.camera import FisheyeCamera
 from egopose.device.lens import LensRemap
 from egopose.device.video import iter_video
-from egopose.runs import load_run_shape_net
+from egopose.runs import RunShapeNet, load_run_shape_net
 from egopose.runs.inputs import resize_mask
 from egopose.runs.pretrained import resolve_run
 from egopose.runtime.frame_mask import frame_mask
@@ -53,10 +53,9 @@ def bundle(work: Path, seed: int, frames: int, image_size: int, fov_deg: float) 
     return out
 
 
-def score_video(run: str, video: Path, stride: int) -> dict[str, Any]:
-    """Pooled IoU (and the no-body frames' marked fraction) of ``run``'s shape net on every
+def score_video(shape: RunShapeNet, video: Path, stride: int) -> dict[str, Any]:
+    """Pooled IoU (and the no-body frames' marked fraction) of a run's shape net on every
     ``stride``-th frame of the bundle ``video``."""
-    shape = load_run_shape_net(resolve_run(run))
     camera = FisheyeCamera.from_dict(json.loads((video / "camera.json").read_text()))
     with np.load(video / "ground_truth.npz") as g:
         truth_bits = g["mask_bits"]
@@ -108,7 +107,8 @@ def main() -> None:
     }
     runs: dict[str, Any] = {}
     for run in args.run:
-        per = {str(s): score_video(run, v, args.stride) for s, v in videos.items()}
+        shape = load_run_shape_net(resolve_run(run))
+        per = {str(s): score_video(shape, v, args.stride) for s, v in videos.items()}
         ious = [p["iou"] for p in per.values() if p["iou"] is not None]
         runs[run] = {"videos": per, "mean_iou": float(np.mean(ious)) if ious else None}
     seeds = [str(s) for s in args.seeds]
