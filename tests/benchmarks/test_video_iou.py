@@ -1,0 +1,63 @@
+"""benchmarks/video_iou.py's scoring through another lens, with fake shape nets whose IoU is
+known from the bundle's own truth."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+
+import video_iou  # noqa: E402
+from egopose.camera import FisheyeCamera  # noqa: E402
+from egopose.device.lens import LensRemap  # noqa: E402
+from egopose.models import ModelConfig, ShapeNet  # noqa: E402
+from egopose.runs import RunShapeNet  # noqa: E402
+from egopose.runs.inputs import resize_mask  # noqa: E402
+from egopose.synthesis.storage import unpack_masks  # noqa: E402
+
+SIZE = 64  # the fake nets' input and mask size
+
+
+class _Constant(ShapeNet):
+    """A shape net that marks every pixel (``logit > 0``) or none."""
+
+    def __init__(self, logit: float) -> None:
+        super().__init__(dataclasses.replace(ModelConfig.preset("cpu"), image_size=SIZE))
+        self.logit = logit
+
+    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        return torch.full((rgb.shape[0], 1, SIZE, SIZE), self.logit)
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    work = tmp_path_factory.mktemp("video_iou")
+    return video_iou.bundle(work, seed=11, frames=12, image_size=96, fov_deg=200.0)
+
+
+def test_iou_of_constant_nets_is_what_the_remapped_truth_says(video: Path) -> None:
+    train = FisheyeCamera.from_fov(64, 64, 180.0)
+    camera = FisheyeCamera.from_dict(json.loads((video / "camera.json").read_text()))
+    remap = LensRemap.between(camera, train)
+    with np.load(video / "ground_truth.npz") as g:
+        full = unpack_masks(g["mask_bits"], camera.height, camera.width)
+    rows = list(range(0, 12, 3))
+    truth = []
+    for k in rows:
+        remapped = remap(full[k, :, :, None].astype(np.uint8) * 255)[..., 0] > 127
+        truth.append(resize_mask(torch.from_numpy(remapped[None]), SIZE)[0].numpy())
+    fg = sum(int(t.sum()) for t in truth)
+    assert fg > 0
+    every = video_iou.score_video(RunShapeNet(_Constant(5.0), train, video), video, stride=3)
+    assert every["frames"] == len(rows)
+    # Marking every pixel: the intersection is the truth, the union every pixel of every frame.
+    assert every["iou"] == pytest.approx(fg / (len(rows) * SIZE * SIZE))
+    none = video_iou.score_video(RunShapeNet(_Constant(-5.0), train, video), video, stride=3)
+    assert none["iou"] == 0.0
