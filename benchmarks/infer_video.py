@@ -2,12 +2,13 @@
 
 Renders a video bundle the model has never seen (``egopose render-video``: a procedural wearer
 under a seed no training set uses, a 384-px 200° equidistant lens, i.e. not the training
-camera, a 90 Hz TUM trajectory on a device clock starting at 1000 s), runs ``egopose infer`` on
-it with a trained run, and compares the poses of the ``ok`` frames with the truth: keypoint
-error in the body-local frame (cm, as the paper's table), in the world after global
-repositioning (cm), head angles (deg) (:func:`egopose.evaluation.video_score.score_video`:
-``egopose eval``'s schema, with AllStand / AllSit for a shipped model), and the per-frame
-latency of the whole path (decode + remap + estimator + overlay) and of the estimator alone.
+camera, or another by ``--image-size`` and ``--fov-deg``; a 90 Hz TUM trajectory on a device
+clock starting at 1000 s), runs ``egopose infer`` on it with a trained run, and compares the
+poses of the ``ok`` frames with the truth: keypoint error in the body-local frame (cm, as the
+paper's table), in the world after global repositioning (cm), head angles (deg)
+(:func:`egopose.evaluation.video_score.score_video`: ``egopose eval``'s schema, with AllStand /
+AllSit for a shipped model), and the per-frame latency of the whole path (decode + remap +
+estimator + overlay) and of the estimator alone.
 
 Run::
 
@@ -43,6 +44,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--sequence-index", type=int, default=0)
     ap.add_argument("--max-frames", type=int, default=300)
+    ap.add_argument("--image-size", type=int, default=384, help="the video lens' size (px)")
+    ap.add_argument("--fov-deg", type=float, default=200.0, help="its field of view")
     ap.add_argument("--backend", default="onnx")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/infer_video.json"))
     args = ap.parse_args()
@@ -52,7 +55,8 @@ def main() -> None:
     t0 = time.perf_counter()
     subprocess.run(
         [*egopose, "render-video", "--out", str(bundle), "--seed", str(args.seed),
-         "--sequence-index", str(args.sequence_index), "--max-frames", str(args.max_frames)],
+         "--sequence-index", str(args.sequence_index), "--max-frames", str(args.max_frames),
+         "--image-size", str(args.image_size), "--fov-deg", str(args.fov_deg)],
         check=True,
     )  # fmt: skip
     render_s = time.perf_counter() - t0
