@@ -90,6 +90,9 @@ def main() -> None:
     report = {
         "run": str(args.run),
         "bundle": str(bundle.resolve()),
+        "seed": args.seed,
+        "sequence_index": args.sequence_index,
+        "lens": {"image_size": args.image_size, "fov_deg": args.fov_deg},
         "frames": int(len(k)),
         "ok_frames": int(ok.sum()),
         "status_counts": summary["status_counts"],

@@ -85,21 +85,23 @@ ATTITUDE_ARGS = (
 )
 ATTITUDE_SUFFIX = f"-attitude-{ATTITUDE}{'-snap' if SNAP else ''}" if ATTITUDE != "off" else ""
 """The stage-1 arguments and the run-folder suffix of :data:`ATTITUDE`."""
-SHAPE_ARGS = ("--coord-maps",)
-"""The shipped shape nets take the coordinate maps, which the ``cpu`` preset leaves out
-(docs/training.md, "Coordinate maps"). A release without them (2026-12-24, its runs in
-``*-nocoord`` folders beside these) scored better on the held-out mocap but not on videos
+COORD_MAPS = True
+"""Whether the shipped shape nets take the coordinate maps, which the ``cpu`` preset leaves out
+(docs/training.md, "Coordinate maps"). A release without them (``False``: 2026-12-24, its runs
+in the ``*-nocoord`` folders beside these) scored better on the held-out mocap but not on videos
 through an unseen lens, so it was not shipped (docs/model_card.md, "Without the coordinate
 maps")."""
-SHAPE_SUFFIX = f"-shape-{STEPS['shape']}"
-"""The run-folder suffix of the shape net's recipe (its steps), on every run trained on it."""
+SHAPE_ARGS = ("--coord-maps",) if COORD_MAPS else ("--no-coord-maps",)
+SHAPE_SUFFIX = f"-shape-{STEPS['shape']}{'' if COORD_MAPS else '-nocoord'}"
+"""The run-folder suffix of the shape net's recipe (its steps, ``-nocoord`` without the maps), on
+every run trained on it."""
 
 
 def run_folders(runs: Path) -> dict[str, Path]:
     """The run folder of each stage of a model, named by its recipe (attitude, shape steps)."""
     suffix = ATTITUDE_SUFFIX + SHAPE_SUFFIX
     return {
-        "shape": runs / f"shape-{STEPS['shape']}",
+        "shape": runs / SHAPE_SUFFIX[1:],
         "stage1": runs / f"stage1{suffix}",
         "stage2": runs / f"stage2{suffix}",
     }

@@ -5,18 +5,20 @@ the training camera itself. A user's frames come through their own lens and are 
 the training camera first (``egopose infer``, ``egopose show mask``), which resamples them. This
 scores that path: ``egopose render-video`` bundles (a procedural wearer under seeds no training
 set uses, by default the demo's 384-px 200° equidistant lens), every ``--stride``-th frame
-remapped into each run's training camera (:func:`egopose.runtime.frame_mask.frame_mask`, as
-``show mask`` does), and compared with the bundle's rendered mask (``ground_truth.npz``'s
-``mask_bits``) remapped the same way (bilinear, then > 1/2) and reduced to the net's input size
-(:func:`egopose.runs.inputs.resize_mask`, as ``shape_iou.py``). IoU is pooled over the frames of a
-video (intersection over union of all its pixels) and over all videos.
+remapped into each run's training camera and segmented as ``show mask`` does
+(:class:`~egopose.device.lens.LensRemap`, :func:`egopose.runtime.frame_mask.shape_net_mask`),
+and compared with the bundle's rendered mask (``ground_truth.npz``'s ``mask_bits``) remapped the
+same way (bilinear, then > 1/2) and reduced to the net's input size
+(:func:`egopose.runs.inputs.resize_mask`, as ``shape_iou.py``). IoU is pooled over the frames of
+a video (intersection over union of all its pixels); ``mean_iou`` is the mean of the videos'
+IoUs.
 
 Run (prints a table, writes ``benchmarks/results/video_iou.json``)::
 
     python benchmarks/video_iou.py --run pretrained --run out/release/runs/pretrained/shape-6000
     python benchmarks/video_iou.py --run RUN --seeds 2026 2027 --fov-deg 190 --image-size 512
 
-A bundle already in ``--work`` with the same settings is reused.
+A bundle already in ``--work`` with the same settings (and a ``mask_bits`` truth) is reused.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from egopose.device.video import iter_video
 from egopose.runs import RunShapeNet, load_run_shape_net
 from egopose.runs.inputs import resize_mask
 from egopose.runs.pretrained import resolve_run
-from egopose.runtime.frame_mask import frame_mask
+from egopose.runtime.frame_mask import shape_net_mask
 from egopose.synthesis import storage
 from egopose.synthesis.video import render_self_video
 
@@ -48,7 +50,12 @@ DEFAULT_SEEDS = (2026, 2027, 2028, 2029, 2030, 2031, 2032)
 def bundle(work: Path, seed: int, frames: int, image_size: int, fov_deg: float) -> Path:
     """The ``render-video`` bundle of ``seed`` in ``work`` (rendered when missing)."""
     out = work / f"seed{seed}-{image_size}px-{fov_deg:g}deg-{frames}f"
-    if not (out / "ground_truth.npz").is_file():
+    truth = out / "ground_truth.npz"
+    reuse = False
+    if truth.is_file():
+        with np.load(truth) as g:
+            reuse = "mask_bits" in g.files  # bundles before the masks: render again
+    if not reuse:
         render_self_video(out, seed=seed, max_frames=frames, image_size=image_size, fov_deg=fov_deg)
     return out
 
@@ -65,7 +72,7 @@ def score_video(shape: RunShapeNet, video: Path, stride: int) -> dict[str, Any]:
     for k, _t, rgb in iter_video(video / "video.mkv"):
         if k % stride:
             continue
-        pred = frame_mask(rgb, camera, shape).mask
+        pred = shape_net_mask(shape.net, np.ascontiguousarray(remap(rgb)), shape.camera)
         full = storage.unpack_masks(truth_bits[k], camera.height, camera.width)
         remapped = remap(full[..., None].astype(np.uint8) * 255)[..., 0] > 127
         truth = resize_mask(torch.from_numpy(remapped[None]), pred.shape[0])[0].numpy()
@@ -112,19 +119,23 @@ def main() -> None:
         ious = [p["iou"] for p in per.values() if p["iou"] is not None]
         runs[run] = {"videos": per, "mean_iou": float(np.mean(ious)) if ious else None}
     seeds = [str(s) for s in args.seeds]
-    lens = f"{args.image_size}-px {args.fov_deg:g}° lens"
-    print(f"IoU on {len(seeds)} videos through a {lens}, every {args.stride}th of "
-          f"{args.frames} frames, remapped into the training camera")  # fmt: skip
-    print(f"{'run':60s} " + " ".join(f"{s:>6s}" for s in seeds) + "   mean")
-    for run, r in runs.items():
-        cells = " ".join(f"{r['videos'][s]['iou']:6.3f}" for s in seeds)
-        print(f"{run[-60:]:60s} {cells} {r['mean_iou']:6.3f}")
     write_json_atomic(args.out, {
         "command": "python benchmarks/video_iou.py " + " ".join(sys.argv[1:]),
         "lens": {"image_size": args.image_size, "fov_deg": args.fov_deg},
         "frames": args.frames, "stride": args.stride, "seeds": args.seeds,
         "runs": runs, "seconds": round(time.perf_counter() - t0, 1),
     })  # fmt: skip
+
+    def cell(v: float | None) -> str:
+        return "     -" if v is None else f"{v:6.3f}"
+
+    lens = f"{args.image_size}-px {args.fov_deg:g}° lens"
+    print(f"IoU on {len(seeds)} videos through a {lens}, every {args.stride}th of "
+          f"{args.frames} frames, remapped into the training camera")  # fmt: skip
+    print(f"{'run':60s} " + " ".join(f"{s:>6s}" for s in seeds) + "   mean")
+    for run, r in runs.items():
+        cells = " ".join(cell(r["videos"][s]["iou"]) for s in seeds)
+        print(f"{run[-60:]:60s} {cells} {cell(r['mean_iou'])}")
     print(f"wrote {args.out}")
 
 

@@ -26,14 +26,19 @@ SIZE = 64  # the fake nets' input and mask size
 
 
 class _Constant(ShapeNet):
-    """A shape net that marks every pixel (``logit > 0``) or none."""
+    """A shape net that marks the same pixels of every frame: all, none, or the lower half."""
 
-    def __init__(self, logit: float) -> None:
+    def __init__(self, marks: str) -> None:
         super().__init__(dataclasses.replace(ModelConfig.preset("cpu"), image_size=SIZE))
-        self.logit = logit
+        self.marks = marks
 
     def forward(self, rgb: torch.Tensor) -> torch.Tensor:
-        return torch.full((rgb.shape[0], 1, SIZE, SIZE), self.logit)
+        logits = torch.full((rgb.shape[0], 1, SIZE, SIZE), -5.0)
+        if self.marks == "all":
+            logits[:] = 5.0
+        elif self.marks == "lower":
+            logits[..., SIZE // 2 :, :] = 5.0
+        return logits
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +48,7 @@ def video(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_iou_of_constant_nets_is_what_the_remapped_truth_says(video: Path) -> None:
-    train = FisheyeCamera.from_fov(64, 64, 180.0)
+    train = FisheyeCamera.from_fov(128, 128, 180.0)  # reduced to the nets' 64 px
     camera = FisheyeCamera.from_dict(json.loads((video / "camera.json").read_text()))
     remap = LensRemap.between(camera, train)
     with np.load(video / "ground_truth.npz") as g:
@@ -54,10 +59,21 @@ def test_iou_of_constant_nets_is_what_the_remapped_truth_says(video: Path) -> No
         remapped = remap(full[k, :, :, None].astype(np.uint8) * 255)[..., 0] > 127
         truth.append(resize_mask(torch.from_numpy(remapped[None]), SIZE)[0].numpy())
     fg = sum(int(t.sum()) for t in truth)
-    assert fg > 0
-    every = video_iou.score_video(RunShapeNet(_Constant(5.0), train, video), video, stride=3)
+    assert fg > 0 and all(t.any() for t in truth)
+
+    def score(marks: str) -> dict:
+        return video_iou.score_video(RunShapeNet(_Constant(marks), train, video), video, stride=3)
+
+    every = score("all")
     assert every["frames"] == len(rows)
+    assert every["no_body_frames"] == 0 and every["none_fg_percent"] is None
     # Marking every pixel: the intersection is the truth, the union every pixel of every frame.
     assert every["iou"] == pytest.approx(fg / (len(rows) * SIZE * SIZE))
-    none = video_iou.score_video(RunShapeNet(_Constant(-5.0), train, video), video, stride=3)
-    assert none["iou"] == 0.0
+    # Marking the lower half: where the truth lies matters (a flipped or shifted truth fails).
+    lower = np.zeros((SIZE, SIZE), bool)
+    lower[SIZE // 2 :] = True
+    inter = sum(int((t & lower).sum()) for t in truth)
+    union = sum(int((t | lower).sum()) for t in truth)
+    assert score("lower")["iou"] == pytest.approx(inter / union)
+    assert inter > 0.7 * fg  # the body is below the eyes, so the two differ from "all"
+    assert score("none")["iou"] == 0.0
