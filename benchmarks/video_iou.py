@@ -60,7 +60,7 @@ def bundle(work: Path, seed: int, frames: int, image_size: int, fov_deg: float) 
     return out
 
 
-def score_video(shape: RunShapeNet, video: Path, stride: int) -> dict[str, Any]:
+def video_mask_iou(shape: RunShapeNet, video: Path, stride: int) -> dict[str, Any]:
     """Pooled IoU (and the no-body frames' marked fraction) of a run's shape net on every
     ``stride``-th frame of the bundle ``video``."""
     camera = FisheyeCamera.from_dict(json.loads((video / "camera.json").read_text()))
@@ -115,7 +115,7 @@ def main() -> None:
     runs: dict[str, Any] = {}
     for run in args.run:
         shape = load_run_shape_net(resolve_run(run))
-        per = {str(s): score_video(shape, v, args.stride) for s, v in videos.items()}
+        per = {str(s): video_mask_iou(shape, v, args.stride) for s, v in videos.items()}
         ious = [p["iou"] for p in per.values() if p["iou"] is not None]
         runs[run] = {"videos": per, "mean_iou": float(np.mean(ious)) if ious else None}
     seeds = [str(s) for s in args.seeds]

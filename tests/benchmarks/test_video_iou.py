@@ -62,7 +62,8 @@ def test_iou_of_constant_nets_is_what_the_remapped_truth_says(video: Path) -> No
     assert fg > 0 and all(t.any() for t in truth)
 
     def score(marks: str) -> dict:
-        return video_iou.score_video(RunShapeNet(_Constant(marks), train, video), video, stride=3)
+        net = RunShapeNet(_Constant(marks), train, video)
+        return video_iou.video_mask_iou(net, video, stride=3)
 
     every = score("all")
     assert every["frames"] == len(rows)
