@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from typer.testing import CliRunner
@@ -171,10 +172,39 @@ def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
     assert train(ds, "shape", tmp_path / "shape", steps=1).exit_code == 0
     r = train(ds, "shape", tmp_path / "shape", "--coord-maps", steps=1)
     assert r.exit_code == 1 and "model.{use_coord_maps}" in r.output, r.output
+    r = train(ds, "shape", tmp_path / "shape", "--precision", "bf16", steps=1)
+    assert r.exit_code == 1 and "train.{precision}" in r.output, r.output
+    r = train(ds, "shape", tmp_path / "x", "--precision", "fp16", steps=1)
+    assert r.exit_code == 2 and "fp16" in r.output and "bf16" in r.output, r.output
     r = train(ds, "stage1", tmp_path / "rnn", "--gt-mask", "--variant", "stage1_rnn", steps=1)
     assert r.exit_code == 0, r.output
     r = train(ds, "stage2", tmp_path / "s2", "--stage1-run", str(tmp_path / "rnn"))
     assert r.exit_code == 1 and "stage1_rnn" in r.output
+
+
+def test_a_bf16_shape_run_saves_fp32_weights_that_segment_like_its_bf16_passes(
+    ds: Path, tmp_path: Path
+) -> None:
+    r = train(ds, "shape", tmp_path / "bf16", "--precision", "bf16", steps=4)
+    assert r.exit_code == 0, r.output
+    cfg, weights = load_run(tmp_path / "bf16", stage="shape")
+    assert cfg.train.precision == "bf16"
+    floats = [w for k, w in weights.items() if not k.endswith("num_batches_tracked")]
+    assert floats and all(w.dtype == torch.float32 and w.is_contiguous() for w in floats)
+    from egopose.data import SyntheticDataset
+    from egopose.runs.inputs import resize_rgb, rgb_to_tensor
+    from egopose.runs.networks import load_shape_net
+
+    net, _ = load_shape_net(tmp_path / "bf16")
+    frames = SyntheticDataset(ds, split="train", fields=("rgb",))
+    rgb = resize_rgb(rgb_to_tensor(np.stack([frames[i].rgb for i in range(4)])), 128)
+    with torch.no_grad():
+        fp32 = net(rgb)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            bf16 = net(rgb).float()
+    # The fp32 inference of the bf16-trained net agrees with its bf16 passes to bf16 rounding.
+    assert float((fp32 - bf16).abs().mean()) < 0.05 * float(fp32.abs().mean())
+    assert float((fp32 > 0).float().ne(bf16 > 0).float().mean()) < 0.02
 
 
 def test_killed_run_resumes_to_the_uninterrupted_weights(ds: Path, tmp_path: Path) -> None:

@@ -65,6 +65,26 @@ def test_preset_and_validation_messages() -> None:
     assert TrainConfig.from_dict(cfg.to_dict()) == cfg
 
 
+def test_the_cpu_shape_preset_is_bf16_only_where_the_cpu_has_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from egopose.runs import train_config
+
+    flags = "flags\t\t: fpu sse2 avx2 avx512f avx512bw {}\n"
+    (tmp_path / "zen4").write_text("processor\t: 0\n" + flags.format("avx512_bf16 avx512vl"))
+    (tmp_path / "skylake").write_text(flags.format("avx512vl"))
+    (tmp_path / "sapphire").write_text(flags.format("amx_tile amx_bf16"))
+    found = {n: train_config.native_bf16(tmp_path / n) for n in ("zen4", "skylake", "sapphire")}
+    assert found == {"zen4": True, "skylake": False, "sapphire": True}
+    assert train_config.native_bf16(tmp_path / "absent") is False
+    for native, want in ((True, "bf16"), (False, "fp32")):
+        monkeypatch.setattr(train_config, "native_bf16", lambda native=native: native)
+        assert TrainConfig.preset("shape", "cpu").precision == want
+        assert TrainConfig.preset("stage1", "cpu").precision == "fp32"
+        assert TrainConfig.preset("shape", "cpu", precision="fp32").precision == "fp32"
+        assert TrainConfig.preset("shape", "paper").precision == "fp32"
+
+
 class Crash(Exception):
     pass
 
@@ -144,6 +164,51 @@ def test_resume_refuses_a_different_run(tmp_path: Path) -> None:
         train(TinyTask(), tiny_config(max_steps=4, lr=0.5), tmp_path / "run", progress=False)
     with pytest.raises(CheckpointError, match="model"):
         train(TinyTask(hidden=5), tiny_config(max_steps=4), tmp_path / "run", progress=False)
+
+
+def test_bf16_runs_the_passes_in_bf16_keeps_fp32_weights_and_resumes_bitwise(
+    tmp_path: Path,
+) -> None:
+    fp32 = train(TinyTask(), tiny_config(), tmp_path / "fp32", progress=False)
+    ref = train(TinyTask(), tiny_config(precision="bf16"), tmp_path / "ref", progress=False)
+    untrained = TinyTask()
+    assert ref.val["loss"] < 0.8 * untrained.validate(untrained.model, torch.device("cpu"))["loss"]
+    assert abs(ref.val["loss"] - fp32.val["loss"]) < 0.2 * fp32.val["loss"]
+    a, b = weights(tmp_path / "ref"), weights(tmp_path / "fp32")
+    assert all(v.dtype == torch.float32 for v in a.values())
+    # The forward passes ran in bf16 (8 mantissa bits), so the weights are not fp32's.
+    assert 1e-5 < float((a["0.weight"] - b["0.weight"]).abs().max()) < 0.05
+
+    def crash_at_10(done: int) -> None:
+        if done == 10:
+            raise Crash
+
+    with pytest.raises(Crash):
+        train(TinyTask(), tiny_config(precision="bf16"), tmp_path / "run", progress=False,
+              on_step=crash_at_10)  # fmt: skip
+    with pytest.raises(CheckpointError, match=r"train\.\{precision\}"):
+        train(TinyTask(), tiny_config(), tmp_path / "run", progress=False)
+    train(TinyTask(), tiny_config(precision="bf16"), tmp_path / "run", progress=False)
+    c = weights(tmp_path / "run")
+    assert all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_a_run_written_before_a_field_existed_resumes_with_its_default(tmp_path: Path) -> None:
+    """A config.json without ``train.precision`` (written before the field existed) is an fp32
+    run: its resumption is not refused."""
+
+    def crash_at_6(done: int) -> None:
+        if done == 6:
+            raise Crash
+
+    with pytest.raises(Crash):
+        train(TinyTask(), tiny_config(), tmp_path / "run", progress=False, on_step=crash_at_6)
+    for path in (tmp_path / "run").rglob("config.json"):
+        cfg = json.loads(path.read_text())
+        del cfg["train"]["precision"]
+        path.write_text(json.dumps(cfg))
+    resumed = train(TinyTask(), tiny_config(), tmp_path / "run", progress=False)
+    assert resumed.resumed_from == 6 and resumed.step == 12
 
 
 def test_corrupt_truncated_and_mismatched_checkpoints_name_the_file(tmp_path: Path) -> None:

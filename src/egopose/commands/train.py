@@ -88,6 +88,12 @@ def train_command(
         help="Shape net: fresh-composite steps, comma-separated from background, negatives, "
         "recolour, prints, sensor; 'none' for the stored composites (default: the preset's, all).",
     ),
+    precision: Literal["fp32", "bf16"] | None = typer.Option(
+        None,
+        "--precision",
+        help="Number format of the training passes: fp32, or bf16 (autocast, about twice the "
+        "steps per second on CPUs with AVX-512 BF16; default: the preset's).",
+    ),
     kp1_noise_cm: float = typer.Option(
         0.0, "--kp1-noise-cm", help="Stage 2: jitter stage-1 keypoints by N(0, s) cm in training."
     ),
@@ -166,6 +172,7 @@ def train_command(
             val_max_frames=val_max_frames,
             checkpoint_every=checkpoint_every,
             mirror=mirror,
+            precision=precision,
             **({"shape_augment": _augment_names(shape_augment)} if stage == "shape" else {}),
         )
     try:
@@ -189,7 +196,12 @@ def train_command(
                 **view,
             )
             task = ShapeTask(
-                model_cfg, tdata, val_max_frames=cfg.val_max_frames, augment=augment, seed=cfg.seed
+                model_cfg,
+                tdata,
+                val_max_frames=cfg.val_max_frames,
+                augment=augment,
+                seed=cfg.seed,
+                precision=cfg.precision,
             )
         elif stage in BASELINE_STAGES:
             tdata = open_training_data(

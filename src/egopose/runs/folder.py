@@ -103,7 +103,9 @@ def check_resumable(run_dir: Path, config: RunConfig) -> None:
     Raises:
         CheckpointError: naming the differing keys (``train.{lr}``).
     """
-    stored = _read_json(run_dir)
+    # Through the reader, so that a field added since the run was written compares as its
+    # default (what the run did before the field existed).
+    stored = json.loads(json_dumps(read_run_config(run_dir).to_dict()))
     new: Mapping[str, Any] = json.loads(json_dumps(config.to_dict()))
     if new.get("stage") != "shape":
         # A shape-net field that runs of other stages recorded from the preset until the cpu

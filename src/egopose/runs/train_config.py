@@ -12,12 +12,23 @@ when a run is resumed, so a resumed run cannot silently change its schedule.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal, get_args
 
-__all__ = ["PRESETS", "SHAPE_AUGMENTS", "STAGES", "Stage", "TrainConfig"]
+__all__ = [
+    "PRECISIONS",
+    "PRESETS",
+    "SHAPE_AUGMENTS",
+    "STAGES",
+    "Precision",
+    "Stage",
+    "TrainConfig",
+    "native_bf16",
+]
 
 Stage = Literal["shape", "stage1", "stage2"]
 """The paper's three training stages (a run folder's ``stage``; baselines add theirs)."""
@@ -25,6 +36,25 @@ STAGES: tuple[str, ...] = get_args(Stage)
 PRESETS = ("cpu", "paper")
 SHAPE_AUGMENTS: tuple[str, ...] = ("background", "negatives", "recolour", "prints", "sensor")
 """The shape net's fresh-composite steps, in run order (:mod:`egopose.training.shape_augment`)."""
+Precision = Literal["fp32", "bf16"]
+"""The number format of a training step's passes (``TrainConfig.precision``)."""
+PRECISIONS: tuple[str, ...] = get_args(Precision)
+
+
+@functools.lru_cache(maxsize=1)
+def native_bf16(cpuinfo: Path = Path("/proc/cpuinfo")) -> bool:
+    """Whether this CPU computes in bfloat16 natively (the ``avx512_bf16`` or ``amx_bf16``
+    flag of ``cpuinfo``; ``False`` where the file is absent, as off Linux). Elsewhere oneDNN
+    emulates bf16 and it is slower than fp32, so the ``cpu`` preset's bf16 applies only here."""
+    try:
+        text = cpuinfo.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return False
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            flags = set(line.partition(":")[2].split())
+            return bool(flags & {"avx512_bf16", "amx_bf16"})
+    return False
 
 
 @dataclass(frozen=True)
@@ -50,6 +80,11 @@ class TrainConfig:
         shape_augment: the shape net's fresh-composite steps that run (names of
             :data:`SHAPE_AUGMENTS`, stored in that order; empty: the stored composites as they
             are, which is also what a run written before the field existed did).
+        precision: ``"fp32"``, or ``"bf16"``: the forward and backward passes run under
+            ``torch.autocast`` with bfloat16 (convolutions and matrix products in bfloat16,
+            weights, optimiser, losses and the shape net's logits in fp32), the shape net in
+            channels-last memory; about twice the steps per second on a CPU with AVX-512 BF16
+            (docs/training.md, "bf16"). A run written before the field existed was fp32.
     """
 
     stage: Stage = "stage1"
@@ -67,8 +102,13 @@ class TrainConfig:
     seed: int = 0
     mirror: bool = True
     shape_augment: tuple[str, ...] = ()
+    precision: Precision = "fp32"
 
     def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ValueError(
+                f"TrainConfig.precision={self.precision!r}: want one of {', '.join(PRECISIONS)}"
+            )
         unknown = sorted(set(self.shape_augment) - set(SHAPE_AUGMENTS))
         if unknown:
             raise ValueError(
@@ -101,7 +141,9 @@ class TrainConfig:
         """Per-stage defaults of a preset, with field overrides (``None`` values are ignored).
 
         ``cpu`` fits the three stages on the shared CMU pool into ≤ 45 min on a 2-core CPU
-        (docs/training.md); ``paper`` is for GPUs: longer runs and bigger batches.
+        (docs/training.md); ``paper`` is for GPUs: longer runs and bigger batches. The ``cpu``
+        shape net trains in bf16 where the CPU has native bf16 (:func:`native_bf16`), else in
+        fp32: the value is resolved here, so the run config records what ran.
         """
         if preset not in PRESETS:
             raise ValueError(f"preset {preset!r}: want one of {', '.join(PRESETS)}")
@@ -109,6 +151,8 @@ class TrainConfig:
             raise ValueError(f"stage {stage!r}: want one of {', '.join(STAGES)}")
         base: dict[str, Any] = dict(_PRESET_VALUES[preset][stage])
         base["stage"] = stage
+        if base.get("precision") == "bf16" and not native_bf16():
+            base["precision"] = "fp32"
         unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise ValueError(f"unknown TrainConfig fields {unknown}")
@@ -139,8 +183,9 @@ class TrainConfig:
 # (docs/training.md, "Presets"); the paper preset is for one GPU.
 _PRESET_VALUES: dict[str, dict[str, dict[str, Any]]] = {
     "cpu": {
-        "shape": {"max_steps": 5000, "batch_size": 16, "lr": 3e-3, "warmup_steps": 100,
-                  "val_every": 500, "val_max_frames": 512, "shape_augment": SHAPE_AUGMENTS},
+        "shape": {"max_steps": 10000, "batch_size": 16, "lr": 3e-3, "warmup_steps": 100,
+                  "val_every": 500, "val_max_frames": 512, "shape_augment": SHAPE_AUGMENTS,
+                  "precision": "bf16"},
         "stage1": {"max_steps": 2000, "batch_size": 64, "lr": 1e-3, "warmup_steps": 100,
                    "val_every": 250, "val_max_frames": 1024},
         "stage2": {"max_steps": 1000, "batch_size": 32, "lr": 5e-4, "warmup_steps": 50,

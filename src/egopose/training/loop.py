@@ -15,6 +15,10 @@ Determinism and resume. Everything random in a step is a pure function of ``(see
 * torch's global generator (dropout, if a model has any) is reseeded from ``(seed, step, rank)``
   before each step.
 
+Precision. ``TrainConfig.precision="bf16"`` runs each step's ``task.loss`` (the forward pass) under
+``torch.autocast`` with bfloat16; the weights, the gradients' accumulation, the optimiser and the
+checkpoints stay fp32, so a bf16 run's weights load and run in fp32 like any other.
+
 Batches are built one step ahead, in a background thread, while the current step computes
 (:func:`_batches`): a batch is a pure function of ``(seed, step)`` that draws nothing from torch's
 global generator, so this changes no number, and the composites, JPEG decoding and resizing of a
@@ -396,6 +400,7 @@ def train(
             indices[ctx.rank :: ctx.world_size], mirror[ctx.rank :: ctx.world_size], ctx.device
         )
 
+    bf16 = cfg.precision == "bf16"
     model.train()
     batches = _batches(make_batch, start, cfg.max_steps)
     try:
@@ -412,7 +417,8 @@ def train(
                 group["lr"] = lr
             batch = next(batches)
             torch.manual_seed(_seed_int(cfg.seed, step, ctx.rank))
-            loss, terms = task.loss(stepped, batch)
+            with torch.autocast(ctx.device.type, dtype=torch.bfloat16, enabled=bf16):
+                loss, terms = task.loss(stepped, batch)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"loss is {loss.item()} at step {step} ({terms})")
             optimizer.zero_grad(set_to_none=True)

@@ -60,10 +60,15 @@ class ShapeTask:
         augment: ShapeAugment | None = None,
         seed: int = 0,
         dice_weight: float = 0.5,
+        precision: str = "fp32",
     ) -> None:
         self.cfg = model_cfg
         self.data = data
         self.model = ShapeNet(model_cfg)
+        if precision == "bf16":
+            # oneDNN's bf16 convolutions are fastest on NHWC tensors; the module converts its
+            # inputs, and its state dict, hence the checkpoints, are the same either way.
+            self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.num_train = len(data.train)
         self.val_max_frames = val_max_frames
         self.run_config = RunConfig(stage="shape", model=model_cfg, dataset=data.info)
@@ -121,7 +126,7 @@ class ShapeTask:
 
     def loss(self, model: torch.nn.Module, batch: Any) -> tuple[torch.Tensor, dict[str, float]]:
         rgb, mask = batch
-        logits = model(rgb)[:, 0]
+        logits = model(rgb)[:, 0].float()  # a bf16 step's logits: the losses in fp32
         bce = F.binary_cross_entropy_with_logits(logits, mask.float())
         if not self.dice_weight:
             return bce, {"bce": float(bce.detach())}
