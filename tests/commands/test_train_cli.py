@@ -172,7 +172,9 @@ def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
     assert train(ds, "shape", tmp_path / "shape", steps=1).exit_code == 0
     r = train(ds, "shape", tmp_path / "shape", "--coord-maps", steps=1)
     assert r.exit_code == 1 and "model.{use_coord_maps}" in r.output, r.output
-    r = train(ds, "shape", tmp_path / "shape", "--precision", "bf16", steps=1)
+    ran = load_run(tmp_path / "shape", stage="shape")[0].train.precision
+    other = {"bf16": "fp32", "fp32": "bf16"}[ran]  # the preset's is bf16 only on some CPUs
+    r = train(ds, "shape", tmp_path / "shape", "--precision", other, steps=1)
     assert r.exit_code == 1 and "train.{precision}" in r.output, r.output
     r = train(ds, "shape", tmp_path / "x", "--precision", "fp16", steps=1)
     assert r.exit_code == 2 and "fp16" in r.output and "bf16" in r.output, r.output
