@@ -91,7 +91,10 @@ COORD_MAPS = True
 in the ``*-nocoord`` folders beside these) scored better on the held-out mocap but not on videos
 through an unseen lens, so it was not shipped (docs/model_card.md, "Without the coordinate
 maps")."""
-SHAPE_ARGS = ("--coord-maps",) if COORD_MAPS else ("--no-coord-maps",)
+PRECISION = "fp32"
+"""The number format of the shipped shape nets' training (``--precision``): fp32, as they were
+trained before the ``cpu`` preset's shape net went to bf16 (docs/training.md, "bf16")."""
+SHAPE_ARGS = ("--coord-maps" if COORD_MAPS else "--no-coord-maps", "--precision", PRECISION)
 SHAPE_SUFFIX = f"-shape-{STEPS['shape']}{'' if COORD_MAPS else '-nocoord'}"
 """The run-folder suffix of the shape net's recipe (its steps, ``-nocoord`` without the maps), on
 every run trained on it."""
