@@ -60,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/shape_train_speed.json"))
     args = ap.parse_args(argv)
+    if args.steps < 30:
+        ap.error("--steps must be >= 30 (the step times are logged every 10 steps)")
     rounds: dict[str, list[dict[str, Any]]] = {a: [] for a in ARMS}
     for r in range(args.repeats):
         for arm in ARMS if r % 2 == 0 else ARMS[::-1]:

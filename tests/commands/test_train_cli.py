@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 from typer.testing import CliRunner
@@ -184,29 +184,31 @@ def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
     assert r.exit_code == 1 and "stage1_rnn" in r.output
 
 
-def test_a_bf16_shape_run_saves_fp32_weights_that_segment_like_its_bf16_passes(
-    ds: Path, tmp_path: Path
-) -> None:
-    r = train(ds, "shape", tmp_path / "bf16", "--precision", "bf16", steps=4)
+def test_a_bf16_shape_run_resumes_to_the_uninterrupted_weights(ds: Path, tmp_path: Path) -> None:
+    """The channels-last net and its AdamW state come back from a checkpoint (written
+    contiguous) and end where the uninterrupted run ends; an fp32 run of the same steps does
+    not (bf16 ran)."""
+    args = ("--precision", "bf16", "--checkpoint-every", "2")
+    r = train(ds, "shape", tmp_path / "ref", *args, steps=4)
     assert r.exit_code == 0, r.output
-    cfg, weights = load_run(tmp_path / "bf16", stage="shape")
+    cfg, ref = load_run(tmp_path / "ref", stage="shape")
     assert cfg.train.precision == "bf16"
-    floats = [w for k, w in weights.items() if not k.endswith("num_batches_tracked")]
-    assert floats and all(w.dtype == torch.float32 and w.is_contiguous() for w in floats)
-    from egopose.data import SyntheticDataset
-    from egopose.runs.inputs import resize_rgb, rgb_to_tensor
-    from egopose.runs.networks import load_shape_net
-
-    net, _ = load_shape_net(tmp_path / "bf16")
-    frames = SyntheticDataset(ds, split="train", fields=("rgb",))
-    rgb = resize_rgb(rgb_to_tensor(np.stack([frames[i].rgb for i in range(4)])), 128)
-    with torch.no_grad():
-        fp32 = net(rgb)
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            bf16 = net(rgb).float()
-    # The fp32 inference of the bf16-trained net agrees with its bf16 passes to bf16 rounding.
-    assert float((fp32 - bf16).abs().mean()) < 0.05 * float(fp32.abs().mean())
-    assert float((fp32 > 0).float().ne(bf16 > 0).float().mean()) < 0.02
+    run = tmp_path / "run"
+    shutil.copytree(tmp_path / "ref", run)
+    shutil.rmtree(run / "checkpoints" / "step-00000004")  # killed before step 4's checkpoint
+    for name in ("model.safetensors", "config.json"):
+        shutil.copyfile(run / "checkpoints" / "step-00000002" / name, run / name)
+    r = train(ds, "shape", run, *args, steps=4)
+    assert r.exit_code == 0 and "resumed at step 2" in r.output, r.output
+    resumed = load_run(run, stage="shape")[1]
+    assert all(torch.equal(ref[k], resumed[k]) for k in ref)
+    r = train(ds, "shape", tmp_path / "fp32", "--precision", "fp32", steps=4)
+    assert r.exit_code == 0, r.output
+    fp32 = load_run(tmp_path / "fp32", stage="shape")[1]
+    floats = [k for k in ref if ref[k].is_floating_point()]
+    assert max(float((ref[k] - fp32[k]).abs().max()) for k in floats) > 1e-5
+    r = train(ds, "stage1", tmp_path / "s1", "--gt-mask", "--precision", "bf16", steps=1)
+    assert r.exit_code == 2 and "--precision is for the shape net" in r.output, r.output
 
 
 def test_killed_run_resumes_to_the_uninterrupted_weights(ds: Path, tmp_path: Path) -> None:

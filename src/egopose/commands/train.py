@@ -8,6 +8,7 @@ run folder's last checkpoint. Under ``torchrun`` the same command trains with DD
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Literal
@@ -91,8 +92,9 @@ def train_command(
     precision: Literal["fp32", "bf16"] | None = typer.Option(
         None,
         "--precision",
-        help="Number format of the training passes: fp32, or bf16 (autocast, about twice the "
-        "steps per second on CPUs with AVX-512 BF16; default: the preset's).",
+        help="Shape net: the number format of its training passes, fp32 or bf16 (autocast; "
+        "1.25x the steps per second on a CPU with native bf16; default: the preset's, bf16 on "
+        "such a CPU).",
     ),
     kp1_noise_cm: float = typer.Option(
         0.0, "--kp1-noise-cm", help="Stage 2: jitter stage-1 keypoints by N(0, s) cm in training."
@@ -147,6 +149,8 @@ def train_command(
         raise BadArgument("--fold-run is for stage 2")
     if stage2_design != "paper" and stage != "stage2":
         raise BadArgument("--stage2-design is for stage 2")
+    if precision is not None and stage != "shape":
+        raise BadArgument("--precision is for the shape net (the other stages train in fp32)")
     if coord_maps is not None and stage != "shape":
         raise BadArgument(
             "--coord-maps/--no-coord-maps is for the shape net (stage 1 takes its shape run's)"
@@ -177,6 +181,9 @@ def train_command(
         )
     try:
         ctx = init_distributed(device)
+        if precision is None and ctx.device.type != "cpu" and cfg.precision != "fp32":
+            # The preset's bf16 is for CPUs with native bf16 (not every GPU has it).
+            cfg = dataclasses.replace(cfg, precision="fp32")
         torch.manual_seed(cfg.seed)  # the initial weights
         subjects = list(val_subjects) if val_subjects else None
         view = dataset_view(split_method, train_only, sources)

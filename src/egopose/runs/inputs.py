@@ -71,7 +71,12 @@ def _shrink(x: Tensor, size: int) -> Tensor:
     h, w = x.shape[-2:]
     if not (h == w and h % size == 0):
         return F.interpolate(x, size=(size, size), mode="area")
-    if x.device.type == "cpu" and x.dtype == torch.float32 and x.shape[1] in (1, 3):
+    if (
+        x.device.type == "cpu"
+        and x.dtype == torch.float32
+        and x.shape[1] in (1, 3)
+        and not x.requires_grad
+    ):
         hwc = x[:, 0] if x.shape[1] == 1 else x.permute(0, 2, 3, 1)
         if hwc.is_contiguous() and len(hwc):
             frames = hwc.numpy()

@@ -80,11 +80,12 @@ class TrainConfig:
         shape_augment: the shape net's fresh-composite steps that run (names of
             :data:`SHAPE_AUGMENTS`, stored in that order; empty: the stored composites as they
             are, which is also what a run written before the field existed did).
-        precision: ``"fp32"``, or ``"bf16"``: the forward and backward passes run under
-            ``torch.autocast`` with bfloat16 (convolutions and matrix products in bfloat16,
-            weights, optimiser, losses and the shape net's logits in fp32), the shape net in
-            channels-last memory; about twice the steps per second on a CPU with AVX-512 BF16
-            (docs/training.md, "bf16"). A run written before the field existed was fp32.
+        precision: ``"fp32"``, or ``"bf16"`` (the shape net only): its forward pass runs
+            under ``torch.autocast`` with bfloat16 (convolutions in bfloat16, and so their
+            gradients; the weights, optimiser and losses in fp32), the net in channels-last
+            memory; 1.25× the steps per second on the idle 2-core machine, whose CPU has
+            AVX-512 BF16 (docs/training.md, "bf16"). A run written before the field existed
+            was fp32.
     """
 
     stage: Stage = "stage1"
@@ -142,8 +143,10 @@ class TrainConfig:
 
         ``cpu`` fits the three stages on the shared CMU pool into ≤ 45 min on a 2-core CPU
         (docs/training.md); ``paper`` is for GPUs: longer runs and bigger batches. The ``cpu``
-        shape net trains in bf16 where the CPU has native bf16 (:func:`native_bf16`), else in
-        fp32: the value is resolved here, so the run config records what ran.
+        shape net trains 10000 steps in bf16 where the CPU has native bf16
+        (:func:`native_bf16`), else 5000 in fp32 (the same 20 minutes on the 2-core machine):
+        resolved here, so the run config records what ran. ``egopose train`` also trains in
+        fp32 on a GPU unless ``--precision`` says otherwise.
         """
         if preset not in PRESETS:
             raise ValueError(f"preset {preset!r}: want one of {', '.join(PRESETS)}")
@@ -152,7 +155,7 @@ class TrainConfig:
         base: dict[str, Any] = dict(_PRESET_VALUES[preset][stage])
         base["stage"] = stage
         if base.get("precision") == "bf16" and not native_bf16():
-            base["precision"] = "fp32"
+            base.update(_WITHOUT_BF16[preset][stage])
         unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise ValueError(f"unknown TrainConfig fields {unknown}")
@@ -200,3 +203,9 @@ _PRESET_VALUES: dict[str, dict[str, dict[str, Any]]] = {
                    "val_every": 1000, "val_max_frames": 4096},
     },
 }  # fmt: skip
+
+# What a preset's bf16 stage trains instead on a CPU without native bf16, where bf16 is
+# emulated and slower than fp32: the steps that fit its time in fp32.
+_WITHOUT_BF16: dict[str, dict[str, dict[str, Any]]] = {
+    "cpu": {"shape": {"max_steps": 5000, "precision": "fp32"}},
+}

@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from egopose.models import ModelConfig, ShapeNet
 from egopose.runs.config import RunConfig
 from egopose.runs.inputs import mask_camera, resize_mask, resize_rgb
+from egopose.runs.train_config import Precision
 from egopose.training.data import FrameBatch, FramePool, TrainingData
 from egopose.training.metrics import VAL_BATCH, evenly, validate_pools
 from egopose.training.shape_augment import BackgroundBank, ShapeAugment, recompose
@@ -60,14 +61,15 @@ class ShapeTask:
         augment: ShapeAugment | None = None,
         seed: int = 0,
         dice_weight: float = 0.5,
-        precision: str = "fp32",
+        precision: Precision = "fp32",
     ) -> None:
         self.cfg = model_cfg
         self.data = data
         self.model = ShapeNet(model_cfg)
-        if precision == "bf16":
-            # oneDNN's bf16 convolutions are fastest on NHWC tensors; the module converts its
-            # inputs, and its state dict, hence the checkpoints, are the same either way.
+        self.channels_last = precision == "bf16"
+        if self.channels_last:
+            # oneDNN's bf16 convolutions are fastest on NHWC tensors (the fresh composites are
+            # built so); the checkpoints are written contiguous either way.
             self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.num_train = len(data.train)
         self.val_max_frames = val_max_frames
@@ -115,7 +117,8 @@ class ShapeTask:
             rng=rng,
             config=self.augment,
         )
-        return torch.from_numpy(images).permute(0, 3, 1, 2).contiguous(), torch.from_numpy(masks)
+        rgb = torch.from_numpy(images).permute(0, 3, 1, 2)  # channels-last memory
+        return rgb if self.channels_last else rgb.contiguous(), torch.from_numpy(masks)
 
     def train_batch(self, indices: np.ndarray, mirror: np.ndarray, device: torch.device) -> Any:
         batch = self.data.train.batch(indices, mirror)
