@@ -12,8 +12,8 @@ One resumable command, every step an ``egopose`` command a user could type (prin
    preset: shape 6000 steps × 16 in fp32 (preset 10000 in bf16), stage 1 4000 × 64 (2000),
    stage 2 4000 × 32 (1000). Stage 1 takes the head's attitude against gravity
    (``--attitude head``, beyond the paper: :mod:`egopose.features.attitude`, the f and u heads
-   only) and snaps its head to it (``--attitude-snap``: :mod:`egopose.models.attitude_snap`). The run folders name the
-   recipe: ``shape-6000``, ``stage1-attitude-head-snap-shape-6000`` and
+   only) and snaps its head to it (``--attitude-snap``: :mod:`egopose.models.attitude_snap`).
+   The run folders name the recipe: ``shape-6000``, ``stage1-attitude-head-snap-shape-6000`` and
    ``stage2-attitude-head-snap-shape-6000``, so earlier recipes' runs (the 3000-step ``shape``
    with ``stage1``/``stage2`` without the attitude, ``stage1-attitude``/``stage2-attitude``
    with the ``window`` attitude, ``stage1-attitude-head``/``stage2-attitude-head``, and
