@@ -10,7 +10,8 @@ remapped into each run's training camera and segmented as ``show mask`` does
 and compared with the bundle's rendered mask (``ground_truth.npz``'s ``mask_bits``) remapped the
 same way (bilinear, then > 1/2) and reduced to the net's input size
 (:func:`egopose.runs.inputs.resize_mask`, as ``shape_iou.py``). IoU is pooled over the frames of
-a video (intersection over union of all its pixels); ``mean_iou`` is the mean of the videos'
+a video (intersection over union of all its pixels) by ``shape_iou.py``'s own scorer
+(:func:`egopose.evaluation.mask_metrics.mask_summary`); ``mean_iou`` is the mean of the videos'
 IoUs.
 
 Run (prints a table, writes ``benchmarks/results/video_iou.json``)::
@@ -37,6 +38,7 @@ from egopose.atomic import write_json_atomic
 from egopose.camera import FisheyeCamera
 from egopose.device.lens import LensRemap
 from egopose.device.video import iter_video
+from egopose.evaluation.mask_metrics import MaskCounts, mask_counts, mask_summary
 from egopose.runs import RunShapeNet, load_run_shape_net
 from egopose.runs.inputs import resize_mask
 from egopose.runs.pretrained import resolve_run
@@ -67,8 +69,7 @@ def video_mask_iou(shape: RunShapeNet, video: Path, stride: int) -> dict[str, An
     with np.load(video / "ground_truth.npz") as g:
         truth_bits = g["mask_bits"]
     remap = LensRemap.between(camera, shape.camera)
-    inter = union = frames = 0
-    none_marked, none_frames = 0.0, 0
+    counts, none = [], []
     for k, _t, rgb in iter_video(video / "video.mkv"):
         if k % stride:
             continue
@@ -76,17 +77,14 @@ def video_mask_iou(shape: RunShapeNet, video: Path, stride: int) -> dict[str, An
         full = storage.unpack_masks(truth_bits[k], camera.height, camera.width)
         remapped = remap(full[..., None].astype(np.uint8) * 255)[..., 0] > 127
         truth = resize_mask(torch.from_numpy(remapped[None]), pred.shape[0])[0].numpy()
-        inter += int((pred & truth).sum())
-        union += int((pred | truth).sum())
-        frames += 1
-        if not truth.any():
-            none_marked += float(pred.mean())
-            none_frames += 1
+        counts.append(mask_counts(pred[None], truth[None]))
+        none.append(not truth.any())
+    summary = mask_summary(MaskCounts.concat(counts), np.asarray(none, bool))
     return {
-        "frames": frames,
-        "iou": inter / union if union else None,
-        "no_body_frames": none_frames,
-        "none_fg_percent": 100.0 * none_marked / none_frames if none_frames else None,
+        "frames": summary["frames"],
+        "iou": summary["iou"],
+        "no_body_frames": summary["none_frames"],
+        "none_fg_percent": summary["none_fg_percent"],
     }
 
 
