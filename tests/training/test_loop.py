@@ -85,6 +85,16 @@ def test_the_cpu_shape_preset_is_bf16_only_where_the_cpu_has_it(
         assert TrainConfig.preset("stage1", "cpu").precision == "fp32"
         assert TrainConfig.preset("shape", "cpu", precision="fp32").precision == "fp32"
         assert TrainConfig.preset("shape", "paper").precision == "fp32"
+        # On a GPU: the preset's steps in fp32 whatever the host CPU has, unless asked.
+        gpu = TrainConfig.preset("shape", "cpu", device="cuda")
+        assert (gpu.precision, gpu.max_steps) == ("fp32", 10000)
+        asked = TrainConfig.preset("shape", "cpu", device="cuda", precision="bf16")
+        assert (asked.precision, asked.max_steps) == ("bf16", 10000)
+    assert train_config.TrainConfig is TrainConfig
+    from egopose.training.loop import device_type
+
+    assert device_type("cpu") == "cpu"
+    assert device_type("cuda:1") == "cuda"
 
 
 class Crash(Exception):

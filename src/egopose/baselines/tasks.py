@@ -179,13 +179,15 @@ def sequence_arrays(
     return out
 
 
-def baseline_train_config(stage: str, preset: str = "cpu", **overrides: Any) -> TrainConfig:
+def baseline_train_config(
+    stage: str, preset: str = "cpu", *, device: str = "cpu", **overrides: Any
+) -> TrainConfig:
     """The schedule of a baseline: :meth:`TrainConfig.preset` of ``stage1`` (a per-frame pose
     regressor, like every baseline), with overrides; the run config's ``stage`` names the
     baseline."""
     if stage not in SPECS:
         raise ValueError(f"baseline {stage!r}: want one of {', '.join(BASELINE_STAGES)}")
-    return TrainConfig.preset("stage1", preset, **overrides)
+    return TrainConfig.preset("stage1", preset, device=device, **overrides)
 
 
 @dataclass(frozen=True, eq=False)

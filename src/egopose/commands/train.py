@@ -8,7 +8,6 @@ run folder's last checkpoint. Under ``torchrun`` the same command trains with DD
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Literal
@@ -130,7 +129,7 @@ def train_command(
     from egopose.runs import STAGES, CheckpointError, TrainConfig, read_run_config
     from egopose.training.data import open_training_data
     from egopose.training.folds import parse_fold
-    from egopose.training.loop import init_distributed, train
+    from egopose.training.loop import device_type, init_distributed, train
     from egopose.training.shape_augment import ShapeAugment
     from egopose.training.shape_task import ShapeTask, labels_size_for
     from egopose.training.stage1_task import Stage1Task
@@ -168,6 +167,7 @@ def train_command(
         cfg = make_cfg(
             stage,
             preset,
+            device=device_type(device),
             max_steps=max_steps,
             batch_size=batch_size,
             lr=lr,
@@ -181,9 +181,6 @@ def train_command(
         )
     try:
         ctx = init_distributed(device)
-        if precision is None and ctx.device.type != "cpu" and cfg.precision != "fp32":
-            # The preset's bf16 is for CPUs with native bf16 (not every GPU has it).
-            cfg = dataclasses.replace(cfg, precision="fp32")
         torch.manual_seed(cfg.seed)  # the initial weights
         subjects = list(val_subjects) if val_subjects else None
         view = dataset_view(split_method, train_only, sources)

@@ -138,15 +138,18 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.grad_clip must be >= 0, got {self.grad_clip}")
 
     @classmethod
-    def preset(cls, stage: Stage, preset: str = "cpu", **overrides: Any) -> TrainConfig:
+    def preset(
+        cls, stage: Stage, preset: str = "cpu", *, device: str = "cpu", **overrides: Any
+    ) -> TrainConfig:
         """Per-stage defaults of a preset, with field overrides (``None`` values are ignored).
 
         ``cpu`` fits the three stages on the shared CMU pool into ≤ 45 min on a 2-core CPU
-        (docs/training.md); ``paper`` is for GPUs: longer runs and bigger batches. The ``cpu``
-        shape net trains 10000 steps in bf16 where the CPU has native bf16
-        (:func:`native_bf16`), else 5000 in fp32 (the same 20 minutes on the 2-core machine):
-        resolved here, so the run config records what ran. ``egopose train`` also trains in
-        fp32 on a GPU unless ``--precision`` says otherwise.
+        (docs/training.md); ``paper`` is for GPUs: longer runs and bigger batches. The
+        preset's number format is resolved here, for the ``device`` type that trains
+        (``"cpu"``, ``"cuda"``), so the run config records what ran: the ``cpu`` shape net
+        trains 10000 steps in bf16 on a CPU with native bf16 (:func:`native_bf16`), 5000 in
+        fp32 on one without (the same 20 minutes on the 2-core machine), and its 10000 steps in
+        fp32 on a GPU (not every GPU has bf16). An explicit ``precision`` override wins.
         """
         if preset not in PRESETS:
             raise ValueError(f"preset {preset!r}: want one of {', '.join(PRESETS)}")
@@ -154,8 +157,11 @@ class TrainConfig:
             raise ValueError(f"stage {stage!r}: want one of {', '.join(STAGES)}")
         base: dict[str, Any] = dict(_PRESET_VALUES[preset][stage])
         base["stage"] = stage
-        if base.get("precision") == "bf16" and not native_bf16():
-            base.update(_WITHOUT_BF16[preset][stage])
+        if base.get("precision") == "bf16":
+            if device != "cpu":
+                base["precision"] = "fp32"
+            elif not native_bf16():
+                base.update(_WITHOUT_BF16[preset][stage])
         unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise ValueError(f"unknown TrainConfig fields {unknown}")

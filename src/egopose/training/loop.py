@@ -67,6 +67,7 @@ __all__ = [
     "DistContext",
     "TrainResult",
     "TrainTask",
+    "device_type",
     "init_distributed",
     "plot_metrics",
     "read_metrics",
@@ -131,6 +132,13 @@ class DistContext:
         return self.world_size > 1
 
 
+def device_type(device: str | None = None) -> str:
+    """The type of the device that trains for a ``--device`` value: ``"cuda"`` for ``cuda``,
+    ``cuda:N`` or ``None`` where CUDA is available, else ``"cpu"``."""
+    use_cuda = torch.cuda.is_available() if device is None else device.startswith("cuda")
+    return "cuda" if use_cuda else "cpu"
+
+
 def init_distributed(device: str | None = None) -> DistContext:
     """Read ``torchrun``'s environment and initialise the process group when ``WORLD_SIZE > 1``.
 
@@ -140,7 +148,7 @@ def init_distributed(device: str | None = None) -> DistContext:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    use_cuda = torch.cuda.is_available() if device is None else device.startswith("cuda")
+    use_cuda = device_type(device) == "cuda"
     if use_cuda:
         torch.cuda.set_device(local_rank)
         dev = torch.device("cuda", local_rank)
