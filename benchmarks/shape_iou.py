@@ -15,6 +15,13 @@ targets are printed beside them, met or missed (:data:`TARGETS`). ``--split-meth
 test side of the split remade at read time (``egopose eval``'s option), so one dataset gives
 the paper split's and the by-subject split's numbers.
 
+Empty views. The test side holds few frames with no body in view (tens, where a rate of half a
+percent wants hundreds), so each net also scores ``--empty-views N`` (default 200) views with no
+body made as the dataset's frames are, with seeds no frame or training bank uses
+(:func:`egopose.synthesis.empty_views.empty_views`): the mean percentage of pixels marked
+foreground, its 95th percentile and the views with more than 1 % marked. The no-body target is
+judged on the empty views where there are any (the test frames' number is printed beside it).
+
 Ablation (``--ablation --work DIR``): one shape net with every step of
 :data:`egopose.runs.train_config.SHAPE_AUGMENTS` on (``DIR/all``), one with each step off
 (``DIR/no-<step>``) and one with none (``DIR/none``), each ``egopose train shape --preset cpu``
@@ -54,19 +61,21 @@ from egopose.evaluation.mask_metrics import (  # noqa: E402
     body_view_class,
     mask_counts,
     mask_scores,
+    mask_summary,
 )
 from egopose.models import ModelConfig  # noqa: E402
 from egopose.runs import CheckpointError, TrainConfig, read_run_config  # noqa: E402
 from egopose.runs.inputs import mask_from_logits, resize_mask, resize_rgb, rgb_to_tensor  # noqa: E402
 from egopose.runs.networks import load_shape_net  # noqa: E402
 from egopose.runs.train_config import SHAPE_AUGMENTS  # noqa: E402
+from egopose.synthesis.empty_views import empty_views, synth_config_of  # noqa: E402
 from egopose.synthesis.sources import ids_of_sources, source_name  # noqa: E402
 from protocol_jobs import read_state, run_jobs, select_jobs  # noqa: E402
 
 TARGETS: tuple[tuple[str, str, float, str], ...] = (
     ("iou", ">=", 0.85, "IoU overall"),
     ("source_iou", ">=", 0.80, "IoU per source (worst)"),
-    ("none_fg_percent", "<=", 0.5, "no-body frames' foreground %"),
+    ("none_fg_percent", "<=", 0.5, "no-body views' foreground %"),
 )
 """Issue #13's targets on the test side: ``(key, comparison, value, label)``."""
 
@@ -127,10 +136,33 @@ def score_net(
     }
 
 
+def score_empty(net: ShapeNetFn, size: int, views: np.ndarray, batch: int) -> dict[str, Any]:
+    """False positives of ``net`` on ``(N, H, W, 3)`` uint8 views with no body: the mean
+    percentage of pixels marked foreground (``fg_percent``), its 95th percentile and the number of
+    views with more than 1 % marked; ``fg_percent`` is ``None`` without views."""
+    counts: list[MaskCounts] = []
+    with torch.inference_mode():
+        for start in range(0, len(views), batch):
+            rgb = resize_rgb(rgb_to_tensor(views[start : start + batch]), size)
+            predicted = mask_from_logits(net(rgb)).numpy()
+            counts.append(mask_counts(predicted, np.zeros_like(predicted)))
+    if not counts:
+        return {"views": 0, "fg_percent": None, "p95_fg_percent": None, "views_over_1_percent": 0}
+    pooled = MaskCounts.concat(counts)
+    fg = 100.0 * pooled.predicted / pooled.pixels
+    return {
+        "views": len(pooled),
+        "fg_percent": mask_summary(pooled, np.ones(len(pooled), bool))["none_fg_percent"],
+        "p95_fg_percent": float(np.percentile(fg, 95)),
+        "views_over_1_percent": int((fg > 1.0).sum()),
+    }
+
+
 def score_run(
-    run: Path, dataset: SyntheticDataset, indices: np.ndarray, batch: int
+    run: Path, dataset: SyntheticDataset, indices: np.ndarray, batch: int, empty: np.ndarray
 ) -> dict[str, Any]:
-    """:func:`score_net` of a shape run folder's net, with what the run was trained with."""
+    """:func:`score_net` of a shape run folder's net on the test frames and :func:`score_empty`
+    on the ``empty`` views, with what the run was trained with."""
     net, config = load_shape_net(run)
     size = int(net.cfg.image_size)
     out: dict[str, Any] = {
@@ -139,20 +171,31 @@ def score_run(
         "steps": config.step,
         "image_size": size,
     }
-    return out | score_net(net, size, dataset, indices, batch)
+    out |= score_net(net, size, dataset, indices, batch)
+    out["empty_views"] = score_empty(net, size, empty, batch)
+    out["targets"] = check_targets(out["scores"], out["empty_views"])
+    return out
 
 
-def check_targets(scores: dict[str, Any]) -> dict[str, dict[str, Any]]:
+def check_targets(
+    scores: dict[str, Any], empty: dict[str, Any] | None = None
+) -> dict[str, dict[str, Any]]:
     """Each of :data:`TARGETS` with its value and whether it is met (``None``: no frames to tell).
 
     The per-source target is met when every source meets it; its value is the worst source's.
+    The no-body target is judged on the ``empty`` views (:func:`score_empty`) where there are
+    any, else on the test frames with no body in view.
     """
     by_source = {s: r["iou"] for s, r in scores["by_source"].items() if r["iou"] is not None}
     worst = min(by_source, key=lambda s: by_source[s]) if by_source else None
     values = {
         "iou": scores["overall"]["iou"],
         "source_iou": by_source[worst] if worst is not None else None,
-        "none_fg_percent": scores["overall"]["none_fg_percent"],
+        "none_fg_percent": (
+            empty["fg_percent"]
+            if empty and empty["views"]
+            else scores["overall"]["none_fg_percent"]
+        ),
     }
     out: dict[str, dict[str, Any]] = {}
     for key, op, target, _ in TARGETS:
@@ -160,6 +203,7 @@ def check_targets(scores: dict[str, Any]) -> dict[str, dict[str, Any]]:
         met = None if v is None else (v >= target if op == ">=" else v <= target)
         out[key] = {"value": v, "target": target, "met": met}
     out["source_iou"]["worst_source"] = worst
+    out["none_fg_percent"]["on"] = "empty views" if empty and empty["views"] else "test frames"
     return out
 
 
@@ -185,10 +229,18 @@ def format_run(name: str, r: dict[str, Any]) -> str:
             f"  {label:16s} {v['frames']:7d} {_f(v['iou'], '6.3f'):>6s} "
             f"{_f(v['mean_frame_iou'], '9.3f'):>9s} {_f(v['none_fg_percent'], '12.2f'):>12s}"
         )
+    e = r.get("empty_views")
+    if e and e["views"]:
+        lines.append(
+            f"  {'empty views':16s} {e['views']:7d} {'':>6s} {'':>9s} "
+            f"{_f(e['fg_percent'], '12.2f'):>12s}  (p95 {e['p95_fg_percent']:.2f} %, "
+            f"{e['views_over_1_percent']} views over 1 %)"
+        )
     for key, op, target, label in TARGETS:
         t = r["targets"][key]
         verdict = {True: "met", False: "MISSED", None: "n/a"}[t["met"]]
         where = f" ({t['worst_source']})" if key == "source_iou" and t["worst_source"] else ""
+        where += f" ({t['on']})" if key == "none_fg_percent" else ""
         lines.append(f"  target {label} {op} {target:g}: {_f(t['value'], '.3f')}{where} {verdict}")
     return "\n".join(lines)
 
@@ -201,7 +253,7 @@ def format_ablation(results: dict[str, dict[str, Any]]) -> str:
     for name, r in results.items():
         s = r["scores"]
         cells = " ".join(f"{_f(s['by_class'][c]['iou'], '10.3f'):>10s}" for c in cols)
-        fp = _f(s["overall"]["none_fg_percent"], "6.2f")
+        fp = _f(r["targets"]["none_fg_percent"]["value"], "6.2f")
         lines.append(f"{name:16s} {_f(s['overall']['iou'], '6.3f'):>6s} {cells} {fp:>6s}")
     return "\n".join(lines)
 
@@ -261,6 +313,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                     help="score the test side of this split, remade at read time")  # fmt: skip
     ap.add_argument("--max-frames", type=int, default=0, help="score at most N test frames")
     ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--empty-views", type=int, default=200,
+                    help="also score N views with no body (0: none)")  # fmt: skip
     ap.add_argument("--ablation", action="store_true", help="train and score the ablation")
     ap.add_argument("--work", type=Path, default=None, help="ablation: folder of the runs")
     ap.add_argument("--max-steps", type=int, default=0, help="ablation smoke run: N steps each")
@@ -305,12 +359,19 @@ def main(argv: Sequence[str] | None = None) -> None:
     if len(dataset) == 0:
         sys.exit(f"error: the test side of {', '.join(map(str, args.data))} has no frames")
     indices = _indices(len(dataset), args.max_frames)
+    if args.empty_views < 0:
+        sys.exit(f"error: --empty-views must be >= 0, got {args.empty_views}")
+    try:
+        synth = synth_config_of(dataset.manifest)
+    except ValueError as exc:
+        sys.exit(f"error: {args.data[0] / 'manifest.json'}: {exc}")
+    empty = empty_views(synth, args.empty_views)
     results: dict[str, dict[str, Any]] = {}
     for name, run in runs.items():
-        results[name] = {"run": str(run)} | score_run(run, dataset, indices, args.batch)
+        results[name] = {"run": str(run)} | score_run(run, dataset, indices, args.batch, empty)
         log(format_run(name, results[name]))
     if args.ablation:
-        log("\nshape-net ablation (IoU on the test side; FP %: foreground on no-body frames)")
+        log("\nshape-net ablation (IoU on the test side; FP %: foreground on the no-body views)")
         log(format_ablation(results))
 
     default = "shape_ablation.json" if args.ablation else "shape_iou.json"
@@ -320,6 +381,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         "split": "test",
         "split_method": args.split_method or "stored",
         "test_frames": len(dataset),
+        "empty_views": args.empty_views,
         "targets": {k: {"op": op, "value": v} for k, op, v, _ in TARGETS},
         "runs": results,
     }

@@ -124,3 +124,27 @@ def test_score_net_of_fake_nets_on_a_tiny_dataset(tiny_dataset: Path) -> None:
 
     s0 = shape_iou.score_net(nothing, size, ds, indices[::7], batch=5)["scores"]
     assert s0["overall"]["iou"] == 0.0 and s0["overall"]["frames"] == len(indices[::7])
+
+
+def test_empty_views_score_the_false_positives_and_judge_the_no_body_target() -> None:
+    views = np.zeros((5, 32, 32, 3), np.uint8)
+    views[1:, 0, 0] = 255  # four views with one bright pixel each
+
+    def bright(rgb: torch.Tensor) -> torch.Tensor:  # marks the bright pixels, at 16 px
+        return rgb[:, :1] * 8.0 - 1.0
+
+    e = shape_iou.score_empty(bright, 16, views, batch=2)
+    # resize_rgb area-averages 2 x 2 px: the bright pixel gives 0.25 > 0, one of 256 px marked.
+    assert e["views"] == 5 and e["views_over_1_percent"] == 0
+    assert e["fg_percent"] == pytest.approx(4 / 5 * 100 / 256)
+    assert e["p95_fg_percent"] == pytest.approx(100 / 256)
+    counts = mask_counts(np.zeros((1, 2, 2), bool), np.ones((1, 2, 2), bool))
+    scores = mask_scores(counts, np.array([4]), ["cmu_mocap"])
+    assert scores["overall"]["none_fg_percent"] is None  # no test frame without a body
+    assert shape_iou.check_targets(scores)["none_fg_percent"]["met"] is None
+    judged = shape_iou.check_targets(scores, e)["none_fg_percent"]
+    assert judged == {"value": e["fg_percent"], "target": 0.5, "met": True, "on": "empty views"}
+    none = shape_iou.score_empty(bright, 16, views[:0], batch=2)
+    assert none == {"views": 0, "fg_percent": None, "p95_fg_percent": None,
+                    "views_over_1_percent": 0}  # fmt: skip
+    assert shape_iou.check_targets(scores, none)["none_fg_percent"]["on"] == "test frames"

@@ -33,7 +33,7 @@ from egopose.synthesis.body_shape import body_shape_bank
 from egopose.synthesis.composite import composite
 from egopose.synthesis.image_circle import outside_pixels
 from egopose.synthesis.render import _ray_tiles, render_self_view
-from egopose.synthesis.sequence import _jpeg_frames
+from egopose.synthesis.sequence import jpeg_frames
 from egopose.synthesis.shading import ShadingConfig, _camera_rays, sample_light_dirs, shade
 from egopose.synthesis.threads import _blas_threads, single_threaded
 
@@ -284,7 +284,7 @@ def test_compositing_augmentation_and_jpeg_match_the_plain_formulas() -> None:
     circle = np.asarray(CAM.valid_mask())
     u8 = np.repeat(circle[..., None], 3, axis=-1).astype(np.uint8) * np.uint8(255)
     rgb8 = np.rint(np.clip(ref, 0.0, 1.0) * 255.0).astype(np.uint8) * circle[None, :, :, None]
-    assert _jpeg_frames(ref, u8, 90) == [storage.encode_jpeg(im, 90) for im in rgb8]
+    assert jpeg_frames(ref, u8, 90) == [storage.encode_jpeg(im, 90) for im in rgb8]
 
 
 # ---- native thread pools ----------------------------------------------------------------

@@ -49,7 +49,7 @@ from egopose.synthesis.visibility import (
     part_table,
 )
 
-__all__ = ["SkipSequence", "synthesize_sequence"]
+__all__ = ["SkipSequence", "jpeg_frames", "synthesize_sequence"]
 
 
 class SkipSequence(Exception):
@@ -132,7 +132,7 @@ def _shape_bank(fn: Callable[[int, int], Sequence[Any]], n: int, seed: int) -> t
     return tuple(fn(n, seed))
 
 
-def _jpeg_frames(rgb: np.ndarray, circle_u8: np.ndarray, quality: int) -> list[bytes]:
+def jpeg_frames(rgb: np.ndarray, circle_u8: np.ndarray, quality: int) -> list[bytes]:
     """JPEG files of ``(B, H, W, 3)`` float RGB frames: clipped to ``[0, 1]`` (**in place**: the
     caller's frames are consumed), rounded to 8 bits (``rint(255 x)``, half to even, as OpenCV's
     float32 ``convertScaleAbs``), and black outside the image circle (``circle_u8``: 255 inside,
@@ -243,9 +243,9 @@ def synthesize_sequence(
         bgs = backgrounds[rng_bg.integers(len(backgrounds), size=len(idx))]
         comp = backend.composite(_np(fg), mask, bgs, camera=camera)
         rgb = _np(backend.photometric_augment(comp, rng_aug)).astype(np.float32, copy=False)
-        if not rgb.flags.writeable:  # (a backend's read-only view: _jpeg_frames clips in place)
+        if not rgb.flags.writeable:  # (a backend's read-only view: jpeg_frames clips in place)
             rgb = rgb.copy()
-        jpegs.extend(_jpeg_frames(rgb, circle_u8, config.jpeg_quality))
+        jpegs.extend(jpeg_frames(rgb, circle_u8, config.jpeg_quality))
         if progress is not None:
             progress(len(idx))
 
