@@ -79,6 +79,10 @@ TARGETS: tuple[tuple[str, str, float, str], ...] = (
 )
 """Issue #13's targets on the test side: ``(key, comparison, value, label)``."""
 
+ROW_BANDS = 8
+"""Bands of image rows in which the empty views' false positives are counted
+(:func:`score_empty`)."""
+
 ShapeNetFn = Callable[[torch.Tensor], torch.Tensor]
 """``(B, 3, n, n)`` float RGB in [0, 1] → ``(B, 1, n, n)`` logits (a shape net)."""
 
@@ -138,23 +142,33 @@ def score_net(
 
 def score_empty(net: ShapeNetFn, size: int, views: np.ndarray, batch: int) -> dict[str, Any]:
     """False positives of ``net`` on ``(N, H, W, 3)`` uint8 views with no body: the mean
-    percentage of pixels marked foreground (``fg_percent``), its 95th percentile and the number of
-    views with more than 1 % marked; ``fg_percent`` is ``None`` without views."""
+    percentage of pixels marked foreground (``fg_percent``), its 95th percentile, the number of
+    views with more than 1 % marked, and the percentage marked in each of
+    :data:`ROW_BANDS` bands of image rows, top to bottom (``band_fg_percent``: where the false
+    positives are); ``None`` without views."""
     counts: list[MaskCounts] = []
+    band_marked = np.zeros(ROW_BANDS)
     with torch.inference_mode():
         for start in range(0, len(views), batch):
             rgb = resize_rgb(rgb_to_tensor(views[start : start + batch]), size)
             predicted = mask_from_logits(net(rgb)).numpy()
             counts.append(mask_counts(predicted, np.zeros_like(predicted)))
+            rows = predicted.sum(axis=(0, 2))
+            band_marked += [b.sum() for b in np.array_split(rows, ROW_BANDS)]
     if not counts:
-        return {"views": 0, "fg_percent": None, "p95_fg_percent": None, "views_over_1_percent": 0}
+        return {"views": 0, "fg_percent": None, "p95_fg_percent": None,
+                "views_over_1_percent": 0, "band_fg_percent": None}  # fmt: skip
     pooled = MaskCounts.concat(counts)
     fg = 100.0 * pooled.predicted / pooled.pixels
+    band_pixels = [len(b) * size * len(pooled) for b in np.array_split(np.arange(size), ROW_BANDS)]
     return {
         "views": len(pooled),
         "fg_percent": mask_summary(pooled, np.ones(len(pooled), bool))["none_fg_percent"],
         "p95_fg_percent": float(np.percentile(fg, 95)),
         "views_over_1_percent": int((fg > 1.0).sum()),
+        "band_fg_percent": [
+            float(100.0 * m / n) for m, n in zip(band_marked, band_pixels, strict=True)
+        ],
     }
 
 
@@ -236,6 +250,8 @@ def format_run(name: str, r: dict[str, Any]) -> str:
             f"{_f(e['fg_percent'], '12.2f'):>12s}  (p95 {e['p95_fg_percent']:.2f} %, "
             f"{e['views_over_1_percent']} views over 1 %)"
         )
+        bands = " ".join(f"{v:.2f}" for v in e["band_fg_percent"])
+        lines.append(f"  {'':16s} empty views' % marked by row band, top to bottom: {bands}")
     for key, op, target, label in TARGETS:
         t = r["targets"][key]
         verdict = {True: "met", False: "MISSED", None: "n/a"}[t["met"]]

@@ -178,6 +178,19 @@ def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
     assert r.exit_code == 1 and "train.{precision}" in r.output, r.output
     r = train(ds, "shape", tmp_path / "x", "--precision", "fp16", steps=1)
     assert r.exit_code == 2 and "fp16" in r.output and "bf16" in r.output, r.output
+    # The empty views' share is recorded, reaches the augmentation and is checked on resume.
+    r = train(ds, "shape", tmp_path / "shape", "--shape-negative-prob", "0.5", steps=1)
+    assert r.exit_code == 1 and "train.{shape_negative_prob}" in r.output, r.output
+    r = train(ds, "shape", tmp_path / "empty", "--shape-negative-prob", "1", steps=1)
+    assert r.exit_code == 0, r.output
+    cfg, empty = load_run(tmp_path / "empty", stage="shape")
+    default_cfg, default = load_run(tmp_path / "shape", stage="shape")
+    assert (cfg.train.shape_negative_prob, default_cfg.train.shape_negative_prob) == (1.0, 0.08)
+    assert any(not torch.equal(empty[k], default[k]) for k in empty)
+    r = train(ds, "shape", tmp_path / "x", "--shape-negative-prob", "1.5", steps=1)
+    assert r.exit_code == 2 and "shape_negative_prob must be in [0, 1]" in r.output, r.output
+    r = train(ds, "stage1", tmp_path / "x", "--gt-mask", "--shape-negative-prob", "0.2")
+    assert r.exit_code == 2 and "--shape-negative-prob is for the shape net" in r.output
     r = train(ds, "stage1", tmp_path / "rnn", "--gt-mask", "--variant", "stage1_rnn", steps=1)
     assert r.exit_code == 0, r.output
     r = train(ds, "stage2", tmp_path / "s2", "--stage1-run", str(tmp_path / "rnn"))

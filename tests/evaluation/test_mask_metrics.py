@@ -138,6 +138,8 @@ def test_empty_views_score_the_false_positives_and_judge_the_no_body_target() ->
     assert e["views"] == 5 and e["views_over_1_percent"] == 0
     assert e["fg_percent"] == pytest.approx(4 / 5 * 100 / 256)
     assert e["p95_fg_percent"] == pytest.approx(100 / 256)
+    # The bright pixels are in row 0: the top band of 2 rows x 16 px x 5 views holds them all.
+    assert e["band_fg_percent"] == pytest.approx([100 * 4 / 160] + [0.0] * 7)
     counts = mask_counts(np.zeros((1, 2, 2), bool), np.ones((1, 2, 2), bool))
     scores = mask_scores(counts, np.array([4]), ["cmu_mocap"])
     assert scores["overall"]["none_fg_percent"] is None  # no test frame without a body
@@ -146,5 +148,5 @@ def test_empty_views_score_the_false_positives_and_judge_the_no_body_target() ->
     assert judged == {"value": e["fg_percent"], "target": 0.5, "met": True, "on": "empty views"}
     none = shape_iou.score_empty(bright, 16, views[:0], batch=2)
     assert none == {"views": 0, "fg_percent": None, "p95_fg_percent": None,
-                    "views_over_1_percent": 0}  # fmt: skip
+                    "views_over_1_percent": 0, "band_fg_percent": None}  # fmt: skip
     assert shape_iou.check_targets(scores, none)["none_fg_percent"]["on"] == "test frames"

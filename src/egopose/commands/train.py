@@ -88,6 +88,13 @@ def train_command(
         help="Shape net: fresh-composite steps, comma-separated from background, negatives, "
         "recolour, prints, sensor; 'none' for the stored composites (default: the preset's, all).",
     ),
+    shape_negative_prob: float | None = typer.Option(
+        None,
+        "--shape-negative-prob",
+        help="Shape net: the probability of an empty training view, a background with no body "
+        "(the negatives step; default: the preset's).",
+        show_default=False,
+    ),
     precision: Literal["fp32", "bf16"] | None = typer.Option(
         None,
         "--precision",
@@ -148,6 +155,8 @@ def train_command(
         raise BadArgument("--fold-run is for stage 2")
     if stage2_design != "paper" and stage != "stage2":
         raise BadArgument("--stage2-design is for stage 2")
+    if shape_negative_prob is not None and stage != "shape":
+        raise BadArgument("--shape-negative-prob is for the shape net")
     if precision is not None and stage != "shape":
         raise BadArgument("--precision is for the shape net (the other stages train in fp32)")
     if coord_maps is not None and stage != "shape":
@@ -177,6 +186,7 @@ def train_command(
             checkpoint_every=checkpoint_every,
             mirror=mirror,
             precision=precision,
+            shape_negative_prob=shape_negative_prob,
             **({"shape_augment": _augment_names(shape_augment)} if stage == "shape" else {}),
         )
     try:
@@ -188,7 +198,7 @@ def train_command(
         if stage == "shape":
             coords = {} if coord_maps is None else {"use_coord_maps": coord_maps}
             model_cfg = ModelConfig.preset(preset, **coords)
-            augment = ShapeAugment(enabled=cfg.shape_augment)
+            augment = ShapeAugment(enabled=cfg.shape_augment, negative_prob=cfg.shape_negative_prob)
             needs_labels = augment.on("recolour") or augment.on("prints")
             tdata = open_training_data(
                 data,

@@ -80,6 +80,10 @@ class TrainConfig:
         shape_augment: the shape net's fresh-composite steps that run (names of
             :data:`SHAPE_AUGMENTS`, stored in that order; empty: the stored composites as they
             are, which is also what a run written before the field existed did).
+        shape_negative_prob: the probability that a shape-net training image is an empty view
+            (a bank background with no body, an empty mask: the ``negatives`` step,
+            :attr:`egopose.training.shape_augment.ShapeAugment.negative_prob`); 0.08 in runs
+            written before the field existed.
         precision: ``"fp32"``, or ``"bf16"`` (the shape net only): its forward pass runs
             under ``torch.autocast`` with bfloat16 (convolutions in bfloat16, and so their
             gradients; the weights, optimiser and losses in fp32), the net in channels-last
@@ -103,6 +107,7 @@ class TrainConfig:
     seed: int = 0
     mirror: bool = True
     shape_augment: tuple[str, ...] = ()
+    shape_negative_prob: float = 0.08
     precision: Precision = "fp32"
 
     def __post_init__(self) -> None:
@@ -136,6 +141,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.min_lr_ratio must be in [0, 1], got {self.min_lr_ratio}")
         if not (math.isfinite(self.grad_clip) and self.grad_clip >= 0):
             raise ValueError(f"TrainConfig.grad_clip must be >= 0, got {self.grad_clip}")
+        if not 0.0 <= self.shape_negative_prob <= 1.0:
+            raise ValueError(
+                f"TrainConfig.shape_negative_prob must be in [0, 1], got {self.shape_negative_prob}"
+            )
 
     @classmethod
     def preset(
