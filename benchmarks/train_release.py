@@ -8,17 +8,16 @@ One resumable command, every step an ``egopose`` command a user could type (prin
    1 and 2 are train-only (their actor is not given per file, so no subject can be held out),
    Bandai Namco 2 at a frame stride of 12 (its 400 clips are much alike).
 2. ``pretrained`` (the default model): the shape net, stage 1 and stage 2 on the train side,
-   validated on the whole CMU subject 06 (held out of training), longer than the ``cpu``
-   preset: shape 6000 steps × 16 in fp32 (preset 10000 in bf16), stage 1 4000 × 64 (2000),
-   stage 2 4000 × 32 (1000). Stage 1 takes the head's attitude against gravity
+   validated on the whole CMU subject 06 (held out of training), with the ``cpu`` preset's
+   architecture and shape-net recipe (10000 steps × 16 in bf16, with the coordinate maps the
+   preset leaves out) and longer downstream stages: stage 1 4000 × 64 (preset 2000), stage 2
+   4000 × 32 (1000). Stage 1 takes the head's attitude against gravity
    (``--attitude head``, beyond the paper: :mod:`egopose.features.attitude`, the f and u heads
    only) and snaps its head to it (``--attitude-snap``: :mod:`egopose.models.attitude_snap`).
-   The run folders name the recipe: ``shape-6000``, ``stage1-attitude-head-snap-shape-6000`` and
-   ``stage2-attitude-head-snap-shape-6000``, so earlier recipes' runs (the 3000-step ``shape``
-   with ``stage1``/``stage2`` without the attitude, ``stage1-attitude``/``stage2-attitude``
-   with the ``window`` attitude, ``stage1-attitude-head``/``stage2-attitude-head``, and
-   ``*-attitude-head-shape-6000`` without the snap and with a 1000-step stage 2) stay beside
-   them as the comparison (docs/model_card.md).
+   The run folders name the recipe: ``shape-10000-bf16``,
+   ``stage1-attitude-head-snap-shape-10000-bf16`` and ``stage2-attitude-head-snap-shape-10000-bf16``
+   (the release before: ``*-shape-6000``, 6000 fp32 steps), so an earlier recipe's runs in the
+   same work folder stay beside them as the comparison (docs/model_card.md).
 3. ``pretrained-permissive``: the same on CMU and procedural motion only (``--sources``), for
    users who may not use weights made from CC BY-NC or CC BY-SA data (docs/model_card.md).
 4. ``egopose eval`` of both on the held-out test side (whole subjects neither model saw), with
@@ -72,7 +71,7 @@ TRAIN_ONLY = ("bandai_namco_1", "bandai_namco_2")
 STRIDES = {"bandai_namco_2": 12}
 TEST_SUBJECTS = ("cmu:07", "cmu:08", "acclaim:dg", "procedural:0", "procedural:1")
 VAL_SUBJECTS = ("cmu:06",)
-STEPS = {"shape": 6000, "stage1": 4000, "stage2": 4000}
+STEPS = {"shape": 10000, "stage1": 4000, "stage2": 4000}
 ATTITUDE = "head"
 """Where stage 1 of the shipped models takes the attitude (``egopose train stage1 --attitude``;
 ``"off"`` for the paper's input)."""
@@ -91,11 +90,14 @@ COORD_MAPS = True
 in the ``*-nocoord`` folders beside these) scored better on the held-out mocap but not on videos
 through an unseen lens, so it was not shipped (docs/model_card.md, "Without the coordinate
 maps")."""
-PRECISION = "fp32"
-"""The number format of the shipped shape nets' training (``--precision``): fp32, as they were
-trained before the ``cpu`` preset's shape net went to bf16 (docs/training.md, "bf16")."""
+PRECISION = "bf16"
+"""The number format of the shipped shape nets' training (``--precision``): bf16, as the ``cpu``
+preset's shape net (docs/training.md, "bf16"); the release before trained 6000 steps in fp32."""
 SHAPE_ARGS = ("--coord-maps" if COORD_MAPS else "--no-coord-maps", "--precision", PRECISION)
-SHAPE_SUFFIX = f"-shape-{STEPS['shape']}{'' if COORD_MAPS else '-nocoord'}"
+SHAPE_SUFFIX = (
+    f"-shape-{STEPS['shape']}{'' if PRECISION == 'fp32' else '-' + PRECISION}"
+    f"{'' if COORD_MAPS else '-nocoord'}"
+)
 """The run-folder suffix of the shape net's recipe (its steps, ``-nocoord`` without the maps), on
 every run trained on it."""
 
