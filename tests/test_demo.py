@@ -117,7 +117,7 @@ def test_quick_demo_scores_the_shipped_model_on_an_unseen_video(
     assert kp["FullModel"] <= 0.6 * kp["AllStand"], kp
     assert kp["FullModel"] < kp["AllSit"], kp
     # The wearer's body in view pays on this unseen video, and so does the head's motion
-    # (150 frames: FullModel 3.39, MotionOnly 6.13, ShapeOnly 5.05 cm).
+    # (150 frames: FullModel 3.03, MotionOnly 7.30, ShapeOnly 5.72 cm).
     assert kp["FullModel"] + 1.0 < min(kp["MotionOnly"], kp["ShapeOnly"]), kp
     assert summary["fullmodel_gain_cm"] == pytest.approx(
         {m: kp[m] - kp["FullModel"] for m in ("MotionOnly", "ShapeOnly")}, abs=1e-3
