@@ -41,6 +41,7 @@ Run (prints, writes ``benchmarks/results/shape_iou.json``, or ``shape_ablation.j
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -70,6 +71,7 @@ from egopose.runs.networks import load_shape_net  # noqa: E402
 from egopose.runs.train_config import SHAPE_AUGMENTS  # noqa: E402
 from egopose.synthesis.empty_views import empty_views, synth_config_of  # noqa: E402
 from egopose.synthesis.sources import ids_of_sources, source_name  # noqa: E402
+from egopose.training.loop import device_type  # noqa: E402
 from protocol_jobs import read_state, run_jobs, select_jobs  # noqa: E402
 
 TARGETS: tuple[tuple[str, str, float, str], ...] = (
@@ -155,19 +157,22 @@ def score_empty(net: ShapeNetFn, size: int, views: np.ndarray, batch: int) -> di
             counts.append(mask_counts(predicted, np.zeros_like(predicted)))
             rows = predicted.sum(axis=(0, 2))
             band_marked += [b.sum() for b in np.array_split(rows, ROW_BANDS)]
+            height, width = predicted.shape[1:]
     if not counts:
         return {"views": 0, "fg_percent": None, "p95_fg_percent": None,
                 "views_over_1_percent": 0, "band_fg_percent": None}  # fmt: skip
     pooled = MaskCounts.concat(counts)
     fg = 100.0 * pooled.predicted / pooled.pixels
-    band_pixels = [len(b) * size * len(pooled) for b in np.array_split(np.arange(size), ROW_BANDS)]
+    bands = np.array_split(np.arange(height), ROW_BANDS)
+    band_pixels = [len(b) * width * len(pooled) for b in bands]
     return {
         "views": len(pooled),
         "fg_percent": mask_summary(pooled, np.ones(len(pooled), bool))["none_fg_percent"],
         "p95_fg_percent": float(np.percentile(fg, 95)),
         "views_over_1_percent": int((fg > 1.0).sum()),
         "band_fg_percent": [
-            float(100.0 * m / n) for m, n in zip(band_marked, band_pixels, strict=True)
+            float(100.0 * m / n) if n else None
+            for m, n in zip(band_marked, band_pixels, strict=True)
         ],
     }
 
@@ -250,7 +255,7 @@ def format_run(name: str, r: dict[str, Any]) -> str:
             f"{_f(e['fg_percent'], '12.2f'):>12s}  (p95 {e['p95_fg_percent']:.2f} %, "
             f"{e['views_over_1_percent']} views over 1 %)"
         )
-        bands = " ".join(f"{v:.2f}" for v in e["band_fg_percent"])
+        bands = " ".join(_f(v, ".2f") for v in e["band_fg_percent"])
         lines.append(f"  {'':16s} empty views' % marked by row band, top to bottom: {bands}")
     for key, op, target, label in TARGETS:
         t = r["targets"][key]
@@ -314,6 +319,25 @@ def finished_run(run: Path, steps: tuple[str, ...], max_steps: int) -> bool:
     )
 
 
+def _empty_views_of(data: Path, count: int) -> np.ndarray:
+    """``count`` empty views of the dataset ``data`` (:func:`empty_views`); exits naming the
+    manifest when its config cannot make them (an unknown field, a background folder that is
+    not on this machine)."""
+    if count == 0:
+        return np.zeros((0, 1, 1, 3), np.uint8)
+    manifest = data / "manifest.json"
+    try:
+        synth = synth_config_of(json.loads(manifest.read_text(encoding="utf-8")))
+    except (OSError, ValueError) as exc:
+        sys.exit(f"error: {manifest}: {exc}")
+    if synth.backgrounds_dir is not None and not Path(synth.backgrounds_dir).is_dir():
+        sys.exit(
+            f"error: {manifest}: config.backgrounds_dir {synth.backgrounds_dir} is not a folder "
+            "here (the empty views draw from it); give --empty-views 0 or that folder"
+        )
+    return empty_views(synth, count)
+
+
 def _indices(n: int, max_frames: int) -> np.ndarray:
     if max_frames and max_frames < n:
         return np.linspace(0, n - 1, max_frames).round().astype(int)
@@ -347,11 +371,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     for d in args.data:
         if not d.is_dir():
             sys.exit(f"error: --data {d}: not a folder")
+    if args.empty_views < 0:
+        sys.exit(f"error: --empty-views must be >= 0, got {args.empty_views}")
+    empty = _empty_views_of(args.data[0], args.empty_views)
     state: dict[str, Any] = {}
     if args.ablation:
         if args.work is None:
             sys.exit("error: --ablation needs --work DIR")
-        max_steps = args.max_steps or TrainConfig.preset("shape", "cpu").max_steps
+        device = device_type(None)  # what the egopose train it launches resolves
+        max_steps = args.max_steps or TrainConfig.preset("shape", "cpu", device=device).max_steps
         jobs = select_jobs(ablation_jobs(args), args.only)
         todo = []
         for job in jobs:
@@ -375,13 +403,6 @@ def main(argv: Sequence[str] | None = None) -> None:
     if len(dataset) == 0:
         sys.exit(f"error: the test side of {', '.join(map(str, args.data))} has no frames")
     indices = _indices(len(dataset), args.max_frames)
-    if args.empty_views < 0:
-        sys.exit(f"error: --empty-views must be >= 0, got {args.empty_views}")
-    try:
-        synth = synth_config_of(dataset.manifest)
-    except ValueError as exc:
-        sys.exit(f"error: {args.data[0] / 'manifest.json'}: {exc}")
-    empty = empty_views(synth, args.empty_views)
     results: dict[str, dict[str, Any]] = {}
     for name, run in runs.items():
         results[name] = {"run": str(run)} | score_run(run, dataset, indices, args.batch, empty)
@@ -397,7 +418,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         "split": "test",
         "split_method": args.split_method or "stored",
         "test_frames": len(dataset),
-        "empty_views": args.empty_views,
+        "empty_views_count": args.empty_views,
         "targets": {k: {"op": op, "value": v} for k, op, v, _ in TARGETS},
         "runs": results,
     }

@@ -92,14 +92,16 @@ through an unseen lens, so it was not shipped (docs/model_card.md, "Without the 
 maps")."""
 PRECISION = "bf16"
 """The number format of the shipped shape nets' training (``--precision``): bf16, as the ``cpu``
-preset's shape net (docs/training.md, "bf16"); the release before trained 6000 steps in fp32."""
+preset's shape net (docs/training.md, "bf16"); the release before trained 6000 steps in fp32.
+On a CPU without native bf16 it is emulated and slower than fp32 (the release's times are the
+development machine's, AVX-512 BF16)."""
 SHAPE_ARGS = ("--coord-maps" if COORD_MAPS else "--no-coord-maps", "--precision", PRECISION)
 SHAPE_SUFFIX = (
     f"-shape-{STEPS['shape']}{'' if PRECISION == 'fp32' else '-' + PRECISION}"
     f"{'' if COORD_MAPS else '-nocoord'}"
 )
-"""The run-folder suffix of the shape net's recipe (its steps, ``-nocoord`` without the maps), on
-every run trained on it."""
+"""The run-folder suffix of the shape net's recipe (its steps, the number format unless fp32,
+``-nocoord`` without the maps), on every run trained on it."""
 
 
 def run_folders(runs: Path) -> dict[str, Path]:

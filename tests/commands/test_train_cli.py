@@ -191,6 +191,10 @@ def test_argument_and_resume_errors(ds: Path, tmp_path: Path) -> None:
     assert r.exit_code == 2 and "shape_negative_prob must be in [0, 1]" in r.output, r.output
     r = train(ds, "stage1", tmp_path / "x", "--gt-mask", "--shape-negative-prob", "0.2")
     assert r.exit_code == 2 and "--shape-negative-prob is for the shape net" in r.output
+    r = train(
+        ds, "shape", tmp_path / "x", "--shape-negative-prob", "0.2", "--shape-augment", "none"
+    )
+    assert r.exit_code == 2 and "needs the negatives step" in r.output, r.output
     r = train(ds, "stage1", tmp_path / "rnn", "--gt-mask", "--variant", "stage1_rnn", steps=1)
     assert r.exit_code == 0, r.output
     r = train(ds, "stage2", tmp_path / "s2", "--stage1-run", str(tmp_path / "rnn"))

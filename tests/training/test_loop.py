@@ -90,11 +90,23 @@ def test_the_cpu_shape_preset_is_bf16_only_where_the_cpu_has_it(
         assert (gpu.precision, gpu.max_steps) == ("fp32", 10000)
         asked = TrainConfig.preset("shape", "cpu", device="cuda", precision="bf16")
         assert (asked.precision, asked.max_steps) == ("bf16", 10000)
-    assert train_config.TrainConfig is TrainConfig
+        # Asked for on a CPU: the format is the one asked for, the steps the CPU's.
+        asked = TrainConfig.preset("shape", "cpu", precision="bf16")
+        assert (asked.precision, asked.max_steps) == ("bf16", steps)
+    with pytest.raises(ValueError, match="device 'mps'"):
+        TrainConfig.preset("shape", "cpu", device="mps")
+
+
+def test_device_type_names_the_device_that_trains(monkeypatch: pytest.MonkeyPatch) -> None:
     from egopose.training.loop import device_type
 
-    assert device_type("cpu") == "cpu"
-    assert device_type("cuda:1") == "cuda"
+    assert [device_type(d) for d in ("cpu", "cuda", "cuda:1")] == ["cpu", "cuda", "cuda"]
+    for available, want in ((True, "cuda"), (False, "cpu")):
+        monkeypatch.setattr(torch.cuda, "is_available", lambda available=available: available)
+        assert device_type(None) == want
+    for bad in ("mps", "cuda:x", "gpu"):
+        with pytest.raises(ValueError, match="want cpu, cuda or cuda:N"):
+            device_type(bad)
 
 
 class Crash(Exception):
@@ -206,8 +218,8 @@ def test_bf16_runs_the_passes_in_bf16_keeps_fp32_weights_and_resumes_bitwise(
 
 
 def test_a_run_written_before_a_field_existed_resumes_with_its_default(tmp_path: Path) -> None:
-    """A config.json without ``train.precision`` (written before the field existed) is an fp32
-    run: its resumption is not refused."""
+    """A config.json without ``train.precision`` or ``train.shape_negative_prob`` (written before
+    the fields existed) is an fp32 run with 8 % empty views: its resumption is not refused."""
 
     def crash_at_6(done: int) -> None:
         if done == 6:
@@ -217,7 +229,7 @@ def test_a_run_written_before_a_field_existed_resumes_with_its_default(tmp_path:
         train(TinyTask(), tiny_config(), tmp_path / "run", progress=False, on_step=crash_at_6)
     for path in (tmp_path / "run").rglob("config.json"):
         cfg = json.loads(path.read_text())
-        del cfg["train"]["precision"]
+        del cfg["train"]["precision"], cfg["train"]["shape_negative_prob"]
         path.write_text(json.dumps(cfg))
     resumed = train(TinyTask(), tiny_config(), tmp_path / "run", progress=False)
     assert resumed.resumed_from == 6 and resumed.step == 12

@@ -92,7 +92,7 @@ def train_command(
         None,
         "--shape-negative-prob",
         help="Shape net: the probability of an empty training view, a background with no body "
-        "(the negatives step; default: the preset's).",
+        "(the negatives step; default: the preset's, 0.08).",
         show_default=False,
     ),
     precision: Literal["fp32", "bf16"] | None = typer.Option(
@@ -189,6 +189,8 @@ def train_command(
             shape_negative_prob=shape_negative_prob,
             **({"shape_augment": _augment_names(shape_augment)} if stage == "shape" else {}),
         )
+    if shape_negative_prob is not None and "negatives" not in cfg.shape_augment:
+        raise BadArgument("--shape-negative-prob needs the negatives step (--shape-augment)")
     try:
         ctx = init_distributed(device)
         torch.manual_seed(cfg.seed)  # the initial weights

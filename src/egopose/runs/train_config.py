@@ -158,12 +158,19 @@ class TrainConfig:
         (``"cpu"``, ``"cuda"``), so the run config records what ran: the ``cpu`` shape net
         trains 10000 steps in bf16 on a CPU with native bf16 (:func:`native_bf16`), 5000 in
         fp32 on one without (the same 20 minutes on the 2-core machine), and its 10000 steps in
-        fp32 on a GPU (not every GPU has bf16). An explicit ``precision`` override wins.
+        fp32 on a GPU (not every GPU has bf16). An explicit ``precision`` override sets the
+        format, not the steps: bf16 asked for on a CPU without native bf16 trains the 5000
+        steps of its fp32 fallback, in (emulated) bf16.
+
+        Raises:
+            ValueError: an unknown preset, stage, device type or field.
         """
         if preset not in PRESETS:
             raise ValueError(f"preset {preset!r}: want one of {', '.join(PRESETS)}")
         if stage not in STAGES:
             raise ValueError(f"stage {stage!r}: want one of {', '.join(STAGES)}")
+        if device not in ("cpu", "cuda"):
+            raise ValueError(f"device {device!r}: want the device type, cpu or cuda")
         base: dict[str, Any] = dict(_PRESET_VALUES[preset][stage])
         base["stage"] = stage
         if base.get("precision") == "bf16":

@@ -28,6 +28,11 @@ from egopose.synthesis.storage import decode_jpeg
 __all__ = ["empty_views", "synth_config_of"]
 
 
+def _numpy(x: Any) -> np.ndarray:
+    """A backend's output (a numpy array, or a torch tensor on any device) as a numpy array."""
+    return x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
+
+
 def synth_config_of(manifest: Mapping[str, Any]) -> SynthConfig:
     """The :class:`SynthConfig` a dataset was built with, from its ``manifest.json``.
 
@@ -38,7 +43,7 @@ def synth_config_of(manifest: Mapping[str, Any]) -> SynthConfig:
     if not isinstance(config, Mapping):
         raise ValueError("the dataset manifest has no 'config' object")
     values = dict(config)
-    if "speeds" in values:  # a JSON list
+    if isinstance(values.get("speeds"), list):  # JSON has no tuples; the field is type-checked
         values["speeds"] = tuple(values["speeds"])
     try:
         return SynthConfig(**values)
@@ -66,8 +71,8 @@ def empty_views(
             np.random.default_rng(s)
             for s in seed_sequence(config.seed, "empty-view", str(i)).spawn(2)
         )
-        bg = np.asarray(backend.background(rng_bg, camera, config.backgrounds_dir), np.float32)
-        comp = np.asarray(backend.composite(no_fg, no_body, bg[None], camera=camera))
-        rgb = np.array(backend.photometric_augment(comp, rng_aug), np.float32)
+        bg = _numpy(backend.background(rng_bg, camera, config.backgrounds_dir)).astype(np.float32)
+        comp = _numpy(backend.composite(no_fg, no_body, bg[None], camera=camera))
+        rgb = _numpy(backend.photometric_augment(comp, rng_aug)).astype(np.float32)  # a copy
         out[i] = decode_jpeg(jpeg_frames(rgb, circle_u8, config.jpeg_quality)[0])
     return out

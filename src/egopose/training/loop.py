@@ -133,10 +133,19 @@ class DistContext:
 
 
 def device_type(device: str | None = None) -> str:
-    """The type of the device that trains for a ``--device`` value: ``"cuda"`` for ``cuda``,
-    ``cuda:N`` or ``None`` where CUDA is available, else ``"cpu"``."""
-    use_cuda = torch.cuda.is_available() if device is None else device.startswith("cuda")
-    return "cuda" if use_cuda else "cpu"
+    """The type of the device that trains for a ``--device`` value: ``"cuda"`` for ``cuda`` or
+    ``cuda:N``, ``"cpu"`` for ``cpu``; ``None`` picks CUDA where it is available.
+
+    Raises:
+        ValueError: another device (the loop trains on CPUs and CUDA GPUs only).
+    """
+    if device is None:
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cpu":
+        return "cpu"
+    if device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit()):
+        return "cuda"
+    raise ValueError(f"device {device!r}: want cpu, cuda or cuda:N")
 
 
 def init_distributed(device: str | None = None) -> DistContext:
