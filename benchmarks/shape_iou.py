@@ -138,7 +138,6 @@ def score_net(
         "torch_threads": torch.get_num_threads(),
         "ms_per_frame": 1000.0 * net_s / len(indices),
         "scores": scores,
-        "targets": check_targets(scores),
     }
 
 

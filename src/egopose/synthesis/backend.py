@@ -24,7 +24,13 @@ import numpy as np
 from egopose.camera import FisheyeCamera
 from egopose.skeleton.types import BodyPoses
 
-__all__ = ["SynthBackend", "default_backend"]
+__all__ = ["SynthBackend", "backend_array", "default_backend"]
+
+
+def backend_array(x: Any) -> np.ndarray:
+    """A backend function's output (a numpy array, or a torch tensor on any device) as a numpy
+    array (detached, on the CPU)."""
+    return x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
 
 
 @dataclass(frozen=True)

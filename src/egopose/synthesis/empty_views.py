@@ -19,18 +19,14 @@ from typing import Any
 
 import numpy as np
 
-from egopose.synthesis.backend import SynthBackend, default_backend
+from egopose.synthesis.backend import SynthBackend, backend_array, default_backend
 from egopose.synthesis.config import SynthConfig
+from egopose.synthesis.image_circle import circle_u8
 from egopose.synthesis.sequence import jpeg_frames
 from egopose.synthesis.sources import seed_sequence
 from egopose.synthesis.storage import decode_jpeg
 
 __all__ = ["empty_views", "synth_config_of"]
-
-
-def _numpy(x: Any) -> np.ndarray:
-    """A backend's output (a numpy array, or a torch tensor on any device) as a numpy array."""
-    return x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
 
 
 def synth_config_of(manifest: Mapping[str, Any]) -> SynthConfig:
@@ -61,8 +57,7 @@ def empty_views(
     backend = backend or default_backend()
     camera = config.camera()
     size = config.image_size
-    circle = np.repeat(np.asarray(camera.valid_mask(), bool)[..., None], 3, axis=-1)
-    circle_u8 = circle.astype(np.uint8) * np.uint8(255)
+    circle = circle_u8(camera)
     no_body = np.zeros((1, size, size), bool)
     no_fg = np.zeros((1, size, size, 3), np.float32)
     out = np.empty((count, size, size, 3), np.uint8)
@@ -71,8 +66,9 @@ def empty_views(
             np.random.default_rng(s)
             for s in seed_sequence(config.seed, "empty-view", str(i)).spawn(2)
         )
-        bg = _numpy(backend.background(rng_bg, camera, config.backgrounds_dir)).astype(np.float32)
-        comp = _numpy(backend.composite(no_fg, no_body, bg[None], camera=camera))
-        rgb = _numpy(backend.photometric_augment(comp, rng_aug)).astype(np.float32)  # a copy
-        out[i] = decode_jpeg(jpeg_frames(rgb, circle_u8, config.jpeg_quality)[0])
+        background = backend.background(rng_bg, camera, config.backgrounds_dir)
+        bg = backend_array(background).astype(np.float32)
+        comp = backend_array(backend.composite(no_fg, no_body, bg[None], camera=camera))
+        rgb = backend_array(backend.photometric_augment(comp, rng_aug)).astype(np.float32)  # a copy
+        out[i] = decode_jpeg(jpeg_frames(rgb, circle, config.jpeg_quality)[0])
     return out

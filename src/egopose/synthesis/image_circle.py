@@ -15,7 +15,7 @@ import numpy as np
 
 from egopose.camera import FisheyeCamera
 
-__all__ = ["camera_grid", "outside_pixels"]
+__all__ = ["camera_grid", "circle_u8", "outside_pixels"]
 
 
 @functools.lru_cache(maxsize=8)
@@ -32,3 +32,12 @@ def camera_grid(camera: FisheyeCamera) -> tuple[np.ndarray, np.ndarray]:
 def outside_pixels(camera: FisheyeCamera) -> np.ndarray:
     """Flat indices of the pixels outside the image circle."""
     return np.flatnonzero(~camera_grid(camera)[1])
+
+
+@functools.lru_cache(maxsize=8)
+def circle_u8(camera: FisheyeCamera) -> np.ndarray:
+    """Cached ``(H, W, 3)`` uint8 of a camera, 255 inside the image circle and 0 outside: the
+    mask a stored frame is ANDed with (:func:`egopose.synthesis.sequence.jpeg_frames`)."""
+    out = np.repeat(camera_grid(camera)[1][..., None], 3, axis=-1).astype(np.uint8) * np.uint8(255)
+    out.setflags(write=False)
+    return out

@@ -37,7 +37,9 @@ from egopose.skeleton.keypoints import KEYPOINTS
 from egopose.skeleton.types import BodyPoses
 from egopose.synthesis import storage
 from egopose.synthesis.backend import SynthBackend
+from egopose.synthesis.backend import backend_array as _np
 from egopose.synthesis.config import SynthConfig
+from egopose.synthesis.image_circle import circle_u8
 from egopose.synthesis.provenance import sequence_identity
 from egopose.synthesis.sources import SequenceSource, seed_sequence
 from egopose.synthesis.strides import stride_indices
@@ -54,13 +56,6 @@ __all__ = ["SkipSequence", "jpeg_frames", "synthesize_sequence"]
 
 class SkipSequence(Exception):
     """The sequence's input is bad (recorded, or fatal under --strict)."""
-
-
-def _np(x: Any) -> np.ndarray:
-    """A torch tensor or array-like as a numpy array (detached, on the CPU)."""
-    if hasattr(x, "detach"):
-        return x.detach().cpu().numpy()
-    return np.asarray(x)
 
 
 def _take_frames(body: BodyPoses, frames: np.ndarray | slice) -> BodyPoses:
@@ -199,8 +194,7 @@ def synthesize_sequence(
     part_names = tuple(backend.part_names)
     own_kp = part_table(part_names, [KEYPOINT_PARTS[k] for k in KEYPOINTS])
     own_hand = part_table(part_names, HAND_PARTS)
-    circle_u8 = np.repeat(np.asarray(camera.valid_mask(), bool)[..., None], 3, axis=-1)
-    circle_u8 = circle_u8.astype(np.uint8) * np.uint8(255)
+    circle = circle_u8(camera)
 
     prims = backend.build_primitives(body, shape)
     uv = np.empty((N, len(KEYPOINTS), 2))
@@ -245,7 +239,7 @@ def synthesize_sequence(
         rgb = _np(backend.photometric_augment(comp, rng_aug)).astype(np.float32, copy=False)
         if not rgb.flags.writeable:  # (a backend's read-only view: jpeg_frames clips in place)
             rgb = rgb.copy()
-        jpegs.extend(jpeg_frames(rgb, circle_u8, config.jpeg_quality))
+        jpegs.extend(jpeg_frames(rgb, circle, config.jpeg_quality))
         if progress is not None:
             progress(len(idx))
 
